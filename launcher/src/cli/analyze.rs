@@ -33,7 +33,7 @@ pub enum AnalyzeCommand {
     Floquet(FloquetArgs),
     /// Floquet multipliers of the controlled loop (sim, sensors, circuit; sampled every Ts,
     /// acting Td later) over its period; the critical delay; its sweep over Ts; gains by rule.
-    ClosedLoop(crate::closed_loop::ClosedLoopArgs),
+    ClosedLoop(studies::closed_loop::ClosedLoopArgs),
 }
 
 /// Options shared by both analyses.
@@ -115,7 +115,7 @@ pub fn run(cmd: &AnalyzeCommand) -> anyhow::Result<()> {
     match cmd {
         AnalyzeCommand::Averaged(a) => run_averaged(a),
         AnalyzeCommand::Floquet(a) => run_floquet(a),
-        AnalyzeCommand::ClosedLoop(a) => crate::closed_loop::run_closed_loop(a),
+        AnalyzeCommand::ClosedLoop(a) => studies::closed_loop::run_closed_loop(a),
     }
 }
 
@@ -755,8 +755,8 @@ fn open_loop_check(
     }
     let lin_wb: Vec<f64> = (0..lin.len()).map(|n| (n as u32 * q) as f64).collect();
     let lin_pitch: Vec<f64> = lin.iter().map(|e| e[pitch_index].to_degrees()).collect();
-    let efold_run = crate::summary::efold(&wb, &err);
-    let efold_lin = crate::summary::efold(&lin_wb, &lin_pitch);
+    let efold_run = flight::summary::efold(&wb, &err);
+    let efold_lin = flight::summary::efold(&lin_wb, &lin_pitch);
     let mut s =
         format!(
         "  open-loop check ({wingbeats} wingbeats from the hover start pitched up 1 deg):\n    \
@@ -849,7 +849,7 @@ fn diagram_table(points: &[Point], q: f64) -> (Vec<String>, Vec<Vec<f64>>) {
 /// circle is an unstable mode, whatever its argument), the same for the averaged model's
 /// `exp(lambda q T)`, and the growth rates. Writes `<stem>.png`, `.svg` and `.csv`.
 fn plot_diagram(points: &[Point], args: &FloquetArgs) -> anyhow::Result<()> {
-    use crate::plot::{figure, Line, Panel};
+    use flight::plot::{figure, Line, Panel};
     if let Some(dir) = args.plot.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

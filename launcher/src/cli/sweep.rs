@@ -1,11 +1,11 @@
 //! The `sweep`, `sweep sbatch`, `sweep merge` and `plot` commands.
 
-use super::exec::{self, ExecOptions, SweepRecord};
-use super::{HeatmapSpec, Shard, Sweep};
-use crate::run::Mode;
 use anyhow::{anyhow, bail, Context};
 use clap::{Args, Subcommand};
+use flight::run::Mode;
 use std::path::{Path, PathBuf};
+use studies::sweep::exec::{self, ExecOptions, SweepRecord};
+use studies::sweep::{HeatmapSpec, Shard, Sweep};
 
 /// Arguments of `flyloop sweep`.
 #[derive(Debug, Clone, Args)]
@@ -130,7 +130,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         .ok_or_else(|| anyhow!("flyloop sweep: give a sweep file"))?;
     let mut sweep = Sweep::load(file)?;
     for s in &a.sets {
-        crate::scenario::parse_set(s)?;
+        flight::scenario::parse_set(s)?;
         sweep.base_sets.push(s.clone());
     }
     let shard = match &a.shard {
@@ -249,7 +249,7 @@ pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
     let wd = std::env::current_dir()?;
     print!(
         "{}",
-        super::slurm::script(&super::slurm::ScriptSpec {
+        studies::sweep::slurm::script(&studies::sweep::slurm::ScriptSpec {
             name: &sweep.name,
             points: n,
             tasks,
@@ -282,7 +282,7 @@ pub fn plot(a: &PlotArgs) -> anyhow::Result<()> {
     let overlays = a
         .critical_delay
         .iter()
-        .map(|p| super::plots::read_critical_delay(p))
+        .map(|p| studies::sweep::plots::read_critical_delay(p))
         .collect::<anyhow::Result<Vec<_>>>()?;
     if a.facet.is_some() && a.heatmap.is_empty() {
         bail!(
@@ -296,15 +296,18 @@ pub fn plot(a: &PlotArgs) -> anyhow::Result<()> {
                 overlays.len()
             );
         }
-        let written =
-            super::plots::draw_all_with(&a.dir, std::slice::from_ref(&a.dir), overlays.first())?;
+        let written = studies::sweep::plots::draw_all_with(
+            &a.dir,
+            std::slice::from_ref(&a.dir),
+            overlays.first(),
+        )?;
         for w in written {
             println!("{}.png", w.display());
         }
         return Ok(());
     }
     let rec = SweepRecord::read(&a.dir)?;
-    let table = super::plots::Table::read_results(&a.dir.join("results.csv"), &rec.axes)?;
+    let table = studies::sweep::plots::Table::read_results(&a.dir.join("results.csv"), &rec.axes)?;
     let dir = a.dir.join("plots");
     std::fs::create_dir_all(&dir)?;
     let mut written = Vec::new();
@@ -333,7 +336,7 @@ pub fn plot(a: &PlotArgs) -> anyhow::Result<()> {
             vmin: None,
             vmax: None,
         };
-        written.push(super::plots::heatmap_facets(
+        written.push(studies::sweep::plots::heatmap_facets(
             &rec,
             &table,
             &spec,
@@ -343,10 +346,10 @@ pub fn plot(a: &PlotArgs) -> anyhow::Result<()> {
         )?);
     }
     for l in &a.lines {
-        written.push(super::plots::lines(&rec, &table, l, &dir)?);
+        written.push(studies::sweep::plots::lines(&rec, &table, l, &dir)?);
     }
     if a.pitch_curves {
-        written.push(super::plots::pitch_curves(
+        written.push(studies::sweep::plots::pitch_curves(
             &rec,
             &table,
             std::slice::from_ref(&a.dir),

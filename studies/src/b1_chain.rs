@@ -7,9 +7,9 @@
 //! firing phases of the two MNb1 averaged over the given wingbeats (what the circuit's
 //! `PHI_TONIC_*` parameters hold).
 
-use crate::scenario;
 use anyhow::Context;
 use clap::Args;
+use flight::scenario;
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::modes::Mode;
 use protocol::sensors_to_circuit::MeasurementBatch;

@@ -1,5 +1,5 @@
 //! Running a sweep: points in parallel (each its own three-process group and iceoryx2
-//! namespace, through [`crate::run::run`]), a progress line on stderr, resume, and the results
+//! namespace, through [`flight::run::run`]), a progress line on stderr, resume, and the results
 //! table.
 //!
 //! Output folder:
@@ -14,8 +14,8 @@
 //! `flyloop sweep merge` joins them.
 
 use super::{Point, Shard, Sweep};
-use crate::run::{self, Mode};
 use anyhow::{anyhow, bail, Context};
+use flight::run::{self, Mode};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -236,7 +236,7 @@ fn flatten(prefix: &str, t: &toml::Table, out: &mut Vec<(String, String)>) {
 /// (`run.wingbeats: 80 there, 60 now`); empty when it is the same configuration, `None` when
 /// `dir` holds no readable `scenario.toml`.
 fn configuration_differences(
-    resolved: &crate::scenario::Resolved,
+    resolved: &flight::scenario::Resolved,
     dir: &Path,
 ) -> Option<Vec<String>> {
     let text = std::fs::read_to_string(dir.join("scenario.toml")).ok()?;

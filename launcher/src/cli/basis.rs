@@ -1,9 +1,9 @@
 //! `flyloop basis fit | check | plot`: basis wingstrokes by regression (thin commands over
 //! [`sim::basis`]).
 
-use crate::plot::{figure, Line, Panel};
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use flight::plot::{figure, Line, Panel};
 use protocol::modes::Mode;
 use sim::basis::{
     check_basis, fit_basis, reference_scales, Baseline, BasisFile, CheckOptions, FitOptions,

@@ -12,8 +12,8 @@
 
 use super::exec::{SweepRecord, METRICS};
 use super::{axis_index, value_f64, HeatmapSpec};
-use crate::plot::{Line, Panel};
 use anyhow::{anyhow, bail, Context};
+use flight::plot::{Line, Panel};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -647,7 +647,7 @@ pub fn heatmap_facets(
     facet: Option<&str>,
     overlays: &[Overlay],
 ) -> anyhow::Result<PathBuf> {
-    crate::plot::register_font();
+    flight::plot::register_font();
     let ax = &rec.axes[axis_index(&rec.axes, &h.x)?];
     let ay = &rec.axes[axis_index(&rec.axes, &h.y)?];
     let mut grids = Vec::new();
@@ -861,7 +861,7 @@ pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Re
         });
     }
     let stem = dir.join(format!("lines-{}", file_part(&a.name)));
-    crate::plot::figure(
+    flight::plot::figure(
         &stem,
         &format!("{}: metrics against {}", rec.name, a.name),
         &format!("{} ({})", a.name, a.path),
@@ -874,8 +874,8 @@ pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Re
 /// `pitch_from_trim_deg` column (computed the same way from the quaternions for runs written
 /// before it existed), the pitch the summary measures.
 pub fn unwrapped_pitch(ts: &Path, reference_deg: f64) -> anyhow::Result<Vec<(f64, f64)>> {
-    let s = crate::summary::read_series(ts)?;
-    let p = crate::summary::pitch_from_trim_deg(&s, reference_deg);
+    let s = flight::summary::read_series(ts)?;
+    let p = flight::summary::pitch_from_trim_deg(&s, reference_deg);
     Ok(s.wingbeat.iter().copied().zip(p).collect())
 }
 
@@ -996,7 +996,7 @@ pub fn pitch_curves(
         });
     }
     let stem = dir.join("pitch-curves");
-    crate::plot::figure(
+    flight::plot::figure(
         &stem,
         &format!("{}: body pitch after the perturbation", rec.name),
         "wingbeats",

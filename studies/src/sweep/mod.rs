@@ -28,8 +28,6 @@
 //! Relative file paths in `scenario`, `[base]` and axis values are taken relative to the sweep
 //! file's folder.
 
-pub mod bench;
-pub mod cmd;
 pub mod exec;
 pub mod parquet_out;
 pub mod plots;
@@ -490,21 +488,21 @@ impl Sweep {
             ),
             None => (
                 "embedded default".to_string(),
-                crate::scenario::DEFAULT_SCENARIO.to_string(),
+                flight::scenario::DEFAULT_SCENARIO.to_string(),
             ),
         };
         let start = toml::from_str::<toml::Table>(&start_text)
             .map_err(|e| anyhow!("scenario {start_name}: {e}"))?;
         let mut t = start.clone();
         for s in &self.base_sets {
-            let (k, v) = crate::scenario::parse_set(s)?;
-            crate::scenario::set_dotted(&mut t, &k, &v)
+            let (k, v) = flight::scenario::parse_set(s)?;
+            flight::scenario::set_dotted(&mut t, &k, &v)
                 .with_context(|| format!("sweep file {}: [base] {k}", self.origin))?;
         }
         // Types and names only: a value out of range is a failed point.
-        let problems = crate::settings::check_table(&t, false);
+        let problems = flight::settings::check_table(&t, false);
         if !problems.is_empty() {
-            let mut origin = crate::settings::Origin::file(&start_name, &start_text);
+            let mut origin = flight::settings::Origin::file(&start_name, &start_text);
             for (k, label) in self.labelled_base_sets() {
                 origin.add_override(&k, label);
             }
@@ -513,10 +511,10 @@ impl Sweep {
         for (i, a) in self.axes.iter().enumerate() {
             for v in &a.values {
                 let mut u = t.clone();
-                crate::scenario::set_dotted(&mut u, &a.path, &v.to_string()).with_context(
+                flight::scenario::set_dotted(&mut u, &a.path, &v.to_string()).with_context(
                     || format!("sweep file {}: axis {} ({})", self.origin, i + 1, a.path),
                 )?;
-                if let Some(p) = crate::settings::check_table(&u, false)
+                if let Some(p) = flight::settings::check_table(&u, false)
                     .into_iter()
                     .find(|p| {
                         p.path == a.path
@@ -529,7 +527,7 @@ impl Sweep {
                         self.origin,
                         i + 1,
                         a.path,
-                        crate::settings::shown(v),
+                        flight::settings::shown(v),
                         p.text()
                     );
                 }
@@ -540,7 +538,7 @@ impl Sweep {
 
     /// `[base]` (and `--set` overrides added to it) as `(path=value, where it was written)`.
     fn labelled_base_sets(&self) -> Vec<(String, String)> {
-        let lines = crate::settings::line_map(&self.text, "");
+        let lines = flight::settings::line_map(&self.text, "");
         self.base_sets
             .iter()
             .map(|s| {
@@ -595,7 +593,7 @@ impl Sweep {
     }
 
     /// Resolves a point into the scenario its run will fly.
-    pub fn resolve(&self, p: &Point) -> anyhow::Result<crate::scenario::Resolved> {
+    pub fn resolve(&self, p: &Point) -> anyhow::Result<flight::scenario::Resolved> {
         let mut sets: Vec<(String, String)> = self
             .labelled_base_sets()
             .into_iter()
@@ -611,11 +609,11 @@ impl Sweep {
                     self.origin,
                     i + 1,
                     a.path,
-                    crate::settings::shown(v)
+                    flight::settings::shown(v)
                 ),
             ));
         }
-        crate::scenario::load_labelled(self.scenario.as_deref(), &sets)
+        flight::scenario::load_labelled(self.scenario.as_deref(), &sets)
     }
 
     /// The figures to draw: the `[plot]` table, or defaults from the axes (two numeric axes

@@ -20,9 +20,9 @@
 //! direction of the gyro loop: an offset of the sensed pitch moves the whole controlled flight
 //! to another steady state, a multiplier of exactly 1 that says nothing about stability.
 
-use crate::scenario::set_dotted;
 use anyhow::{bail, Context};
 use circuit::process::FramedCircuit;
+use flight::scenario::set_dotted;
 use glam::{DQuat, DVec3};
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::sensors_to_circuit::{Afferent, MeasurementBatch};
@@ -548,7 +548,7 @@ pub fn grid(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
 }
 
 fn sets_of(args: &ClosedLoopArgs) -> anyhow::Result<LoopSetup> {
-    let r = crate::scenario::load(args.scenario.as_deref(), &args.sets)?;
+    let r = flight::scenario::load(args.scenario.as_deref(), &args.sets)?;
     let base = std::env::current_dir()?;
     LoopSetup::new(&r.table, &base)
 }
@@ -845,13 +845,13 @@ fn sweep_ts(setup: &LoopSetup, spec: &str, args: &ClosedLoopArgs) -> anyhow::Res
         })
         .collect();
     let stem = args.out.join("critical-delay");
-    crate::plot::figure(
+    flight::plot::figure(
         &stem,
         "Critical delay of the closed loop (Floquet multipliers), 0 where unstable at every delay",
         "sensing interval Ts, wingbeats",
-        &[crate::plot::Panel {
+        &[flight::plot::Panel {
             y_label: "largest stable delay Td, wingbeats".into(),
-            lines: vec![crate::plot::Line {
+            lines: vec![flight::plot::Line {
                 label: "critical delay".into(),
                 points,
             }],

@@ -2,12 +2,12 @@
 //! sensing-rate phase diagram, at 1 and 2 jobs, through three processes per flight and
 //! in-process, measured side by side in one invocation (docs/design.md §8).
 
-use super::exec::{self, ExecOptions};
-use super::{Shard, Sweep};
-use crate::run::{self, Mode};
 use anyhow::bail;
 use clap::Args;
+use flight::run::{self, Mode};
 use serde_json::json;
+use studies::sweep::exec::{self, ExecOptions};
+use studies::sweep::{Shard, Sweep};
 
 /// The shipped phase diagram, embedded so the benchmark runs from any folder.
 const PHASE_DIAGRAM: &str = include_str!("../../../scenarios/sensing-phase-diagram.toml");
@@ -98,7 +98,7 @@ pub fn run(a: &BenchSweepArgs) -> anyhow::Result<()> {
     let wingbeats = match a.wingbeats {
         Some(w) => w,
         None => {
-            crate::scenario::load(None, &sweep.base_sets)?
+            flight::scenario::load(None, &sweep.base_sets)?
                 .scenario
                 .run
                 .wingbeats

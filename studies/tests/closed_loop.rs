@@ -1,9 +1,9 @@
 //! The closed-loop Floquet analysis of the fly against nonlinear flights through the same
 //! stages.
 
-use launcher::closed_loop::{analyze, flight_decays, fly_pitch, FlyLoop, LoopSetup};
-use launcher::run::{run, Mode};
-use launcher::scenario;
+use flight::run::{run, Mode};
+use flight::scenario;
+use studies::closed_loop::{analyze, flight_decays, fly_pitch, FlyLoop, LoopSetup};
 
 fn setup(sets: &[&str]) -> LoopSetup {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -26,7 +26,7 @@ fn the_loop_flies_the_in_process_runs_stages() {
         .join(format!("closed-loop-twin-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     run(&r, &dir, Mode::InProcess).unwrap();
-    let series = launcher::summary::read_series(&dir.join("timeseries.csv")).unwrap();
+    let series = flight::summary::read_series(&dir.join("timeseries.csv")).unwrap();
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("sim.json")).unwrap()).unwrap();
     let reference = info["reference_pitch_deg"].as_f64().unwrap();
@@ -86,7 +86,7 @@ fn the_linear_verdict_agrees_with_nonlinear_flights() {
                 .map(|(_, a)| a.max_modulus)
                 .unwrap_or(f64::INFINITY)
         };
-        let period = launcher::closed_loop::period_of(ts).unwrap() as usize;
+        let period = studies::closed_loop::period_of(ts).unwrap() as usize;
         for k in 0..=12 {
             let td = 0.25 * k as f64;
             let m = modulus(td);

@@ -1,9 +1,9 @@
 //! The `run`, `fly`, `validate` and `bench cosim` commands.
 
-use crate::run::{self, Mode};
-use crate::scenario;
 use anyhow::{bail, Context};
 use clap::Args;
+use flight::run::{self, Mode};
+use flight::scenario;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -120,9 +120,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     if let Some(f) = a
         .scenario
         .as_deref()
-        .filter(|f| crate::sweep::is_sweep_file(f))
+        .filter(|f| studies::sweep::is_sweep_file(f))
     {
-        return crate::sweep::cmd::run_from_run_command(f, a.out.clone(), a.in_process, &a.sets);
+        return super::sweep::run_from_run_command(f, a.out.clone(), a.in_process, &a.sets);
     }
     let mut resolved = scenario::load(a.scenario.as_deref(), &a.sets)?;
     if let (Some(w), Some(c)) = (a.swap_at_wingbeat, &a.swap_circuit) {
@@ -143,7 +143,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| scenario::default_run_dir(&resolved.scenario.run.name));
     // Once per run, before it flies: a delay shorter than the schedule allows is raised.
     if let Ok(sched) = protocol::schedule::Schedule::new(&resolved.scenario.schedule) {
-        let raised = crate::summary::raised_by_schedule(&sched, resolved.scenario.run.wingbeats);
+        let raised = flight::summary::raised_by_schedule(&sched, resolved.scenario.run.wingbeats);
         if let Some(w) = raised.warning() {
             eprintln!("{w}");
         }
@@ -209,7 +209,7 @@ pub fn swap(a: &SwapArgs) -> anyhow::Result<()> {
     };
     circuit::CircuitStage::new(&cfg, Path::new("."))
         .with_context(|| format!("--circuit {:?}", a.circuit))?;
-    let req = crate::supervise::SwapRequest {
+    let req = flight::supervise::SwapRequest {
         circuit: cfg.file.clone(),
         binary: a.binary.as_deref().map(abs),
         inherit_state: a.inherit_state,
@@ -259,11 +259,11 @@ fn looks_like_circuit(path: &Path) -> anyhow::Result<bool> {
 
 pub fn validate(a: &ValidateArgs) -> anyhow::Result<()> {
     if looks_like_circuit(&a.file)? {
-        let msg = crate::circuit_cmds::validate_circuit_file(&a.file)?;
+        let msg = super::circuit::validate_circuit_file(&a.file)?;
         println!("{}: circuit OK: {msg}", a.file.display());
         return Ok(());
     }
-    if crate::sweep::is_sweep_file(&a.file) {
+    if studies::sweep::is_sweep_file(&a.file) {
         return validate_sweep(a);
     }
     let r = scenario::load(Some(&a.file), &a.sets)?;
@@ -282,7 +282,7 @@ pub fn validate(a: &ValidateArgs) -> anyhow::Result<()> {
 /// Validates a sweep the way `flyloop sweep` reads it, then every point's resolved scenario
 /// (a point `run` would fail is refused here, with the same message).
 fn validate_sweep(a: &ValidateArgs) -> anyhow::Result<()> {
-    let mut sweep = crate::sweep::Sweep::load(&a.file)?;
+    let mut sweep = studies::sweep::Sweep::load(&a.file)?;
     for s in &a.sets {
         scenario::parse_set(s)?;
         sweep.base_sets.push(s.clone());
@@ -331,12 +331,12 @@ pub fn settings(a: &SettingsArgs) -> anyhow::Result<()> {
     let text = if a.json {
         format!(
             "{}\n",
-            serde_json::to_string_pretty(&crate::settings::rows())?
+            serde_json::to_string_pretty(&flight::settings::rows())?
         )
     } else if a.markdown {
-        crate::settings::markdown()
+        flight::settings::markdown()
     } else {
-        crate::settings::text()
+        flight::settings::text()
     };
     // Piped into `head` and the like: a closed pipe ends the listing, it is not an error.
     use std::io::Write;
@@ -373,8 +373,8 @@ pub fn bench_cosim(a: &BenchCosimArgs) -> anyhow::Result<()> {
         v[v.len() / 2]
     };
     // iceoryx2's own three-process round trip, measured here, now.
-    let ring_free = crate::ring::round_trip(2000, false)?;
-    let ring_pinned = crate::ring::round_trip(2000, true)?;
+    let ring_free = flight::ring::round_trip(2000, false)?;
+    let ring_pinned = flight::ring::round_trip(2000, true)?;
     eprintln!(
         "bench cosim: bare iceoryx2 three-process round trip: {:.1} us free, {:.1} us on one core",
         ring_free * 1e6,

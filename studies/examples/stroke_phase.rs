@@ -1,7 +1,7 @@
 //! The stroke phase visited by each sample, and what the sensor reads there.
 //!
 //! ```sh
-//! cargo run --release -p flyloop --example stroke_phase -- --orbit ORBIT_RUN --out docs/stroke-phase RUN...
+//! cargo run --release -p flyloop-studies --example stroke_phase -- --orbit ORBIT_RUN --out docs/stroke-phase RUN...
 //! ```
 //!
 //! For each closed-loop run directory (its `exchanges.csv`, `timeseries.csv`, `sim.json`,
@@ -14,9 +14,9 @@
 //! `STEM.png` and `STEM.svg`.
 
 use anyhow::{anyhow, bail, Context};
-use launcher::plot::{figure, Line, Panel};
-use launcher::sweep::plots::{unwrapped_pitch, Table};
+use flight::plot::{figure, Line, Panel};
 use std::path::{Path, PathBuf};
+use studies::sweep::plots::{unwrapped_pitch, Table};
 
 fn col(t: &Table, name: &str, p: &Path) -> anyhow::Result<usize> {
     t.col(name).with_context(|| p.display().to_string())

@@ -1,7 +1,7 @@
 //! `flyloop view`: a 3-D replay of a run directory as one self-contained HTML file, and still
 //! frames of it rendered by the same page in headless Chromium.
 //!
-//! The page draws with three.js (vendored in `launcher/assets/three/`, version
+//! The page draws with three.js (vendored in `viewer/assets/three/`, version
 //! [`THREE_VERSION`], MIT licence, embedded in the binary and inlined into every file), so a
 //! viewer works offline and from `file://`. The page does no kinematics of its own: this module
 //! computes every pose it draws with the sim's code, from the run's fly preset and the wing
