@@ -13,9 +13,8 @@ use clap::{Args, Subcommand};
 use nalgebra::Complex;
 use serde_json::{json, Value};
 use sim::analysis::averaged::{analyze_averaged, trim_vertical, AveragedAnalysis, AveragedOptions};
-use sim::analysis::floquet::{
-    analyze_floquet, FloquetAnalysis, FloquetOptions, ShootingOptions, StateSpace,
-};
+use sim::analysis::floquet::{FloquetAnalysis, FloquetOptions, ShootingOptions, StateSpace};
+use sim::analysis::floquet_checks::{self, analyze_floquet_with_retry, convergence_study};
 use sim::analysis::{mode_shape, Mode};
 use sim::{AeroOptions, CoefficientSet, Fly, FlySpec, Kinematics, TrimOptions};
 use std::fmt::Write as _;
@@ -478,21 +477,11 @@ fn convergence(
         "  convergence of the moduli |mu| (largest first) and the growth time:\n    steps/wingbeat   fd eps   |mu|                                         growth wb   max |P(x)-x|\n",
     );
     let mut rows = Vec::new();
-    let mut cases: Vec<(u32, f64)> = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]
-        .iter()
-        .map(|e| (args.steps_per_wingbeat, *e))
-        .collect();
-    for spw in [50, 100, 200, 400] {
-        if spw != args.steps_per_wingbeat {
-            cases.push((spw, args.fd_eps));
-        }
-    }
-    for (spw, eps) in cases {
-        let mut o = floquet_opts(args, v, space);
-        o.steps_per_wingbeat = spw;
-        o.shooting.fd_eps = eps;
-        let a = match analyze_floquet(fly, &trim.kinematics, trim.pitch_rad, aero, &o) {
-            Ok(a) => a,
+    let opts = floquet_opts(args, v, space);
+    for row in convergence_study(fly, &trim.kinematics, trim.pitch_rad, aero, &opts) {
+        let (spw, eps) = (row.steps_per_wingbeat, row.fd_eps);
+        let c = match row.result {
+            Ok(c) => c,
             Err(e) => {
                 let _ = writeln!(s, "    {spw:>14}   {eps:>6.0e}   failed: {e}");
                 rows.push(json!({
@@ -503,37 +492,33 @@ fn convergence(
                 continue;
             }
         };
-        let moduli: Vec<f64> = a.modes.iter().map(Mode::modulus).collect();
-        let res = a.orbit.residual.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+        let res = c.max_periodicity_residual;
         let _ = writeln!(
             s,
             "    {spw:>14}   {eps:>6.0e}   {:<44} {:>9}   {res:.1e}",
-            moduli
+            c.moduli
                 .iter()
                 .map(|m| format!("{m:.7}"))
                 .collect::<Vec<_>>()
                 .join(" "),
-            a.growth_wingbeats
+            c.growth_wingbeats
                 .map(|g| format!("{g:.4}"))
                 .unwrap_or("-".into())
         );
         rows.push(json!({
             "steps_per_wingbeat": spw,
             "fd_eps": eps,
-            "moduli": moduli,
-            "multipliers": a.modes.iter().map(|m| complex_json(m.value)).collect::<Vec<_>>(),
-            "growth_wingbeats": a.growth_wingbeats,
+            "moduli": c.moduli,
+            "multipliers": c.multipliers.iter().map(|m| complex_json(*m)).collect::<Vec<_>>(),
+            "growth_wingbeats": c.growth_wingbeats,
             "max_periodicity_residual": res,
         }));
     }
     (s, Value::Array(rows))
 }
 
-/// The Floquet analysis at one speed. The quasi-steady rotational force jumps where the
-/// chordwise flow at a blade element reverses, so the return map of the discretized flight
-/// has small jumps; when one of them sits at the orbit, Newton's method cannot reach 1e-8
-/// and the orbit is sought again with 2 steps per wingbeat more, then 2 fewer, then 4 more
-/// (the multipliers change by about 1e-5 between such step counts; the note says which).
+/// The Floquet analysis at one speed, retried with other step counts when the orbit is not
+/// found ([`analyze_floquet_with_retry`]).
 fn shoot(
     fly: &Fly,
     aero: &AeroOptions,
@@ -542,22 +527,8 @@ fn shoot(
     v: f64,
     space: StateSpace,
 ) -> Result<(FloquetAnalysis, Option<u32>), sim::SimError> {
-    let mut first = None;
-    for delta in [0i64, 2, -2, 4] {
-        let spw = args.steps_per_wingbeat as i64 + delta;
-        if spw < 2 {
-            continue;
-        }
-        let mut opts = floquet_opts(args, v, space);
-        opts.steps_per_wingbeat = spw as u32;
-        match analyze_floquet(fly, &trim.kinematics, trim.pitch_rad, aero, &opts) {
-            Ok(a) => return Ok((a, (delta != 0).then_some(spw as u32))),
-            Err(e) => {
-                first.get_or_insert(e);
-            }
-        }
-    }
-    Err(first.expect("at least one attempt"))
+    let opts = floquet_opts(args, v, space);
+    analyze_floquet_with_retry(fly, &trim.kinematics, trim.pitch_rad, aero, &opts)
 }
 
 pub fn run_floquet(args: &FloquetArgs) -> anyhow::Result<()> {
@@ -690,11 +661,9 @@ pub fn run_floquet(args: &FloquetArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The open-loop flight of `flyloop fly --open-loop --set perturbation.pitch_deg=1` (hover
-/// start, body pitched up 1 degree, same kinematics and steps), flown in-process and compared
-/// with the linear prediction `e_n = M^n e_0` of the monodromy matrix at the wingbeat starts:
-/// the deviation from the periodic orbit, its growth, and the run summary's e-folding estimate
-/// (envelope of the pitch error from 2 to 30 degrees) applied to both.
+/// The open-loop check ([`sim::analysis::floquet_checks::open_loop_check`]) with the run
+/// summary's e-folding estimate (envelope of the pitch error from 2 to 30 degrees) applied to
+/// the flight and to the linear prediction.
 fn open_loop_check(
     fly: &Fly,
     aero: &AeroOptions,
@@ -702,60 +671,19 @@ fn open_loop_check(
     args: &FloquetArgs,
     wingbeats: u32,
 ) -> anyhow::Result<(String, Value)> {
-    use sim::analysis::floquet::FlightReturnMap;
-    use sim::{FlightSetup, FlightSim};
     let a = &p.floquet;
-    let q = a.wingbeats_per_period;
-    let setup = FlightSetup {
-        aero: *aero,
-        steps_per_wingbeat: args.steps_per_wingbeat,
-        blades_per_wing: args.blades_per_wing,
-        initial_pitch_offset_deg: 1.0,
-        ..Default::default()
-    };
-    let mut sim = FlightSim::with_kinematics(
-        &setup,
-        fly.clone(),
-        p.trim.kinematics.clone(),
+    let c = floquet_checks::open_loop_check(
+        fly,
+        &p.trim.kinematics,
         p.trim.pitch_rad,
+        aero,
+        a,
+        args.steps_per_wingbeat,
+        args.blades_per_wing,
+        wingbeats,
     )?;
-    let map = FlightReturnMap::new(sim.clone(), q, a.space);
-    let pitch_index = a
-        .space
-        .names()
-        .iter()
-        .position(|n| n.starts_with("theta") || n.starts_with("pitch"))
-        .unwrap_or(0);
-    let spw = sim.steps_per_wingbeat() as u64;
-    let every = (spw / 20).max(1);
-    let reference_deg = p.trim.pitch_rad.to_degrees();
-    let (mut wb, mut err) = (Vec::new(), Vec::new());
-    let mut section = Vec::new();
-    for step in 0..=(wingbeats as u64 * spw) {
-        if step.is_multiple_of(every) {
-            wb.push(step as f64 / spw as f64);
-            err.push(sim.euler_deg()[0] - reference_deg);
-        }
-        if step.is_multiple_of(q as u64 * spw) {
-            let x = map.encode(&sim.state());
-            section.push(
-                x.iter()
-                    .zip(&a.orbit.x)
-                    .map(|(v, o)| v - o)
-                    .collect::<Vec<f64>>(),
-            );
-        }
-        sim.step();
-    }
-    let m = &a.orbit.monodromy;
-    let mut lin = vec![nalgebra::DVector::from_vec(section[0].clone())];
-    for _ in 1..section.len() {
-        let next = m * lin.last().expect("non-empty");
-        lin.push(next);
-    }
-    let lin_wb: Vec<f64> = (0..lin.len()).map(|n| (n as u32 * q) as f64).collect();
-    let lin_pitch: Vec<f64> = lin.iter().map(|e| e[pitch_index].to_degrees()).collect();
-    let efold_run = crate::summary::efold(&wb, &err);
+    let (lin_wb, lin_pitch) = c.linear_prediction();
+    let efold_run = crate::summary::efold(&c.sample_wingbeats, &c.pitch_error_deg);
     let efold_lin = crate::summary::efold(&lin_wb, &lin_pitch);
     let mut s =
         format!(
@@ -768,20 +696,19 @@ fn open_loop_check(
         a.growth_wingbeats.map(|g| format!("{g:.2} wingbeats")).unwrap_or("-".into()),
     );
     let mut rows = Vec::new();
-    for (n, (e, l)) in section.iter().zip(&lin).enumerate() {
-        let w = n as u32 * q;
+    for sp in &c.section {
+        let w = sp.wingbeat;
         if w.is_multiple_of(5) {
             let _ = writeln!(
                 s,
                 "    {w:>8}  {:>+20.4}  {:>+20.4}",
-                e[pitch_index].to_degrees(),
-                l[pitch_index].to_degrees()
+                sp.pitch_deviation_deg, sp.linear_prediction_deg
             );
         }
         rows.push(json!({
             "wingbeat": w,
-            "pitch_deviation_deg": e[pitch_index].to_degrees(),
-            "linear_prediction_deg": l[pitch_index].to_degrees(),
+            "pitch_deviation_deg": sp.pitch_deviation_deg,
+            "linear_prediction_deg": sp.linear_prediction_deg,
         }));
     }
     Ok((

@@ -15,6 +15,7 @@
 pub mod averaged;
 pub mod closed_loop;
 pub mod floquet;
+pub mod floquet_checks;
 
 use nalgebra::{Complex, DMatrix, DVector};
 
