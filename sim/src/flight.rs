@@ -9,7 +9,7 @@
 //!   poses at the half steps are tabulated once per flight. Time is `step * dt`, never summed.
 //! - Hover start ([`HoverStart`]): the trimmed kinematics (or a given file) and, by default,
 //!   the body state at a stroke reversal of the flight's periodic orbit (Newton shooting on
-//!   the one-wingbeat return map, [`crate::analysis::floquet`]), so that an unperturbed fly
+//!   the one-wingbeat return map [`FlightReturnMap`], [`crate::orbit`]), so that an unperturbed fly
 //!   repeats its wingbeat and only the perturbation grows. Fallback, and the alternative:
 //!   the body at the trimmed pitch with the momenta chosen so that the held body's momentum
 //!   history over one wingbeat has zero mean (a body released at rest at a stroke reversal
@@ -20,12 +20,12 @@
 //! - Commands: mode amplitudes blended with a quintic C2 smoothstep, superposed per command.
 
 use crate::aero::{strips, AeroOptions};
-use crate::analysis::floquet::{find_periodic_orbit, FlightReturnMap, ShootingOptions, StateSpace};
 use crate::fly::{Fly, FlySpec};
 use crate::kinematics::{
     AmplitudeSchedule, AngleState, Kinematics, KinematicsFile, ModeSet, ModeShape, LEFT, RIGHT,
 };
 use crate::model::{wing_frame, Dynamics, Rates, WingPair};
+use crate::orbit::{find_periodic_orbit, ReturnMap, ShootingOptions};
 use crate::trim::{hover_pitch_for, trim_hover, TrimOptions};
 use crate::SimError;
 use glam::{DMat3, DQuat, DVec3};
@@ -441,22 +441,7 @@ impl FlightSim {
             sim.refresh();
         }
         if flies && setup.hover_start == HoverStart::PeriodicOrbit {
-            let map = FlightReturnMap::new(sim.clone(), 1, StateSpace::Longitudinal);
-            let x0 = map.encode(&sim.state());
-            match find_periodic_orbit(&map, &x0, &ShootingOptions::default()) {
-                Ok(orbit) => {
-                    sim.set_state(map.decode(&orbit.x));
-                    sim.hover_start = HoverStartUsed::PeriodicOrbit {
-                        residual: orbit.residual.iter().fold(0.0f64, |a, r| a.max(r.abs())),
-                        iterations: orbit.iterations,
-                    };
-                }
-                Err(e) => {
-                    sim.hover_start = HoverStartUsed::HeldBodyMean {
-                        reason: Some(e.to_string()),
-                    }
-                }
-            }
+            sim.start_on_periodic_orbit();
         }
         let sh =
             Arc::get_mut(&mut sim.shared).expect("the flight's shared tables are not yet shared");
@@ -479,6 +464,28 @@ impl FlightSim {
                 + DVec3::from_array(setup.initial_omega_body_rad_s),
         });
         Ok(sim)
+    }
+
+    /// Moves the start onto the periodic orbit of the one-wingbeat longitudinal return map
+    /// found from the current (held-body mean) start; when the shooting fails the start stays
+    /// and the reason is kept.
+    fn start_on_periodic_orbit(&mut self) {
+        let map = FlightReturnMap::new(self.clone(), 1, StateSpace::Longitudinal);
+        let x0 = map.encode(&self.state());
+        match find_periodic_orbit(&map, &x0, &ShootingOptions::default()) {
+            Ok(orbit) => {
+                self.set_state(map.decode(&orbit.x));
+                self.hover_start = HoverStartUsed::PeriodicOrbit {
+                    residual: orbit.residual.iter().fold(0.0f64, |a, r| a.max(r.abs())),
+                    iterations: orbit.iterations,
+                };
+            }
+            Err(e) => {
+                self.hover_start = HoverStartUsed::HeldBodyMean {
+                    reason: Some(e.to_string()),
+                }
+            }
+        }
     }
 
     /// `-mean_t integral_0^t (F - W, T) dt'` over one wingbeat of the held body at attitude
@@ -847,4 +854,151 @@ pub fn euler_rad(q: DQuat) -> [f64; 3] {
     let roll = r.y_axis.z.atan2(r.z_axis.z);
     let yaw = r.x_axis.y.atan2(r.x_axis.x);
     [pitch, roll, yaw]
+}
+
+// ---------------------------------------------------------------------------------------------
+// The return map over whole wingbeats (the hover start and the Floquet analysis shoot on it).
+
+/// Names of the longitudinal state components, with units (the averaged model's state too).
+pub const LONGITUDINAL_STATE_NAMES: [&str; 4] = [
+    "U_x (forward) m/s",
+    "U_z (vertical) m/s",
+    "theta (pitch) rad",
+    "omega (pitch rate) rad/s",
+];
+
+/// Which part of the body state the fly's return map acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StateSpace {
+    /// `[U_x, U_z, theta, omega]`: world horizontal and vertical velocity (m/s), pitch (rad)
+    /// and pitch rate (rad/s, nose up). The lateral states stay zero by the mirror symmetry of
+    /// the wings.
+    Longitudinal,
+    /// `[U_x, U_y, U_z, roll, pitch, w_x, w_y, w_z]`: the velocity in the heading frame (world
+    /// turned by the yaw), roll and pitch (rad), body angular velocity (rad/s). Position and
+    /// heading are left out (the dynamics do not depend on them). The lateral multipliers of
+    /// the default fly do not yet converge as the integration step shrinks (the rotational
+    /// force's sign switch, see [`crate::analysis::averaged::AveragedOptions::steps`]); check
+    /// them with the convergence table before trusting them.
+    Full,
+}
+
+impl StateSpace {
+    pub fn parse(s: &str) -> Option<StateSpace> {
+        match s {
+            "longitudinal" => Some(StateSpace::Longitudinal),
+            "full" => Some(StateSpace::Full),
+            _ => None,
+        }
+    }
+
+    pub fn names(self) -> &'static [&'static str] {
+        match self {
+            StateSpace::Longitudinal => &LONGITUDINAL_STATE_NAMES,
+            StateSpace::Full => &[
+                "U_x (forward) m/s",
+                "U_y (left) m/s",
+                "U_z (vertical) m/s",
+                "roll rad",
+                "pitch rad",
+                "omega_x (roll rate) rad/s",
+                "omega_y rad/s",
+                "omega_z (yaw rate) rad/s",
+            ],
+        }
+    }
+}
+
+/// The stroke-synchronous return map of the full simulation: the body state at a stroke
+/// reversal to the body state `wingbeats` wingbeats later.
+#[derive(Debug, Clone)]
+pub struct FlightReturnMap {
+    base: FlightSim,
+    wingbeats: u32,
+    space: StateSpace,
+}
+
+impl FlightReturnMap {
+    /// `base` is the flight the map restarts from (at a stroke reversal, no command blending):
+    /// every application clones it and replaces its body state.
+    pub fn new(base: FlightSim, wingbeats: u32, space: StateSpace) -> Self {
+        Self {
+            base,
+            wingbeats: wingbeats.max(1),
+            space,
+        }
+    }
+
+    pub fn space(&self) -> StateSpace {
+        self.space
+    }
+
+    /// Wingbeats per application of the map.
+    pub fn wingbeats(&self) -> u32 {
+        self.wingbeats
+    }
+
+    pub fn flight(&self) -> &FlightSim {
+        &self.base
+    }
+
+    /// The map's coordinates of a body state.
+    pub fn encode(&self, b: &BodyState) -> Vec<f64> {
+        let v = b.velocity_m_s;
+        let w = b.omega_body_rad_s;
+        let [pitch, roll, yaw] = euler_rad(b.attitude);
+        match self.space {
+            StateSpace::Longitudinal => vec![v.x, v.z, pitch, -w.y],
+            StateSpace::Full => {
+                let vh = DQuat::from_rotation_z(-yaw) * v;
+                vec![vh.x, vh.y, vh.z, roll, pitch, w.x, w.y, w.z]
+            }
+        }
+    }
+
+    /// The body state (at the origin, heading zero) of map coordinates.
+    pub fn decode(&self, x: &[f64]) -> BodyState {
+        match self.space {
+            StateSpace::Longitudinal => BodyState {
+                position_m: DVec3::ZERO,
+                velocity_m_s: DVec3::new(x[0], 0.0, x[1]),
+                attitude: DQuat::from_rotation_y(-x[2]),
+                omega_body_rad_s: DVec3::new(0.0, -x[3], 0.0),
+            },
+            StateSpace::Full => BodyState {
+                position_m: DVec3::ZERO,
+                velocity_m_s: DVec3::new(x[0], x[1], x[2]),
+                attitude: DQuat::from_rotation_y(-x[4]) * DQuat::from_rotation_x(x[3]),
+                omega_body_rad_s: DVec3::new(x[5], x[6], x[7]),
+            },
+        }
+    }
+
+    /// The flight started from map coordinates `x`.
+    pub fn start(&self, x: &[f64]) -> FlightSim {
+        let mut sim = self.base.clone();
+        sim.set_state(self.decode(x));
+        sim
+    }
+}
+
+impl ReturnMap for FlightReturnMap {
+    fn dim(&self) -> usize {
+        self.space.names().len()
+    }
+
+    fn apply(&self, x: &[f64]) -> Vec<f64> {
+        let mut sim = self.start(x);
+        sim.run_wingbeats(self.wingbeats);
+        self.encode(&sim.state())
+    }
+
+    /// 1 m/s, 1 rad, and `f` x 1 rad for rates (a radian per wingbeat period over 2 pi).
+    fn scales(&self) -> Vec<f64> {
+        let f = self.base.wingbeat_frequency_hz();
+        match self.space {
+            StateSpace::Longitudinal => vec![1.0, 1.0, 1.0, f],
+            StateSpace::Full => vec![1.0, 1.0, 1.0, 1.0, 1.0, f, f, f],
+        }
+    }
 }

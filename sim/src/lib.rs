@@ -61,6 +61,7 @@ pub mod fly;
 pub mod kinematics;
 pub mod legendre;
 pub mod model;
+pub mod orbit;
 pub mod pitch;
 pub mod process;
 pub mod tethered;

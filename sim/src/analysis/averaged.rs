@@ -44,12 +44,7 @@ use glam::{DQuat, DVec3};
 use nalgebra::DMatrix;
 
 /// Names of the longitudinal state components, with units.
-pub const STATE_NAMES: [&str; 4] = [
-    "U_x (forward) m/s",
-    "U_z (vertical) m/s",
-    "theta (pitch) rad",
-    "omega (pitch rate) rad/s",
-];
+pub const STATE_NAMES: [&str; 4] = crate::flight::LONGITUDINAL_STATE_NAMES;
 
 /// Wingbeat means of the aerodynamic force and torque of a fly whose body moves at a constant
 /// velocity and angular velocity while the wings flap (rectangle rule over the wingbeat,

@@ -14,7 +14,7 @@
 //! ```
 //!
 //! found by Newton shooting and linearised by central differences with the same routines as
-//! the open-loop analysis ([`super::floquet::find_periodic_orbit`], [`super::floquet::monodromy`]).
+//! the open-loop analysis ([`crate::orbit::find_periodic_orbit`], [`crate::orbit::monodromy`]).
 //! The loop is stable when every multiplier of `M` lies inside the unit circle; a multiplier
 //! `mu` over `P` wingbeats grows (or decays) by `|mu|^(1/P)` per wingbeat.
 //!
@@ -23,10 +23,9 @@
 //! sensors are on) is the same along every perturbed period, so it is copied from the base
 //! state, never perturbed.
 
-use super::floquet::{
-    find_periodic_orbit, floquet_modes, PeriodicOrbit, ReturnMap, ShootingOptions,
-};
+use super::floquet::floquet_modes;
 use super::Mode;
+use crate::orbit::{find_periodic_orbit, PeriodicOrbit, ReturnMap, ShootingOptions};
 
 /// A periodic loop: its state at a period boundary, the coordinates of that state that the
 /// linearisation perturbs, and one period of its evolution.
