@@ -3,8 +3,9 @@
 
 use crate::build::build;
 use crate::error::CircuitError;
-use crate::synth::{random_sparse, SplitMix64};
+use crate::synth::random_sparse;
 use protocol::modes::MAX_MODES;
+use protocol::rng::Xoshiro256;
 use protocol::sensors_to_circuit::{Afferent, N_AFFERENTS};
 use std::fmt;
 use std::time::Instant;
@@ -50,10 +51,10 @@ pub fn time_updates(
 ) -> Result<BenchReport, CircuitError> {
     let mut c = build(&random_sparse(neurons, fan_in, 1), &Default::default())?;
     let mut afferents = [0.0; N_AFFERENTS];
-    let mut rng = SplitMix64(2);
+    let mut rng = Xoshiro256::seed(2);
     let mut step = |c: &mut crate::Circuit| {
-        afferents[Afferent::Pitch.slot()] = rng.unit() - 0.5;
-        afferents[Afferent::PitchRate.slot()] = 10.0 * (rng.unit() - 0.5);
+        afferents[Afferent::Pitch.slot()] = rng.next_f64() - 0.5;
+        afferents[Afferent::PitchRate.slot()] = 10.0 * (rng.next_f64() - 0.5);
         c.step(&afferents);
     };
     for _ in 0..(updates / 10).max(1) {

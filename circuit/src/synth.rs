@@ -1,32 +1,10 @@
 //! Random sparse circuits, for the allocation test and the update benchmark.
 
+use protocol::rng::Xoshiro256;
+
 use crate::spec::{
     ActivationSpec, EdgeSpec, KindSpec, LearnSpec, Located, NodeSpec, Quantity, Spec,
 };
-
-/// SplitMix64 (Steele, Lea and Flood 2014): a tiny, fixed, seedable generator, so a random
-/// circuit is the same on every machine.
-pub struct SplitMix64(pub u64);
-
-impl SplitMix64 {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`.
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in `0..n` (n > 0).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.unit() * n as f64) as usize
-    }
-}
 
 fn at<T>(value: T) -> Located<T> {
     Located::new(value, 0)
@@ -37,7 +15,7 @@ fn at<T>(value: T) -> Located<T> {
 /// neuron's activity back (1 to 4 updates late), one edge in 50 is plastic (Hebbian, bounded),
 /// and three outputs read the last neurons. Pitch, pitch rate and roll are its inputs.
 pub fn random_sparse(neurons: usize, fan_in: usize, seed: u64) -> Spec {
-    let mut rng = SplitMix64(seed);
+    let mut rng = Xoshiro256::seed(seed);
     let mut nodes = Vec::new();
     let mut edges = Vec::new();
     let node = |name: String, kind: KindSpec| NodeSpec {
@@ -101,7 +79,7 @@ pub fn random_sparse(neurons: usize, fan_in: usize, seed: u64) -> Spec {
             } else {
                 format!("n{}", j - sources_before_neurons)
             };
-            let w = (rng.unit() - 0.5) * 2.0 / (fan_in as f64).sqrt();
+            let w = (rng.next_f64() - 0.5) * 2.0 / (fan_in as f64).sqrt();
             let learn = (rng.below(50) == 0).then(|| LearnSpec {
                 line: 0,
                 eta: at(Quantity::Number(1e-3)),

@@ -1,9 +1,9 @@
 //! The shipped controllers equal their textbook forms.
 
-use circuit::synth::SplitMix64;
 use circuit::{load, CircuitConfig, CircuitStage};
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::modes::Mode;
+use protocol::rng::Xoshiro256;
 use protocol::sensors_to_circuit::{Afferent, MeasurementBatch};
 use protocol::Header;
 use std::collections::BTreeMap;
@@ -70,8 +70,8 @@ fn pid_pitch_equals_a_classical_discrete_pid() {
             ]),
         };
         let mut stage = CircuitStage::new(&cfg, Path::new(".")).unwrap();
-        let mut rng = SplitMix64(42 + k as u64);
-        let pitch: Vec<f64> = (0..600).map(|_| 2.0 * rng.unit() - 1.0).collect();
+        let mut rng = Xoshiro256::seed(42 + k as u64);
+        let pitch: Vec<f64> = (0..600).map(|_| 2.0 * rng.next_f64() - 1.0).collect();
         let got = drive(
             &mut stage,
             &pitch
@@ -111,12 +111,12 @@ fn pid_pitch_equals_a_classical_discrete_pid() {
 #[test]
 fn the_hebbian_weight_tracks_the_integral_at_every_update() {
     let mut c = load("pid-pitch", Path::new("."), &BTreeMap::new()).unwrap();
-    let mut rng = SplitMix64(7);
+    let mut rng = Xoshiro256::seed(7);
     let mut sum = 0.0f64;
     let mut aff = [0.0; 12];
     for _ in 0..200 {
         assert_eq!(c.weight("integral").unwrap().to_bits(), sum.to_bits());
-        let e = rng.unit() - 0.3;
+        let e = rng.next_f64() - 0.3;
         aff[Afferent::Pitch.slot()] = e;
         c.step(&aff);
         sum += e;
@@ -136,9 +136,9 @@ fn pd_time_delayed_equals_k_theta_theta_plus_k_omega_omega_exactly() {
         }
         let mut stage = CircuitStage::new(&cfg, Path::new(".")).unwrap();
         let (kt, ko) = (k_theta.unwrap_or(-0.3), k_omega.unwrap_or(-0.002));
-        let mut rng = SplitMix64(3);
+        let mut rng = Xoshiro256::seed(3);
         let inputs: Vec<(f64, f64)> = (0..300)
-            .map(|_| (rng.unit() - 0.5, 40.0 * (rng.unit() - 0.5)))
+            .map(|_| (rng.next_f64() - 0.5, 40.0 * (rng.next_f64() - 0.5)))
             .collect();
         let got = drive(
             &mut stage,
@@ -210,13 +210,13 @@ fn shipped_gains_correct_in_the_reasoned_directions() {
     assert!(u[0][Mode::WingPitchAsymmetry.slot()] > 0.0);
     // The axes do not talk to each other: changing the roll input alone changes only the roll
     // output.
-    let mut rng = SplitMix64(5);
+    let mut rng = Xoshiro256::seed(5);
     let base: Vec<Vec<(Afferent, f64)>> = (0..50)
         .map(|_| {
             vec![
-                (Afferent::Pitch, rng.unit() - 0.5),
-                (Afferent::Roll, rng.unit() - 0.5),
-                (Afferent::Yaw, rng.unit() - 0.5),
+                (Afferent::Pitch, rng.next_f64() - 0.5),
+                (Afferent::Roll, rng.next_f64() - 0.5),
+                (Afferent::Yaw, rng.next_f64() - 0.5),
             ]
         })
         .collect();
@@ -256,12 +256,12 @@ fn shipped_gains_correct_in_the_reasoned_directions() {
 fn a_delay_closes_a_cycle_and_order_follows_the_graph_not_the_file() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
     let mut c = load("delay_cycle_ok.toml", &dir, &BTreeMap::new()).unwrap();
-    let mut rng = SplitMix64(11);
+    let mut rng = Xoshiro256::seed(11);
     let mut aff = [0.0; 12];
     let mut x_prev = 0.0;
     let mut clamped = 0;
     for n in 0..400 {
-        let e = 3.0 * (rng.unit() - 0.5);
+        let e = 3.0 * (rng.next_f64() - 0.5);
         aff[Afferent::Pitch.slot()] = e;
         c.step(&aff);
         let x = 0.5 * x_prev + e;

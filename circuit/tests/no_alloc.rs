@@ -1,9 +1,10 @@
 //! A 5,000-neuron random sparse circuit updates without touching the heap. A counting global
 //! allocator (per thread, so parallel tests do not disturb it) watches the update loop.
 
-use circuit::synth::{random_sparse, SplitMix64};
+use circuit::synth::random_sparse;
 use circuit::CircuitStage;
 use protocol::circuit_to_sim::CommandBatch;
+use protocol::rng::Xoshiro256;
 use protocol::sensors_to_circuit::{Afferent, MeasurementBatch, MAX_MEASUREMENTS_PER_INTERVAL};
 use protocol::Header;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -55,7 +56,7 @@ fn a_5000_neuron_circuit_updates_without_allocating() {
     let mut stage = CircuitStage::from_circuit(c);
     let mut batch = MeasurementBatch::empty(Header::default());
     batch.n = MAX_MEASUREMENTS_PER_INTERVAL as u32;
-    let mut rng = SplitMix64(1);
+    let mut rng = Xoshiro256::seed(1);
     let mut out = CommandBatch::empty(Header::default());
     let before_values = stage.snapshot();
 
@@ -63,9 +64,9 @@ fn a_5000_neuron_circuit_updates_without_allocating() {
     for interval in 0..20u64 {
         for (k, m) in batch.items.iter_mut().enumerate() {
             m.index = interval * MAX_MEASUREMENTS_PER_INTERVAL as u64 + k as u64;
-            m.afferents[Afferent::Pitch.slot()] = rng.unit() - 0.5;
-            m.afferents[Afferent::PitchRate.slot()] = 10.0 * (rng.unit() - 0.5);
-            m.afferents[Afferent::Roll.slot()] = rng.unit() - 0.5;
+            m.afferents[Afferent::Pitch.slot()] = rng.next_f64() - 0.5;
+            m.afferents[Afferent::PitchRate.slot()] = 10.0 * (rng.next_f64() - 0.5);
+            m.afferents[Afferent::Roll.slot()] = rng.next_f64() - 0.5;
         }
         stage.process(&batch, &mut out);
     }

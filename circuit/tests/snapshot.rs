@@ -1,18 +1,19 @@
 //! A circuit's whole state survives snapshot -> JSON -> restore, bit for bit, and restoring
 //! into another circuit maps by name and says what did not map.
 
-use circuit::synth::{random_sparse, SplitMix64};
+use circuit::synth::random_sparse;
 use circuit::{build, load, Circuit, Snapshot};
+use protocol::rng::Xoshiro256;
 use protocol::sensors_to_circuit::{Afferent, N_AFFERENTS};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-fn random_afferents(rng: &mut SplitMix64) -> [f64; N_AFFERENTS] {
+fn random_afferents(rng: &mut Xoshiro256) -> [f64; N_AFFERENTS] {
     let mut a = [0.0; N_AFFERENTS];
-    a[Afferent::Pitch.slot()] = rng.unit() - 0.5;
-    a[Afferent::PitchRate.slot()] = 20.0 * (rng.unit() - 0.5);
-    a[Afferent::Roll.slot()] = rng.unit() - 0.5;
-    a[Afferent::Yaw.slot()] = rng.unit() - 0.5;
+    a[Afferent::Pitch.slot()] = rng.next_f64() - 0.5;
+    a[Afferent::PitchRate.slot()] = 20.0 * (rng.next_f64() - 0.5);
+    a[Afferent::Roll.slot()] = rng.next_f64() - 0.5;
+    a[Afferent::Yaw.slot()] = rng.next_f64() - 0.5;
     a
 }
 
@@ -22,7 +23,7 @@ fn bits(c: &Circuit) -> Vec<u64> {
 
 fn continues_bit_identically(make: impl Fn() -> Circuit) {
     let mut original = make();
-    let mut rng = SplitMix64(99);
+    let mut rng = Xoshiro256::seed(99);
     for _ in 0..137 {
         original.step(&random_afferents(&mut rng));
     }
@@ -70,7 +71,7 @@ fn a_fresh_circuit_differs_without_the_restore() {
     // could fail).
     let make = || load("pid-pitch", Path::new("."), &BTreeMap::new()).unwrap();
     let mut a = make();
-    let mut rng = SplitMix64(1);
+    let mut rng = Xoshiro256::seed(1);
     for _ in 0..20 {
         a.step(&random_afferents(&mut rng));
     }
@@ -84,7 +85,7 @@ fn a_fresh_circuit_differs_without_the_restore() {
 #[test]
 fn restoring_into_another_circuit_reports_what_did_not_map() {
     let mut pitch = load("pid-pitch", Path::new("."), &BTreeMap::new()).unwrap();
-    let mut rng = SplitMix64(2);
+    let mut rng = Xoshiro256::seed(2);
     for _ in 0..10 {
         pitch.step(&random_afferents(&mut rng));
     }
@@ -129,7 +130,7 @@ fn restoring_into_another_circuit_reports_what_did_not_map() {
 #[test]
 fn a_longer_delay_line_keeps_the_newest_sums() {
     let mut short = load("pid-pitch", Path::new("."), &BTreeMap::new()).unwrap();
-    let mut rng = SplitMix64(3);
+    let mut rng = Xoshiro256::seed(3);
     for _ in 0..10 {
         short.step(&random_afferents(&mut rng));
     }
@@ -161,7 +162,7 @@ fn a_retuned_replacement_continues_as_if_it_had_flown_all_along() {
     let new_gains = BTreeMap::from([("K_P".to_string(), -0.5), ("K_I".to_string(), -0.02)]);
     let mut old = load("pid-pitch", Path::new("."), &old_gains).unwrap();
     let mut all_along = load("pid-pitch", Path::new("."), &new_gains).unwrap();
-    let mut rng = SplitMix64(8);
+    let mut rng = Xoshiro256::seed(8);
     for _ in 0..50 {
         let a = random_afferents(&mut rng);
         old.step(&a);

@@ -28,6 +28,7 @@ pub mod control;
 pub mod fault;
 pub mod header;
 pub mod modes;
+pub mod rng;
 pub mod scenario;
 pub mod schedule;
 pub mod sensors_to_circuit;

@@ -1,73 +1,90 @@
-//! Reproducible Gaussian noise: xoshiro256** seeded by splitmix64, and Box-Muller.
-//!
-//! Self-written so the bits depend on nothing but the seed (no dependency whose algorithm may
-//! change between versions). xoshiro256** and splitmix64 are by Blackman and Vigna (2018,
-//! "Scrambled linear pseudorandom number generators"); the Box-Muller transform is Box and
-//! Muller (1958).
+//! Reproducible Gaussian noise: a stream of standard normal numbers from the project's one
+//! generator ([`protocol::rng`]: xoshiro256** seeded by splitmix64, Box-Muller), one number at
+//! a time.
 
-/// One splitmix64 step: used to expand a 64-bit seed into the generator's state.
-fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use protocol::rng::Xoshiro256;
 
 /// A seeded stream of standard normal numbers.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GaussianNoise {
-    s: [u64; 4],
+    rng: Xoshiro256,
+    /// The second number of the last Box-Muller pair, not yet returned.
     spare: Option<f64>,
 }
 
 impl GaussianNoise {
     /// A stream for `seed`; `stream` separates independent streams drawn from one seed.
     pub fn new(seed: u64, stream: u64) -> GaussianNoise {
-        let mut sm = seed ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03);
-        let s = [
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-        ];
-        GaussianNoise { s, spare: None }
+        GaussianNoise {
+            rng: Xoshiro256::stream(seed, stream),
+            spare: None,
+        }
     }
 
-    fn next_u64(&mut self) -> u64 {
-        let result = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = self.s[1] << 17;
-        self.s[2] ^= self.s[0];
-        self.s[3] ^= self.s[1];
-        self.s[1] ^= self.s[2];
-        self.s[0] ^= self.s[3];
-        self.s[2] ^= t;
-        self.s[3] = self.s[3].rotate_left(45);
-        result
-    }
-
-    /// Uniform in (0, 1]: 53 random bits, never zero (so the logarithm below is finite).
-    fn uniform_open0(&mut self) -> f64 {
-        ((self.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// A standard normal number.
+    /// A standard normal number: the first of a Box-Muller pair, then the second.
     pub fn next_normal(&mut self) -> f64 {
         if let Some(z) = self.spare.take() {
             return z;
         }
-        let u1 = self.uniform_open0();
-        let u2 = self.uniform_open0();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+        let (c, s) = self.rng.normal_pair();
+        self.spare = Some(s);
+        c
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The first numbers of three streams the sensors use, as the generator written here
+    /// before it moved to `protocol::rng` gave them: moving it changed no bit.
+    #[test]
+    fn first_numbers_are_the_ones_of_before() {
+        for (seed, stream, want) in [
+            (
+                7,
+                0,
+                [
+                    0xbfc366bc58650270u64,
+                    0x3fea8e84567bf47a,
+                    0x3fe2c9850f54fcae,
+                    0xbfb1ef4948321682,
+                    0x3fb82f4ed1aa899e,
+                ],
+            ),
+            (
+                7,
+                0xAFFE_0001,
+                [
+                    0xbfc3cedcb32fed2d,
+                    0xc000c128e4ebb85d,
+                    0xbfce36fcace8b69e,
+                    0x3fdc2ff6055ca67e,
+                    0x3fd888456d093798,
+                ],
+            ),
+            (
+                12345,
+                0x5E45_111A,
+                [
+                    0xbfeee86906b56055,
+                    0xbfdbe603fc390455,
+                    0x3ff5670726421c49,
+                    0xbfdd55157ad3b6ff,
+                    0x3fe65bd8a8969158,
+                ],
+            ),
+        ] {
+            let mut g = GaussianNoise::new(seed, stream);
+            for w in want {
+                assert_eq!(
+                    g.next_normal().to_bits(),
+                    w,
+                    "seed {seed} stream {stream:#x}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn same_seed_same_bits_and_streams_differ() {

@@ -32,7 +32,7 @@
 //! 6. The fitted modes are then checked with the physics ([`check_basis`]): each applied alone
 //!    at a small amplitude, and swept in amplitude for the linearity limit.
 //!
-//! Determinism: the generator is xoshiro256** seeded by splitmix64 (Blackman and Vigna 2018),
+//! Determinism: the generator is xoshiro256** seeded by splitmix64 ([`protocol::rng`]),
 //! the linear algebra is sequential, and the JSON writer prints shortest round-trip floats, so
 //! one seed gives the same file, bit for bit, within one build.
 
@@ -45,6 +45,7 @@ use crate::trim::{trim_hover, TrimOptions};
 use crate::SimError;
 use nalgebra::{DMatrix, DVector};
 use protocol::modes::{Mode, MAX_MODES};
+use protocol::rng::Xoshiro256;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -348,60 +349,6 @@ impl BasisFile {
             });
         }
         Ok(out)
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// The generator.
-
-/// splitmix64 (Steele, Lea and Flood 2014), used to seed [`Xoshiro256`].
-fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// xoshiro256** 1.0 (Blackman and Vigna 2018).
-#[derive(Debug, Clone)]
-pub struct Xoshiro256 {
-    s: [u64; 4],
-}
-
-impl Xoshiro256 {
-    pub fn seed(seed: u64) -> Self {
-        let mut sm = seed;
-        Self {
-            s: [
-                splitmix64(&mut sm),
-                splitmix64(&mut sm),
-                splitmix64(&mut sm),
-                splitmix64(&mut sm),
-            ],
-        }
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        let result = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = self.s[1] << 17;
-        self.s[2] ^= self.s[0];
-        self.s[3] ^= self.s[1];
-        self.s[1] ^= self.s[2];
-        self.s[0] ^= self.s[3];
-        self.s[2] ^= t;
-        self.s[3] = self.s[3].rotate_left(45);
-        result
-    }
-
-    /// Uniform in `[0, 1)` with 53 random bits.
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in `[-1, 1)`.
-    pub fn symmetric(&mut self) -> f64 {
-        2.0 * self.next_f64() - 1.0
     }
 }
 
@@ -952,25 +899,6 @@ pub fn check_basis(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The first outputs of xoshiro256** seeded through splitmix64 are fixed forever (a change
-    /// would silently change every shipped basis).
-    #[test]
-    fn generator_is_fixed() {
-        let mut sm = 0u64;
-        // splitmix64 from 0: the reference implementation's first output.
-        assert_eq!(splitmix64(&mut sm), 0xe220_a839_7b1d_cdaf);
-        let mut a = Xoshiro256::seed(7);
-        let mut b = Xoshiro256::seed(7);
-        for _ in 0..100 {
-            assert_eq!(a.next_u64(), b.next_u64());
-        }
-        let mut r = Xoshiro256::seed(1);
-        for _ in 0..10_000 {
-            let v = r.symmetric();
-            assert!((-1.0..1.0).contains(&v));
-        }
-    }
 
     #[test]
     fn subspace_is_c2_and_orthonormal() {

@@ -30,6 +30,7 @@ use crate::trim::{hover_pitch_for, trim_hover, TrimOptions};
 use crate::SimError;
 use glam::{DMat3, DQuat, DVec3};
 use protocol::modes::MAX_MODES;
+use protocol::rng::Xoshiro256;
 use protocol::sim_to_sensors::BodySample;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -53,7 +54,7 @@ pub struct TorquePulse {
 /// force, body frame, whose six components are independent Gaussians of mean zero and the
 /// given standard deviations; overlapping pulses add. The force acts at the centre of mass of
 /// the whole fly (it turns nothing about it). The generator is xoshiro256** seeded by
-/// splitmix64 from `seed`; per pulse the draws are, in order: the waiting time, the torque x,
+/// splitmix64 from `seed` ([`protocol::rng`]); per pulse the draws are, in order: the waiting time, the torque x,
 /// y, z, the force x, y, z (Box-Muller), so the same seed gives the same gusts, bit for bit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gusts {
@@ -81,25 +82,21 @@ pub struct GustPulse {
 impl Gusts {
     /// The pulses, in order of their start.
     pub fn pulses(&self) -> Vec<GustPulse> {
-        let mut rng = crate::basis::Xoshiro256::seed(self.seed);
-        // Uniform in (0, 1]: the logarithms below stay finite.
-        let mut u = move || ((rng.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64);
+        let mut rng = Xoshiro256::seed(self.seed);
         let mut out = Vec::new();
         if self.rate_per_wingbeat.is_nan() || self.rate_per_wingbeat <= 0.0 {
             return out;
         }
         let mut t = 0.0;
         loop {
-            t += -u().ln() / self.rate_per_wingbeat;
+            // Uniform in (0, 1]: the logarithm stays finite.
+            t += -rng.next_f64_nonzero().ln() / self.rate_per_wingbeat;
             if t >= self.horizon_wingbeats {
                 return out;
             }
             let mut z = [0.0; 6];
             for pair in z.chunks_mut(2) {
-                let r = (-2.0 * u().ln()).sqrt();
-                let (s, c) = (std::f64::consts::TAU * u()).sin_cos();
-                pair[0] = r * c;
-                pair[1] = r * s;
+                (pair[0], pair[1]) = rng.normal_pair();
             }
             out.push(GustPulse {
                 start_wingbeats: t,
