@@ -253,7 +253,7 @@ impl PeriodicLoop for FlyLoop {
             "U_x (forward) m/s",
             "U_z (vertical) m/s",
             "pitch rad",
-            "pitch rate rad/s",
+            "pitch rate / wingbeat frequency, rad",
         ]
         .map(String::from)
         .to_vec();
@@ -270,11 +270,13 @@ impl PeriodicLoop for FlyLoop {
         v
     }
 
-    /// 1 m/s, 1 rad, `f` x 1 rad for the rate, 1 for commands and circuit values.
+    /// 1 in every coordinate: m/s, rad, the pitch rate in rad per 1/f (the rate divided by
+    /// the wingbeat frequency `f`, so that the shooting's acceptance, which is absolute in each
+    /// coordinate, means the same for the rate as for the pitch: with the rate in rad/s a
+    /// residual of 1e-3 rad/s, 4e-6 of the scaled target, refused a converged orbit), and the
+    /// commands' and circuit's own units.
     fn scales(&self) -> Vec<f64> {
-        let mut s = vec![1.0, 1.0, 1.0, self.frequency_hz];
-        s.resize(self.names().len(), 1.0);
-        s
+        vec![1.0; self.names().len()]
     }
 
     fn encode(&self, st: &FlyState) -> anyhow::Result<Vec<f64>> {
@@ -283,7 +285,7 @@ impl PeriodicLoop for FlyLoop {
             b.velocity_m_s.x,
             b.velocity_m_s.z,
             euler_rad(b.attitude)[0],
-            -b.omega_body_rad_s.y,
+            -b.omega_body_rad_s.y / self.frequency_hz,
         ];
         for (slot, name) in &self.slots {
             let l = st.sim.flight().command_levels(*slot);
@@ -315,7 +317,7 @@ impl PeriodicLoop for FlyLoop {
             position_m: b.position_m,
             velocity_m_s: DVec3::new(x[0], 0.0, x[1]),
             attitude: DQuat::from_rotation_y(-x[2]),
-            omega_body_rad_s: DVec3::new(0.0, -x[3], 0.0),
+            omega_body_rad_s: DVec3::new(0.0, -x[3] * self.frequency_hz, 0.0),
         });
         let sample = st.sim.flight().sample();
         st.sensors
@@ -453,6 +455,68 @@ pub fn pitch_modulus(a: &ClosedLoopAnalysis) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The mean body pitch over the next `n` exchange intervals of `st`, rad: every integration
+/// step the sim publishes, each interval's samples as the sensors receive them.
+fn mean_pitch_rad(st: &mut FlyState, n: u64) -> anyhow::Result<f64> {
+    let mut rec = IntervalRecord::boxed_zeroed();
+    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
+    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
+    let (mut sum, mut count) = (0.0, 0usize);
+    for _ in 0..n {
+        exchange(st, &mut rec, &mut meas, &mut cmds)?;
+        for s in rec.samples() {
+            let q = s.quaternion_wxyz;
+            sum += euler_rad(DQuat::from_xyzw(q[1], q[2], q[3], q[0]))[0];
+            count += 1;
+        }
+    }
+    if count == 0 {
+        bail!("no body samples over {n} exchange intervals");
+    }
+    Ok(sum / count as f64)
+}
+
+/// The mean body pitch of the uncontrolled hover orbit (the trimmed flight on its hover start,
+/// no command) over `wingbeats` wingbeats, rad, at every integration step.
+fn hover_mean_pitch_rad(setup: &LoopSetup, wingbeats: u64) -> f64 {
+    let mut f = setup.flight.clone();
+    let n = wingbeats * f.steps_per_wingbeat() as u64;
+    let mut sum = 0.0;
+    for _ in 0..n {
+        f.step();
+        sum += euler_rad(f.state().attitude)[0];
+    }
+    sum / n as f64
+}
+
+/// The controlled orbit's steady pitch offset, degrees: its mean pitch over one period minus
+/// the uncontrolled hover orbit's mean pitch over as many wingbeats (nose up positive). The
+/// within-wingbeat rocking, the same on both orbits to first order, cancels; what is left is
+/// the attitude the controller holds the fly at on its steady orbit.
+pub fn steady_pitch_offset_deg(
+    setup: &LoopSetup,
+    lp: &FlyLoop,
+    base: &FlyState,
+    a: &ClosedLoopAnalysis,
+) -> anyhow::Result<f64> {
+    let mut st = lp.decode(base, &a.orbit.x)?;
+    let orbit = mean_pitch_rad(&mut st, lp.intervals_per_period)?;
+    Ok((orbit - hover_mean_pitch_rad(setup, lp.period_wb)).to_degrees())
+}
+
+/// The closed-loop analysis of `setup`'s scenario and its orbit's steady pitch offset
+/// ([`steady_pitch_offset_deg`]).
+pub fn analyze_with_offset(
+    setup: &LoopSetup,
+    max_period_wb: u64,
+    fd_eps: f64,
+) -> anyhow::Result<(FlyLoop, ClosedLoopAnalysis, f64)> {
+    let (lp, base) = FlyLoop::new(setup, max_period_wb)?;
+    let a = analyze_loop(&lp, base.clone(), &shooting(fd_eps))?;
+    let offset = steady_pitch_offset_deg(setup, &lp, &base, &a)?;
+    Ok((lp, a, offset))
+}
+
 /// The closed-loop analysis of `setup`'s scenario.
 pub fn analyze(
     setup: &LoopSetup,
@@ -501,9 +565,14 @@ pub struct ClosedLoopArgs {
     pub delay_tolerance: f64,
     /// Choose the gains: the (K_THETA, K_OMEGA) of the grid (--k-theta, --k-omega) whose pitch
     /// modes (every multiplier but the heave mode's) have the smallest largest modulus at the
-    /// scenario's Ts and Td, refined on a grid ten times finer around the best.
+    /// scenario's Ts and Td among those whose controlled orbit's steady pitch offset is at most
+    /// --max-offset-deg, refined on a grid ten times finer around the best.
     #[arg(long)]
     pub tune_gains: bool,
+    /// The gain rule's bound on the controlled orbit's steady pitch offset (its mean pitch
+    /// minus the uncontrolled hover orbit's), degrees.
+    #[arg(long, default_value_t = 0.5)]
+    pub max_offset_deg: f64,
     /// Grid of K_THETA for --tune-gains, FROM:TO:STEP (rad per rad).
     #[arg(long, default_value = "-1.0:-0.05:0.05", allow_hyphen_values = true)]
     pub k_theta: String,
@@ -606,7 +675,7 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
         return tune_gains(&setup, args);
     }
     let t0 = std::time::Instant::now();
-    let (lp, a) = analyze(&setup, args.max_period_wingbeats, args.fd_eps)?;
+    let (lp, a, offset) = analyze_with_offset(&setup, args.max_period_wingbeats, args.fd_eps)?;
     let sched = SimSettings::from_table(setup.table(), &setup.base_dir)?.schedule;
     let crit = if args.critical_delay {
         Some(critical_delay(&setup, args)?)
@@ -628,6 +697,7 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
             "multipliers": multipliers_json(&a),
             "max_modulus": a.max_modulus,
             "pitch_modes_max_modulus": pitch_modulus(&a),
+            "steady_pitch_offset_deg": offset,
             "factor_per_wingbeat": a.factor_per_unit(),
             "e_folding_wingbeats": a.e_folding(),
             "stable": a.stable(),
@@ -687,6 +757,10 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
     println!(
         "largest modulus of the pitch modes (all but the heave mode): {:.6}",
         pitch_modulus(&a)
+    );
+    println!(
+        "steady pitch offset (the orbit's mean pitch minus the uncontrolled hover orbit's): \
+         {offset:+.3} degrees"
     );
     println!("stable: {}", a.stable());
     if let Some((c, _)) = crit {
@@ -928,36 +1002,84 @@ fn sweep_ts(setup: &LoopSetup, spec: &str, args: &ClosedLoopArgs) -> anyhow::Res
     Ok(())
 }
 
+/// One point of the gain rule: the pitch modes' largest modulus and the steady pitch offset
+/// (both infinite where no orbit is found).
+#[derive(Debug, Clone, Copy)]
+pub struct GainPoint {
+    pub k_theta: f64,
+    pub k_omega: f64,
+    pub pitch_modulus: f64,
+    pub offset_deg: f64,
+}
+
+impl GainPoint {
+    /// Inside the rule's constraint: an orbit exists and its steady pitch offset is at most
+    /// `max_offset_deg` in size.
+    pub fn feasible(&self, max_offset_deg: f64) -> bool {
+        self.pitch_modulus.is_finite() && self.offset_deg.abs() <= max_offset_deg
+    }
+}
+
+/// The gain rule's two numbers at (K_THETA, K_OMEGA) for `setup`'s schedule.
+pub fn gain_point(
+    setup: &LoopSetup,
+    k_theta: f64,
+    k_omega: f64,
+    max_period_wb: u64,
+    fd_eps: f64,
+) -> GainPoint {
+    let eval = || -> anyhow::Result<(f64, f64)> {
+        let s = setup.with(&[
+            ("circuit.params.K_THETA", format!("{k_theta:?}")),
+            ("circuit.params.K_OMEGA", format!("{k_omega:?}")),
+        ])?;
+        let (_, a, offset) = analyze_with_offset(&s, max_period_wb, fd_eps)?;
+        Ok((pitch_modulus(&a), offset))
+    };
+    let (pitch_modulus, offset_deg) = eval().unwrap_or((f64::INFINITY, f64::INFINITY));
+    GainPoint {
+        k_theta,
+        k_omega,
+        pitch_modulus,
+        offset_deg,
+    }
+}
+
+/// The rule's choice among `points`: the smallest pitch-mode modulus among the feasible ones
+/// (the first in grid order on a tie).
+pub fn best_gain_point(points: &[GainPoint], max_offset_deg: f64) -> Option<GainPoint> {
+    points
+        .iter()
+        .filter(|p| p.feasible(max_offset_deg))
+        .fold(None, |best: Option<GainPoint>, p| match best {
+            Some(b) if b.pitch_modulus <= p.pitch_modulus => Some(b),
+            _ => Some(*p),
+        })
+}
+
 fn tune_gains(setup: &LoopSetup, args: &ClosedLoopArgs) -> anyhow::Result<()> {
     let kt = grid(&args.k_theta, "--k-theta")?;
     let kw = grid(&args.k_omega, "--k-omega")?;
-    let eval = |&(a, b): &(f64, f64)| -> f64 {
-        let s = match setup.with(&[
-            ("circuit.params.K_THETA", format!("{a:?}")),
-            ("circuit.params.K_OMEGA", format!("{b:?}")),
-        ]) {
-            Ok(s) => s,
-            Err(_) => return f64::INFINITY,
-        };
-        analyze(&s, args.max_period_wingbeats, args.fd_eps)
-            .map(|(_, a)| pitch_modulus(&a))
-            .unwrap_or(f64::INFINITY)
-    };
-    let best_of = |pts: &[(f64, f64)], ms: &[f64]| -> ((f64, f64), f64) {
-        let mut best = (pts[0], ms[0]);
-        for (p, m) in pts.iter().zip(ms) {
-            if *m < best.1 {
-                best = (*p, *m);
-            }
-        }
-        best
+    let bound = args.max_offset_deg;
+    if !(bound.is_finite() && bound > 0.0) {
+        bail!("--max-offset-deg {bound}: want a positive number of degrees");
+    }
+    let eval = |&(a, b): &(f64, f64)| -> GainPoint {
+        gain_point(setup, a, b, args.max_period_wingbeats, args.fd_eps)
     };
     let coarse: Vec<(f64, f64)> = kt
         .iter()
         .flat_map(|a| kw.iter().map(move |b| (*a, *b)))
         .collect();
-    let ms = parallel(&coarse, jobs(args), &eval);
-    let (b0, m0) = best_of(&coarse, &ms);
+    let cp = parallel(&coarse, jobs(args), &eval);
+    let Some(b0) = best_gain_point(&cp, bound) else {
+        bail!(
+            "--tune-gains: no gains of the grid (K_THETA {}, K_OMEGA {}) hold the steady pitch \
+             offset within {bound} degrees",
+            args.k_theta,
+            args.k_omega
+        );
+    };
     let st = |g: &[f64]| if g.len() > 1 { g[1] - g[0] } else { 0.0 };
     let (dt, dw) = (st(&kt), st(&kw));
     let fine: Vec<(f64, f64)> = (-10..=10)
@@ -965,41 +1087,57 @@ fn tune_gains(setup: &LoopSetup, args: &ClosedLoopArgs) -> anyhow::Result<()> {
             (-10..=10).map(move |j| {
                 let r = |x: f64| (x * 1e12).round() / 1e12;
                 (
-                    r(b0.0 + i as f64 * dt / 10.0),
-                    r(b0.1 + j as f64 * dw / 10.0),
+                    r(b0.k_theta + i as f64 * dt / 10.0),
+                    r(b0.k_omega + j as f64 * dw / 10.0),
                 )
             })
         })
         .collect();
-    let mf = parallel(&fine, jobs(args), &eval);
-    let (b1, m1) = best_of(&fine, &mf);
+    let fp = parallel(&fine, jobs(args), &eval);
+    let b1 = best_gain_point(&fp, bound).unwrap_or(b0);
     let sched = SimSettings::from_table(setup.table(), &setup.base_dir)?.schedule;
+    let per_wb = |m: f64| {
+        m.powf(
+            1.0 / rational(sched.sensing_interval_wb, MAX_DENOMINATOR)
+                .map(|p| p.0 as f64)
+                .unwrap_or(1.0),
+        )
+    };
     if args.json {
+        let pt = |p: &GainPoint| {
+            serde_json::json!([p.k_theta, p.k_omega, p.pitch_modulus, p.offset_deg])
+        };
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
-                "rule": "minimise the largest modulus of the pitch modes' closed-loop multipliers (every mode but the heave mode, whose eigenvector is largest in the vertical velocity) over the coarse grid, then over a grid ten times finer within one coarse step of the best",
+                "rule": format!("minimise the largest modulus of the pitch modes' closed-loop multipliers (every mode but the heave mode, whose eigenvector is largest in the vertical velocity) among the gains whose controlled orbit's steady pitch offset is at most {bound} degrees in size, over the coarse grid, then over a grid ten times finer within one coarse step of the best"),
                 "sensing_interval_wingbeats": sched.sensing_interval_wb,
                 "delay_wingbeats": sched.delay_wb,
-                "coarse": {"K_THETA": b0.0, "K_OMEGA": b0.1, "pitch_modes_max_modulus": m0, "points": coarse.len()},
-                "K_THETA": b1.0, "K_OMEGA": b1.1, "pitch_modes_max_modulus": m1,
-                "factor_per_wingbeat": m1.powf(1.0 / rational(sched.sensing_interval_wb, MAX_DENOMINATOR).map(|p| p.0 as f64).unwrap_or(1.0)),
-                "grid": coarse.iter().zip(&ms).map(|(p, m)| serde_json::json!([p.0, p.1, m])).collect::<Vec<_>>(),
+                "max_offset_deg": bound,
+                "coarse": {"K_THETA": b0.k_theta, "K_OMEGA": b0.k_omega, "pitch_modes_max_modulus": b0.pitch_modulus, "steady_pitch_offset_deg": b0.offset_deg, "points": coarse.len()},
+                "K_THETA": b1.k_theta, "K_OMEGA": b1.k_omega, "pitch_modes_max_modulus": b1.pitch_modulus,
+                "steady_pitch_offset_deg": b1.offset_deg,
+                "factor_per_wingbeat": per_wb(b1.pitch_modulus),
+                "grid_columns": ["K_THETA", "K_OMEGA", "pitch_modes_max_modulus", "steady_pitch_offset_deg"],
+                "grid": cp.iter().map(pt).collect::<Vec<_>>(),
+                "fine_grid": fp.iter().map(pt).collect::<Vec<_>>(),
             }))?
         );
     } else {
         println!(
-            "gains minimising the largest pitch-mode multiplier (all but the heave mode) at Ts = {}, Td = {} (grid K_THETA {}, K_OMEGA {}, {} points, then 441 points ten times finer around the best):",
+            "gains minimising the largest pitch-mode multiplier (all but the heave mode) at Ts = {}, Td = {}, with the steady pitch offset at most {bound} degrees (grid K_THETA {}, K_OMEGA {}, {} points, then 441 points ten times finer around the best):",
             sched.sensing_interval_wb, sched.delay_wb, args.k_theta, args.k_omega, coarse.len()
         );
-        println!(
-            "  coarse: K_THETA = {:?}, K_OMEGA = {:?}: max |mu| = {m0:.6}",
-            b0.0, b0.1
-        );
-        println!(
-            "  fine:   K_THETA = {:?}, K_OMEGA = {:?}: max |mu| = {m1:.6}",
-            b1.0, b1.1
-        );
+        for (what, b) in [("coarse", b0), ("fine", b1)] {
+            println!(
+                "  {what:<7} K_THETA = {:?}, K_OMEGA = {:?}: max |mu| = {:.6} ({:.6} per wingbeat), steady pitch offset {:+.3} degrees",
+                b.k_theta,
+                b.k_omega,
+                b.pitch_modulus,
+                per_wb(b.pitch_modulus),
+                b.offset_deg
+            );
+        }
     }
     Ok(())
 }

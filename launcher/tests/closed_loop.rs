@@ -1,7 +1,7 @@
 //! The closed-loop Floquet analysis of the fly against nonlinear flights through the same
 //! stages.
 
-use launcher::closed_loop::{analyze, flight_decays, fly_pitch, FlyLoop, LoopSetup};
+use launcher::closed_loop::{analyze, flight_decays, fly_pitch, gain_point, FlyLoop, LoopSetup};
 use launcher::run::{run, Mode};
 use launcher::scenario;
 
@@ -54,6 +54,22 @@ fn the_default_loop_is_stable_with_a_periodic_orbit() {
     let (lp, a) = analyze(&setup(&[]), 64, 1e-5).unwrap();
     assert_eq!(lp.period_wingbeats(), 1);
     assert!(a.orbit.residual.iter().all(|r| r.abs() < 1e-8));
+    assert!(a.stable(), "max |mu| = {}", a.max_modulus);
+}
+
+/// At Ts = 0.25, Td = 1 the orbit is found to a scaled residual of 4e-6 and the Newton
+/// iteration stalls there; with the pitch rate in rad/s its residual, 1e-3 rad/s, failed the
+/// shooting's absolute acceptance of 1e-4 and the point counted as "no orbit", unstable: the
+/// critical delay at Ts = 0.25 came out as 0.988 instead of the first real loss of stability.
+/// The rate is now a coordinate in rad per 1/f, and the point is analysed (and stable).
+#[test]
+fn an_orbit_that_stalls_near_its_target_is_accepted() {
+    let s = setup(&[
+        "schedule.sensing_interval_wingbeats=0.25",
+        "schedule.delay_wingbeats=1.0",
+    ]);
+    let (_, a) = analyze(&s, 64, 1e-5).unwrap();
+    assert!(a.orbit.residual.iter().all(|r| r.abs() < 1e-4));
     assert!(a.stable(), "max |mu| = {}", a.max_modulus);
 }
 
@@ -116,4 +132,42 @@ fn the_linear_verdict_agrees_with_nonlinear_flights() {
     println!("{agree} of {total}: {report:#?}");
     assert!(total >= 30, "{report:#?}");
     assert!(frac >= 0.95, "{agree} of {total}: {report:#?}");
+}
+
+/// The gains `circuits/pd-time-delayed.toml` ships are the optimum of the rule it states, on the
+/// rule's fine grid: at Ts = 1, Td = 0.5 their controlled orbit's steady pitch offset is within
+/// 0.5 degree, and no neighbour one fine step away (K_THETA +-0.005, K_OMEGA +-0.00005 s) that
+/// is within the bound has pitch modes that decay faster.
+#[test]
+fn the_files_gains_are_the_gain_rules_optimum() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../circuits/pd-time-delayed.toml"
+    );
+    let file: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let gain = |k: &str| file["params"][k].as_float().unwrap();
+    let (kt, kw) = (gain("K_THETA"), gain("K_OMEGA"));
+    let base = setup(&[]);
+    let bound = 0.5;
+    let chosen = gain_point(&base, kt, kw, 64, 1e-5);
+    assert!(chosen.feasible(bound), "{chosen:?}");
+    for i in -1..=1 {
+        for j in -1..=1 {
+            if (i, j) == (0, 0) {
+                continue;
+            }
+            let r = |x: f64| (x * 1e12).round() / 1e12;
+            let p = gain_point(
+                &base,
+                r(kt + 0.005 * i as f64),
+                r(kw + 0.00005 * j as f64),
+                64,
+                1e-5,
+            );
+            assert!(
+                !p.feasible(bound) || p.pitch_modulus >= chosen.pitch_modulus - 1e-9,
+                "{p:?} beats the file's {chosen:?}"
+            );
+        }
+    }
 }
