@@ -278,6 +278,7 @@ pub fn run_twin(
     }
     let mut sensors = sensors::process::ScheduledSensors::from_table(table, base, run_id, 2)?;
     let mut circuit = circuit::process::FramedCircuit::from_table(table, base, run_id, 3)?;
+    let mut swaps = TwinSwaps::from_table(table)?;
     let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
     let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
     while !sim.finished() {
@@ -287,12 +288,100 @@ pub fn run_twin(
         *meas = MeasurementBatch::empty(protocol::Header::default());
         sensors.answer(&rec, &mut meas)?;
         sim.accept_measurements(&meas)?;
+        swaps.hand_over(meas.header.interval, &mut circuit, run_id)?;
         *cmds = CommandBatch::empty(protocol::Header::default());
         circuit.answer(&meas, &mut cmds)?;
         sim.accept_commands(&cmds)?;
     }
     sim.finish()?;
     Ok(())
+}
+
+/// The scripted swaps (`[[swap]]`) as the in-process twin performs them: what the three
+/// processes do at a scripted hand-over, in the same order. The old circuit answers every
+/// interval before `at_wingbeat x exchanges_per_wingbeat`; from that interval on, a new circuit
+/// (instance 4, then 5, ...: the ids the launcher gives the successors) answers, built from the
+/// swap's circuit file alone (the scenario's `circuit.params` do not carry over) and, with
+/// `inherit_state`, restored from the old circuit's snapshot of the interval before, passed
+/// through its JSON text as the snapshot message carries it.
+pub struct TwinSwaps {
+    /// (first interval the successor answers, the swap), latest first.
+    pending: Vec<(u64, crate::scenario::SwapConfig)>,
+    next_instance: u64,
+}
+
+impl TwinSwaps {
+    /// The swaps of a resolved scenario table, checked as the launcher checks them.
+    pub fn from_table(table: &toml::Table) -> anyhow::Result<Self> {
+        let swaps: Vec<crate::scenario::SwapConfig> = match table.get("swap") {
+            Some(v) => v
+                .clone()
+                .try_into()
+                .context("the scenario's [[swap]] entries")?,
+            None => Vec::new(),
+        };
+        let per_wingbeat = table
+            .get("schedule")
+            .and_then(|s| s.get("exchanges_per_wingbeat"))
+            .and_then(|v| v.as_integer())
+            .unwrap_or(2) as u64;
+        let wingbeats = table
+            .get("run")
+            .and_then(|s| s.get("wingbeats"))
+            .and_then(|v| v.as_integer())
+            .unwrap_or(0) as u64;
+        let mut pending = Vec::new();
+        for w in swaps {
+            if w.at_wingbeat == 0 || w.at_wingbeat >= wingbeats {
+                bail!(
+                    "swap.at_wingbeat = {}: allowed 1 to {} (inside the run)",
+                    w.at_wingbeat,
+                    wingbeats.saturating_sub(1)
+                );
+            }
+            if let Some(b) = &w.binary {
+                bail!(
+                    "swap.binary = {b:?}: another circuit program runs only multi-process (drop --in-process)"
+                );
+            }
+            pending.push((w.at_wingbeat * per_wingbeat, w));
+        }
+        // The launcher sorts the scripted swaps by wingbeat (a stable sort): so does the twin.
+        pending.sort_by_key(|(k, _)| *k);
+        pending.reverse();
+        Ok(Self {
+            pending,
+            next_instance: 4,
+        })
+    }
+
+    /// Before the circuit answers interval `k`: hands over to every successor due by then.
+    pub fn hand_over(
+        &mut self,
+        k: u64,
+        circuit: &mut circuit::process::FramedCircuit,
+        run_id: u64,
+    ) -> anyhow::Result<()> {
+        while self.pending.last().is_some_and(|(at, _)| *at <= k) {
+            let (_, w) = self.pending.pop().expect("checked above");
+            let cfg = circuit::CircuitConfig {
+                file: w.circuit.clone(),
+                params: Default::default(),
+            };
+            let stage = circuit::CircuitStage::new(&cfg, Path::new("."))
+                .with_context(|| format!("swap circuit {:?}", w.circuit))?;
+            let mut next = circuit::process::FramedCircuit::new(stage, run_id, self.next_instance);
+            self.next_instance += 1;
+            if w.inherit_state {
+                let text = serde_json::to_string(&circuit.stage.snapshot())?;
+                let snap: circuit::snapshot::Snapshot =
+                    serde_json::from_str(&text).context("the old circuit's snapshot")?;
+                next.stage.restore(&snap);
+            }
+            *circuit = next;
+        }
+        Ok(())
+    }
 }
 
 /// Asks a child to stop (SIGTERM).
