@@ -248,3 +248,98 @@ fn under_gusts_b1_reflex_keeps_the_fly_upright_and_the_silenced_fly_falls_faster
     );
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// `flyloop run --in-process` performs a scripted swap as the three processes do: b1-reflex
+/// handing over to b1-reflex-silenced with its state at wingbeat 30 writes the same bytes
+/// in-process and multi-process (the segment and source columns name the new circuit in
+/// both), and the swap does change the flight (the twin does not ignore it).
+#[test]
+fn in_process_twin_performs_a_scripted_swap_bit_for_bit_like_the_processes() {
+    let d = scratch("b1-swap-twin");
+    let sets = ["run.wingbeats=60", "circuit.file=b1-reflex"];
+    let swap = [
+        "--swap-at-wingbeat",
+        "30",
+        "--swap-circuit",
+        "b1-reflex-silenced",
+        "--inherit-state",
+    ];
+    let (mp, ip, plain) = (d.join("mp"), d.join("ip"), d.join("plain"));
+    fly(&mp, &sets, &swap);
+    let mut in_process = swap.to_vec();
+    in_process.push("--in-process");
+    fly(&ip, &sets, &in_process);
+    fly(&plain, &sets, &["--in-process"]);
+    for f in ["timeseries.csv", "exchanges.csv"] {
+        let a = std::fs::read(mp.join(f)).unwrap();
+        let b = std::fs::read(ip.join(f)).unwrap();
+        assert!(
+            !a.is_empty() && a == b,
+            "{f} differs multi-process and in-process with a scripted swap"
+        );
+    }
+    let segments = column(&ip.join("timeseries.csv"), "segment");
+    assert!(
+        segments.iter().any(|s| s != "0"),
+        "the in-process run never changed segment: the swap was ignored"
+    );
+    assert_ne!(
+        without(&ip.join("timeseries.csv"), &["segment"]),
+        without(&plain.join("timeseries.csv"), &["segment"]),
+        "the in-process swap to the silenced circuit changed nothing"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// The chain as linear transformations (the review, section 6.2): `flyloop b1-chain
+/// --stage-gains` measures each stage's gain from its own small input through the flight's
+/// stages, and the loop gain end to end. Each stage has the sign physics demands (a nose-up
+/// rate strains the falling-half-stroke field more; more strain fires MNb1 earlier; a later
+/// spike moves the stroke forward; a forward stroke pitches the nose up; so the loop opposes
+/// the rate), halving the input changes no gain by more than 5 %, and the product of the
+/// stage gains is within 5 % of the end-to-end gain.
+#[test]
+fn stage_gains_multiply_to_the_end_to_end_loop_gain() {
+    let out = std::process::Command::new(flyloop_tests::bin_dir().join("flyloop"))
+        .args(["b1-chain", "--stage-gains", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let g: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{}", serde_json::to_string_pretty(&g).unwrap());
+    let stages = g["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 4);
+    for s in stages {
+        let (k, half, sign) = (
+            s["gain"].as_f64().unwrap(),
+            s["gain_at_half"].as_f64().unwrap(),
+            s["expected_sign"].as_f64().unwrap(),
+        );
+        assert!(
+            k * sign > 0.0,
+            "{}: gain {k} has the wrong sign",
+            s["stage"]
+        );
+        assert!(
+            (half / k - 1.0).abs() < 0.05,
+            "{}: {k} at the input, {half} at half of it: not linear",
+            s["stage"]
+        );
+    }
+    let (p, e) = (
+        g["product"].as_f64().unwrap(),
+        g["end_to_end"].as_f64().unwrap(),
+    );
+    assert!(
+        e < 0.0,
+        "the loop must oppose the rate: end-to-end gain {e}"
+    );
+    assert!(
+        (p / e - 1.0).abs() < 0.05,
+        "product of the stage gains {p} vs end to end {e}"
+    );
+}

@@ -33,7 +33,35 @@ pub struct B1ChainArgs {
     /// Where the twin writes its run directory (default: a folder under the system's temp dir).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Measure the chain as linear transformations: each stage's gain from its own small input,
+    /// their product, and the loop gain end to end (from steady hover; see `b1_gains`).
+    #[arg(long)]
+    pub stage_gains: bool,
+    /// With `--stage-gains`: the nose-up body rate the chain is probed with, rad/s (the
+    /// other stages' inputs follow from it; every gain is also measured at half of it).
+    #[arg(long, default_value_t = DEFAULT_PROBE_RATE_RAD_S)]
+    pub rate_rad_s: f64,
+    /// With `--stage-gains`: print JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// The output folder of the MNb1 silencing sweep (`flyloop sweep
+    /// scenarios/mnb1-silencing.toml`): print its per-group table (nothing is flown).
+    #[arg(long)]
+    pub study: Option<PathBuf>,
+    /// With `--study`: write its figures (PNG and SVG) into this folder.
+    #[arg(long, requires = "study")]
+    pub figures: Option<PathBuf>,
+    /// With `--study`: the open-loop e-folding time to print beside it, wingbeats (`flyloop
+    /// analyze averaged` reports it).
+    #[arg(long, requires = "study")]
+    pub e_fold_wingbeats: Option<f64>,
 }
+
+/// The default probing rate of `--stage-gains`, rad/s.
+/// Small enough that halving it changes no stage gain by more than a part in a thousand
+/// (at 0.25 rad/s the spike-phase gain already changes by a third: the spike moves in whole
+/// steps, and the staircase shows).
+pub const DEFAULT_PROBE_RATE_RAD_S: f64 = 0.2;
 
 /// One wingbeat of the chain.
 #[derive(Debug, Clone, Default)]
@@ -147,7 +175,27 @@ fn sim_steps_per_wingbeat(rec: &IntervalRecord) -> f64 {
 }
 
 pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
+    if let Some(out) = &a.study {
+        return crate::b1_study::run(out, a.figures.as_deref(), a.e_fold_wingbeats);
+    }
     let r = scenario::load(a.scenario.as_deref(), &a.sets)?;
+    if a.stage_gains {
+        if !(a.rate_rad_s.is_finite() && a.rate_rad_s > 0.0 && a.rate_rad_s <= 50.0) {
+            anyhow::bail!(
+                "--rate-rad-s {}: allowed above 0 and at most 50 rad/s",
+                a.rate_rad_s
+            );
+        }
+        let g = crate::b1_gains::measure(
+            &r.table,
+            "b1-reflex",
+            "b1-reflex-silenced",
+            a.rate_rad_s,
+            8,
+            &crate::b1_gains::scratch_dir(),
+        )?;
+        return crate::b1_gains::print(&g, a.json);
+    }
     let dir = a.out.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("flyloop-b1-chain-{}", std::process::id()))
     });

@@ -6,6 +6,8 @@
 
 pub mod analyze_cmds;
 pub mod b1_chain;
+pub mod b1_gains;
+pub mod b1_study;
 pub mod basis_cmds;
 pub mod circuit_cmds;
 pub mod clean;

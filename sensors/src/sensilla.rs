@@ -224,6 +224,10 @@ pub struct Sensilla {
     offsets: Vec<usize>,
     /// Normal force on each haltere's base at the last step, N (left, right).
     last_strain_n: [f64; 2],
+    /// A probe's extra normal force by step (left, right), N: added to the strain the
+    /// sensilla feel (and nothing else), so a probe can drive the spiking afferents with a
+    /// chosen strain signal (`flyloop b1-chain --stage-gains`). Empty in every flight.
+    added_strain_n: BTreeMap<u64, [f64; 2]>,
 }
 
 impl Sensilla {
@@ -244,7 +248,14 @@ impl Sensilla {
             last_pass: vec![i64::MIN; 2 * n],
             offsets,
             last_strain_n: [0.0; 2],
+            added_strain_n: BTreeMap::new(),
         }
+    }
+
+    /// Adds `n` (left, right, N) to the strain the sensilla feel at each given step (a probe:
+    /// module docs of `added_strain_n`).
+    pub fn add_strain(&mut self, n: BTreeMap<u64, [f64; 2]>) {
+        self.added_strain_n = n;
     }
 
     pub fn params(&self) -> &SensillaParams {
@@ -270,7 +281,10 @@ impl Sensilla {
     /// strain reaches, and which has not fired in this pass of its window, fires; its spike goes
     /// into `out` (or is counted as dropped when the batch is full).
     pub fn step(&mut self, s: &BodySample, f_hz: f64, out: &mut MeasurementBatch) {
-        let strain = self.strain_n(s, f_hz);
+        let mut strain = self.strain_n(s, f_hz);
+        if let Some(a) = self.added_strain_n.get(&s.step) {
+            strain = [strain[0] + a[0], strain[1] + a[1]];
+        }
         self.last_strain_n = strain;
         let per_side = self.last_pass.len() / 2;
         for (side, &f_n) in strain.iter().enumerate() {

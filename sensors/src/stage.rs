@@ -493,6 +493,11 @@ impl SensorStage {
         self.sensilla.as_ref()
     }
 
+    /// The sensilla, to probe them (kind `halteres` only).
+    pub fn sensilla_mut(&mut self) -> Option<&mut Sensilla> {
+        self.sensilla.as_mut()
+    }
+
     /// The haltere signals and decoder (kind `halteres` only).
     pub fn halteres(&self) -> Option<&HalteresSense> {
         self.halteres.as_ref()
