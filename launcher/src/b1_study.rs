@@ -1,0 +1,451 @@
+//! `flyloop b1-chain --study SWEEP_OUT`: the MNb1 silencing study's numbers and figures from
+//! the output folder of `flyloop sweep scenarios/mnb1-silencing.toml`.
+//!
+//! The points fall into groups by the circuit they start with and whether they swap: control
+//! (b1-reflex), silenced (b1-reflex-silenced) and silenced at wingbeat W (b1-reflex with a
+//! scripted swap). Per group: the descent rate (height lost per second, over the whole flight,
+//! and for a swap group before and after the swap), the RMS pitch error from trim, the fraction
+//! of flies that stay upright (the summary's `stayed_upright`), and the time from silencing to
+//! losing control: the first wingbeat at which the pitch error from trim passes 30 degrees,
+//! counted from the silencing (wingbeat 0 for the silenced group, W for a swap group).
+
+use anyhow::{anyhow, Context};
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The pitch error at which a fly has lost control, deg.
+pub const LOST_AT_DEG: f64 = 30.0;
+
+/// One fly of the study.
+#[derive(Debug, Clone)]
+struct Fly {
+    group: String,
+    /// The wingbeat of the silencing (0: silenced from the start), if silenced.
+    silenced_at: Option<f64>,
+    wingbeat: Vec<f64>,
+    pitch_error_deg: Vec<f64>,
+    height_m: Vec<f64>,
+    forward_m: Vec<f64>,
+    frequency_hz: f64,
+    stayed_upright: bool,
+}
+
+/// Per-group results.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Group {
+    pub group: String,
+    pub flies: usize,
+    /// Height lost per second over the whole flight, mean and standard deviation, m/s.
+    pub descent_m_s: (f64, f64),
+    /// For a swap group: before and after the swap, means, m/s.
+    pub descent_before_after_m_s: Option<(f64, f64)>,
+    /// RMS pitch error from trim over the whole flight (after the swap for a swap group),
+    /// mean and standard deviation, deg.
+    pub rms_pitch_deg: (f64, f64),
+    pub upright_fraction: f64,
+    /// Wingbeats from silencing to a pitch error of 30 degrees: median, min, max; flies that
+    /// lost control / flies silenced.
+    pub lost_control_wingbeats: Option<(f64, f64, f64)>,
+    pub lost_control_flies: usize,
+}
+
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (m, var.sqrt())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn read_fly(dir: &Path) -> anyhow::Result<Fly> {
+    let read = |f: &str| {
+        std::fs::read_to_string(dir.join(f))
+            .with_context(|| format!("cannot read {}", dir.join(f).display()))
+    };
+    let sim: serde_json::Value = serde_json::from_str(&read("sim.json")?)?;
+    let summary: serde_json::Value = serde_json::from_str(&read("summary.json")?)?;
+    let scenario: toml::Table = toml::from_str(&read("scenario.toml")?)?;
+    let circuit = scenario
+        .get("circuit")
+        .and_then(|c| c.get("file"))
+        .and_then(|f| f.as_str())
+        .unwrap_or("?");
+    let circuit = Path::new(circuit)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let swap_at = scenario
+        .get("swap")
+        .and_then(|s| s.as_array())
+        .and_then(|a| a.first())
+        .and_then(|w| w.get("at_wingbeat"))
+        .and_then(|w| w.as_integer());
+    let (group, silenced_at) = match (circuit.as_str(), swap_at) {
+        (_, Some(w)) => (format!("silenced at wingbeat {w}"), Some(w as f64)),
+        (c, None) if c.contains("silenced") => ("silenced".to_string(), Some(0.0)),
+        (c, None) => (format!("control ({c})"), None),
+    };
+    let series = crate::summary::read_series(&dir.join("timeseries.csv"))?;
+    let reference = sim["reference_pitch_deg"]
+        .as_f64()
+        .ok_or_else(|| anyhow!("{}: sim.json has no reference_pitch_deg", dir.display()))?;
+    let pitch = crate::summary::pitch_from_trim_deg(&series, reference);
+    let z0 = series.z_m.first().copied().unwrap_or(0.0);
+    let x0 = series.x_m.first().copied().unwrap_or(0.0);
+    Ok(Fly {
+        group,
+        silenced_at,
+        wingbeat: series.wingbeat.clone(),
+        pitch_error_deg: pitch,
+        height_m: series.z_m.iter().map(|z| z - z0).collect(),
+        forward_m: series.x_m.iter().map(|x| x - x0).collect(),
+        frequency_hz: sim["wingbeat_frequency_hz"].as_f64().unwrap_or(f64::NAN),
+        stayed_upright: summary["stayed_upright"].as_bool().unwrap_or(false),
+    })
+}
+
+impl Fly {
+    /// The index of the first sample at or after wingbeat `w`.
+    fn at(&self, w: f64) -> usize {
+        self.wingbeat.partition_point(|x| *x < w)
+    }
+
+    fn descent_m_s(&self, from: f64, to: f64) -> f64 {
+        let (a, b) = (self.at(from), self.at(to).min(self.wingbeat.len() - 1));
+        let dt = (self.wingbeat[b] - self.wingbeat[a]) / self.frequency_hz;
+        -(self.height_m[b] - self.height_m[a]) / dt
+    }
+
+    fn rms_pitch(&self, from: f64) -> f64 {
+        let v = &self.pitch_error_deg[self.at(from)..];
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+    }
+
+    fn lost_control_after(&self, from: f64) -> Option<f64> {
+        let i = self.at(from);
+        self.pitch_error_deg[i..]
+            .iter()
+            .position(|p| p.abs() > LOST_AT_DEG)
+            .map(|k| self.wingbeat[i + k] - from)
+    }
+}
+
+fn read_flies(sweep_out: &Path) -> anyhow::Result<Vec<Fly>> {
+    let points = sweep_out.join("points");
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&points)
+        .with_context(|| format!("cannot read {}", points.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("summary.json").is_file())
+        .collect();
+    dirs.sort();
+    if dirs.is_empty() {
+        anyhow::bail!("{}: no finished points", points.display());
+    }
+    dirs.iter().map(|d| read_fly(d)).collect()
+}
+
+/// The per-group numbers.
+fn groups(flies: &[Fly]) -> Vec<Group> {
+    let mut by: BTreeMap<String, Vec<&Fly>> = BTreeMap::new();
+    for f in flies {
+        by.entry(f.group.clone()).or_default().push(f);
+    }
+    let mut out: Vec<Group> = by
+        .into_iter()
+        .map(|(g, fs)| {
+            let end = fs[0].wingbeat.last().copied().unwrap_or(0.0);
+            let descent: Vec<f64> = fs.iter().map(|f| f.descent_m_s(0.0, end)).collect();
+            let swap = fs[0].silenced_at.filter(|w| *w > 0.0);
+            let before_after = swap.map(|w| {
+                (
+                    mean_sd(&fs.iter().map(|f| f.descent_m_s(0.0, w)).collect::<Vec<_>>()).0,
+                    mean_sd(&fs.iter().map(|f| f.descent_m_s(w, end)).collect::<Vec<_>>()).0,
+                )
+            });
+            let rms: Vec<f64> = fs
+                .iter()
+                .map(|f| f.rms_pitch(swap.unwrap_or(0.0)))
+                .collect();
+            let mut lost: Vec<f64> = fs
+                .iter()
+                .filter_map(|f| f.silenced_at.and_then(|w| f.lost_control_after(w)))
+                .collect();
+            let lost_control_flies = lost.len();
+            let lost_control_wingbeats = (!lost.is_empty()).then(|| {
+                let m = median(&mut lost);
+                (m, lost[0], lost[lost.len() - 1])
+            });
+            Group {
+                group: g,
+                flies: fs.len(),
+                descent_m_s: mean_sd(&descent),
+                descent_before_after_m_s: before_after,
+                rms_pitch_deg: mean_sd(&rms),
+                upright_fraction: fs.iter().filter(|f| f.stayed_upright).count() as f64
+                    / fs.len() as f64,
+                lost_control_wingbeats,
+                lost_control_flies,
+            }
+        })
+        .collect();
+    // Control first, then silenced, then swaps.
+    out.sort_by_key(|g| {
+        (
+            !g.group.starts_with("control"),
+            !g.group.starts_with("silenced") || g.group.contains("at wingbeat"),
+            g.group.clone(),
+        )
+    });
+    out
+}
+
+/// The study's table as Markdown.
+fn table(gs: &[Group], e_fold_wb: Option<f64>) -> String {
+    let mut s = String::from(
+        "| group | flies | descent rate (m/s) | pitch RMS (deg) | stay upright | silencing to 30 deg (wingbeats) |\n|---|---|---|---|---|---|\n",
+    );
+    for g in gs {
+        let descent = match g.descent_before_after_m_s {
+            Some((b, a)) => format!(
+                "{:.4} ± {:.4} (before the swap {:.4}, after {:.4})",
+                g.descent_m_s.0, g.descent_m_s.1, b, a
+            ),
+            None => format!("{:.4} ± {:.4}", g.descent_m_s.0, g.descent_m_s.1),
+        };
+        let rms = if g.descent_before_after_m_s.is_some() {
+            format!(
+                "{:.2} ± {:.2} (after the swap)",
+                g.rms_pitch_deg.0, g.rms_pitch_deg.1
+            )
+        } else {
+            format!("{:.2} ± {:.2}", g.rms_pitch_deg.0, g.rms_pitch_deg.1)
+        };
+        let lost = match g.lost_control_wingbeats {
+            Some((m, lo, hi)) => format!(
+                "median {m:.1} (range {lo:.1} to {hi:.1}; {} of {} flies)",
+                g.lost_control_flies, g.flies
+            ),
+            None if g.group.starts_with("control") => "not silenced".to_string(),
+            None => format!("never (0 of {} flies)", g.flies),
+        };
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {:.0} % | {} |\n",
+            g.group,
+            g.flies,
+            descent,
+            rms,
+            100.0 * g.upright_fraction,
+            lost
+        ));
+    }
+    if let Some(e) = e_fold_wb {
+        s.push_str(&format!(
+            "\nOpen-loop e-folding time of the pitch mode (`flyloop analyze averaged`): {e:.2} wingbeats.\n"
+        ));
+    }
+    s
+}
+
+const GROUP_COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+];
+
+/// Wingbeat means of `y` against `x` (both per sample).
+fn means(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
+    let pts: Vec<(f64, f64)> = x.iter().copied().zip(y.iter().copied()).collect();
+    crate::plot::wingbeat_means(&pts)
+}
+
+type Pick = fn(&Fly) -> Vec<(f64, f64)>;
+
+/// Panels of every fly of `groups`, coloured by group: `(y label, y range, pick)`.
+fn draw_figure<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    flies: &[&Fly],
+    groups: &[String],
+    panels: &[(&str, &str, (f64, f64), Pick)],
+    marker: Option<f64>,
+) -> anyhow::Result<()> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing the figure: {x:?}");
+    root.fill(&WHITE).map_err(e)?;
+    let root = root
+        .titled(title, ("sans-serif", 22).into_font())
+        .map_err(e)?;
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, (x_label, y_label, (y0, y1), pick)) in areas.iter().zip(panels) {
+        let series: Vec<(usize, Vec<(f64, f64)>)> = flies
+            .iter()
+            .map(|f| {
+                let g = groups.iter().position(|g| *g == f.group).unwrap_or(0);
+                (g, pick(f))
+            })
+            .collect();
+        let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (_, s) in &series {
+            for (x, _) in s {
+                x0 = x0.min(*x);
+                x1 = x1.max(*x);
+            }
+        }
+        if !(x0.is_finite() && x1 > x0) {
+            (x0, x1) = (0.0, 1.0);
+        }
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, *y0..*y1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(*x_label)
+            .y_desc(*y_label)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(e)?;
+        for (g, s) in &series {
+            let c = GROUP_COLORS[g % GROUP_COLORS.len()].mix(0.45);
+            let clipped = s
+                .iter()
+                .map(|(x, y)| (*x, y.clamp(*y0, *y1)))
+                .collect::<Vec<_>>();
+            chart
+                .draw_series(LineSeries::new(clipped, c.stroke_width(1)))
+                .map_err(e)?;
+        }
+        if let Some(w) = marker.filter(|_| x_label.starts_with("wingbeat")) {
+            chart
+                .draw_series(LineSeries::new(
+                    vec![(w, *y0), (w, *y1)],
+                    BLACK.mix(0.6).stroke_width(1),
+                ))
+                .map_err(e)?;
+        }
+        for (i, g) in groups.iter().enumerate() {
+            let c = GROUP_COLORS[i % GROUP_COLORS.len()];
+            let y = 20 + 20 * i as i32;
+            area.draw(&PathElement::new(
+                vec![(90, y), (120, y)],
+                c.stroke_width(3),
+            ))
+            .map_err(e)?;
+            area.draw(&Text::new(
+                format!(
+                    "{g} ({} flies)",
+                    flies.iter().filter(|f| f.group == *g).count()
+                ),
+                (126, y - 7),
+                ("sans-serif", 14).into_font(),
+            ))
+            .map_err(e)?;
+        }
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+fn figure(
+    stem: &Path,
+    title: &str,
+    flies: &[&Fly],
+    groups: &[String],
+    marker: Option<f64>,
+) -> anyhow::Result<()> {
+    crate::plot::register_font();
+    let panels: [(&str, &str, (f64, f64), Pick); 3] = [
+        (
+            "wingbeats",
+            "pitch error from trim (deg, wingbeat mean)",
+            (-90.0, 90.0),
+            |f| means(&f.wingbeat, &f.pitch_error_deg),
+        ),
+        ("wingbeats", "height (m)", (-2.0, 0.2), |f| {
+            means(&f.wingbeat, &f.height_m)
+        }),
+        (
+            "forward position (m): the path in the sagittal plane",
+            "height (m)",
+            (-2.0, 0.2),
+            |f| {
+                f.forward_m
+                    .iter()
+                    .copied()
+                    .zip(f.height_m.iter().copied())
+                    .step_by(25)
+                    .collect()
+            },
+        ),
+    ];
+    let size = (1000, 1000);
+    draw_figure(
+        BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area(),
+        title,
+        flies,
+        groups,
+        &panels,
+        marker,
+    )?;
+    draw_figure(
+        SVGBackend::new(&stem.with_extension("svg"), size).into_drawing_area(),
+        title,
+        flies,
+        groups,
+        &panels,
+        marker,
+    )?;
+    Ok(())
+}
+
+/// Reads the study, prints its table, writes its figures into `figures` (if given).
+pub fn run(sweep_out: &Path, figures: Option<&Path>, e_fold_wb: Option<f64>) -> anyhow::Result<()> {
+    let flies = read_flies(sweep_out)?;
+    let gs = groups(&flies);
+    print!("{}", table(&gs, e_fold_wb));
+    if let Some(dir) = figures {
+        std::fs::create_dir_all(dir)?;
+        let names: Vec<String> = gs.iter().map(|g| g.group.clone()).collect();
+        let pick = |want: &dyn Fn(&str) -> bool| -> (Vec<&Fly>, Vec<String>) {
+            let ns: Vec<String> = names.iter().filter(|n| want(n)).cloned().collect();
+            (flies.iter().filter(|f| ns.contains(&f.group)).collect(), ns)
+        };
+        let (a, an) = pick(&|n| !n.contains("at wingbeat"));
+        figure(
+            &dir.join("mnb1-silencing"),
+            "MNb1 silencing under gusts: control vs silenced flies",
+            &a,
+            &an,
+            None,
+        )?;
+        let (b, bn) = pick(&|n| n.contains("at wingbeat"));
+        if !b.is_empty() {
+            let w = b[0].silenced_at;
+            figure(
+                &dir.join("mnb1-silencing-swap"),
+                "MNb1 silenced in mid-flight by a scripted hot swap",
+                &b,
+                &bn,
+                w,
+            )?;
+        }
+        eprintln!("figures written to {}", dir.display());
+    }
+    println!("\n{}", serde_json::to_string_pretty(&gs)?);
+    Ok(())
+}
