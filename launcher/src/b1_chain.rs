@@ -186,14 +186,18 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
                 a.rate_rad_s
             );
         }
+        let scratch = crate::b1_gains::scratch_dir();
         let g = crate::b1_gains::measure(
             &r.table,
             "b1-reflex",
             "b1-reflex-silenced",
             a.rate_rad_s,
             8,
-            &crate::b1_gains::scratch_dir(),
-        )?;
+            &scratch,
+        );
+        // The probing flights' folders go, whether or not the measurement worked.
+        std::fs::remove_dir_all(&scratch).ok();
+        let g = g?;
         return crate::b1_gains::print(&g, a.json);
     }
     let dir = a.out.clone().unwrap_or_else(|| {

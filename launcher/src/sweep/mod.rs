@@ -521,6 +521,8 @@ impl Sweep {
                     .find(|p| {
                         p.path == a.path
                             || p.path.starts_with(&format!("{}.", a.path))
+                            // An axis on a list of tables (`swap`): its entries' fields.
+                            || p.path.starts_with(&format!("{}[", a.path))
                             || a.path.starts_with(&format!("{}.", p.path))
                     })
                 {
@@ -812,6 +814,38 @@ zip = "a"
         }
         assert!(Shard::parse("3/3").is_err());
         assert_eq!(Shard::parse("1/3").unwrap(), Shard { index: 1, count: 3 });
+    }
+
+    /// A sweep axis on `swap` gives each point its own scripted swaps (the MNb1 silencing
+    /// study's swap-at-250 group), checked like a scenario's: a swap outside the run fails
+    /// that point naming the field, a swap of the wrong shape fails the sweep naming the axis.
+    #[test]
+    fn an_axis_on_swap_gives_each_point_its_scripted_swaps() {
+        let text = r#"
+[base]
+run.wingbeats = 20
+[[axis]]
+path = "swap"
+values = [[], [{ at_wingbeat = 10, circuit = "pid-pitch", inherit_state = true }], [{ at_wingbeat = 30, circuit = "pid-pitch" }]]
+"#;
+        let s = Sweep::from_text(text, "swaps.toml", Path::new(".")).unwrap();
+        assert_eq!(s.points.len(), 3);
+        assert!(s.resolve(&s.points[0]).unwrap().scenario.swap.is_empty());
+        let r = s.resolve(&s.points[1]).unwrap();
+        assert_eq!(r.scenario.swap.len(), 1);
+        assert_eq!(r.scenario.swap[0].at_wingbeat, 10);
+        assert!(r.scenario.swap[0].inherit_state);
+        let e = format!("{:#}", s.resolve(&s.points[2]).unwrap_err());
+        assert!(
+            e.contains("swap[0].at_wingbeat") && e.contains("allowed"),
+            "{e}"
+        );
+        let bad = text.replace("at_wingbeat = 10", "at_wingbeat = \"ten\"");
+        let e = format!(
+            "{:#}",
+            Sweep::from_text(&bad, "swaps.toml", Path::new(".")).unwrap_err()
+        );
+        assert!(e.contains("swaps.toml") && e.contains("swap"), "{e}");
     }
 
     #[test]
