@@ -5,5 +5,7 @@
 //! the [`flight`] library.
 
 pub mod b1_chain;
+pub mod b1_gains;
+pub mod b1_study;
 pub mod closed_loop;
 pub mod sweep;
