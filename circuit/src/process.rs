@@ -9,13 +9,12 @@
 use crate::{CircuitConfig, CircuitStage, Snapshot};
 use anyhow::{anyhow, bail, Context};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::control::{Control, ControlKind, SnapshotMsg, Status, StatusKind, AT_NEXT_INTERVAL};
 use protocol::scenario::{section, FallbackConfig, RunConfig};
 use protocol::schedule::{Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::services::{Inbox, Ipc, Outbox, RunNamespace, Topic};
+use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic};
 use protocol::Header;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
@@ -362,27 +361,16 @@ impl Process {
                 last_heard = Instant::now();
                 continue;
             }
-            let mut woke = false;
-            let r = waitset
-                .wait_and_process_once_with_timeout(
-                    |_| {
-                        woke = true;
-                        CallbackProgression::Continue
-                    },
-                    self.silent_after,
-                )
-                .map_err(iox("wait in the WaitSet"))?;
-            ports.measurements.drain_wakeups();
-            ports.control.drain_wakeups();
-            ports.status_in.drain_wakeups();
-            if let Some(s) = &ports.snapshots_in {
-                s.drain_wakeups();
-            }
-            if matches!(
-                r,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) && self.fault != Fault::IgnoreSigterm
-            {
+            let w = wait_once(&waitset, self.silent_after, || {
+                ports.measurements.drain_wakeups();
+                ports.control.drain_wakeups();
+                ports.status_in.drain_wakeups();
+                if let Some(s) = &ports.snapshots_in {
+                    s.drain_wakeups();
+                }
+            })?;
+            let woke = w.notified;
+            if w.terminate && self.fault != Fault::IgnoreSigterm {
                 bail!(
                     "terminated by a signal after interval {:?}",
                     self.last_answered
@@ -609,13 +597,12 @@ impl Process {
             if t0.elapsed() > self.silent_after / 2 {
                 return Ok(false);
             }
-            let _ = waitset.wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_millis(20),
-            );
-            ports.status_in.drain_wakeups();
-            ports.control.drain_wakeups();
-            ports.measurements.drain_wakeups();
+            // A failed wait only shortens the pause; the loop checks the time itself.
+            let _ = wait_once(waitset, Duration::from_millis(20), || {
+                ports.status_in.drain_wakeups();
+                ports.control.drain_wakeups();
+                ports.measurements.drain_wakeups();
+            });
         }
     }
 }

@@ -104,12 +104,9 @@ pub fn round_trip(rounds: u64, pin: bool) -> anyhow::Result<f64> {
                 if got > 0 {
                     break;
                 }
-                ws.wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_secs(10),
-                )
-                .map_err(|e| anyhow!("{e:?}"))?;
-                inbox.drain_wakeups();
+                protocol::services::wait_once(&ws, Duration::from_secs(10), || {
+                    inbox.drain_wakeups()
+                })?;
             }
             times.push(t.elapsed().as_secs_f64());
         }

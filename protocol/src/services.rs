@@ -84,6 +84,44 @@ fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> TransportError {
     }
 }
 
+/// What one wait in a `WaitSet` saw ([`wait_once`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wakeup {
+    /// A notification of an attached listener woke the wait (false: the timeout passed).
+    pub notified: bool,
+    /// SIGTERM or SIGINT arrived: the process is asked to end.
+    pub terminate: bool,
+}
+
+/// Waits once in `waitset` for a notification, at most `timeout`, then calls `drain` (which
+/// must drain every attached listener, e.g. with [`Inbox::drain_wakeups`]: a wake-up left
+/// pending makes every later wait return at once and the process spin at full CPU), and says
+/// whether a notification woke it and whether a termination signal arrived.
+pub fn wait_once(
+    waitset: &WaitSet<Ipc>,
+    timeout: std::time::Duration,
+    drain: impl FnOnce(),
+) -> Result<Wakeup, TransportError> {
+    let mut notified = false;
+    let r = waitset.wait_and_process_once_with_timeout(
+        |_| {
+            notified = true;
+            CallbackProgression::Continue
+        },
+        timeout,
+    );
+    // Drained whatever the wait returned, an error included.
+    drain();
+    let r = r.map_err(iox("wait in the WaitSet"))?;
+    Ok(Wakeup {
+        notified,
+        terminate: matches!(
+            r,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ),
+    })
+}
+
 /// Names and files of one run's iceoryx2 namespace.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RunNamespace {
@@ -438,21 +476,9 @@ where
             last_heard = std::time::Instant::now();
             continue;
         }
-        let mut woke = false;
-        let r = waitset
-            .wait_and_process_once_with_timeout(
-                |_| {
-                    woke = true;
-                    CallbackProgression::Continue
-                },
-                s.silent_after,
-            )
-            .map_err(iox("wait in the WaitSet"))?;
-        inbox.drain_wakeups();
-        if matches!(
-            r,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
+        let w = wait_once(&waitset, s.silent_after, || inbox.drain_wakeups())?;
+        let woke = w.notified;
+        if w.terminate {
             return Err(RelayError::Terminated {
                 done,
                 total: s.intervals,

@@ -56,3 +56,43 @@ fn a_record_crosses_and_runs_do_not_cross_talk() {
     assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
     assert!(b.leftover_files().is_empty());
 }
+
+/// `wait_once`: a notification wakes it; drained, the next wait sleeps to its timeout; not
+/// drained, the next wait returns at once, woken by the same notification again (the trap
+/// that makes a process spin); with nothing sent it times out.
+#[test]
+fn wait_once_wakes_on_a_notification_and_sleeps_once_drained() {
+    use iceoryx2::prelude::*;
+    use protocol::services::{wait_once, Ipc};
+    use std::time::{Duration, Instant};
+    let a = ns(3);
+    {
+        let node = a.node("sim").unwrap();
+        let node2 = a.node("sensors").unwrap();
+        let out = Outbox::<IntervalRecord>::open(&node, &a, Topic::Records).unwrap();
+        let inbox = Inbox::<IntervalRecord>::open(&node2, &a, Topic::Records).unwrap();
+        let ws = WaitSetBuilder::new().create::<Ipc>().unwrap();
+        let _guard = ws.attach_notification(inbox.listener()).unwrap();
+        let short = Duration::from_millis(30);
+
+        let t = Instant::now();
+        let w = wait_once(&ws, short, || inbox.drain_wakeups()).unwrap();
+        assert!(!w.notified && !w.terminate, "{w:?}");
+        assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
+
+        out.send_with(|r| r.header = Header::new(a.run_id, 1, 0, 0, 0))
+            .unwrap();
+        let w = wait_once(&ws, Duration::from_secs(10), || {}).unwrap();
+        assert!(w.notified, "{w:?}");
+        // Not drained: woken again at once by the same notification.
+        let w = wait_once(&ws, Duration::from_secs(10), || inbox.drain_wakeups()).unwrap();
+        assert!(w.notified, "{w:?}");
+        // Drained: the next wait sleeps until its timeout.
+        let t = Instant::now();
+        let w = wait_once(&ws, short, || inbox.drain_wakeups()).unwrap();
+        assert!(!w.notified, "{w:?}");
+        assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
+    }
+    a.remove_files();
+    assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
+}

@@ -3,12 +3,11 @@
 use super::{SimSettings, SimStage};
 use anyhow::{bail, Context};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::control::{Control, ControlKind, Status, StatusKind};
 use protocol::scenario::{section, FallbackConfig, FallbackPolicy};
 use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::services::{Inbox, Ipc, Outbox, RunNamespace, Topic};
+use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic};
 use protocol::sim_to_sensors::IntervalRecord;
 use protocol::Header;
 use std::path::PathBuf;
@@ -100,7 +99,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
         guards.push(
             waitset
                 .attach_notification(l)
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+                .map_err(|e| anyhow::anyhow!("cannot attach a listener to the WaitSet: {e:?}"))?,
         );
     }
 
@@ -181,24 +180,20 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                     stage.fill_from_fallback(fallback.policy)?;
                     break;
                 }
-                let mut woke = false;
-                let r = waitset
-                    .wait_and_process_once_with_timeout(
-                        |_| {
-                            woke = true;
-                            CallbackProgression::Continue
-                        },
-                        silent_after,
+                let w = wait_once(&waitset, silent_after, || {
+                    measurements.drain_wakeups();
+                    commands.drain_wakeups();
+                    control.drain_wakeups();
+                    status.drain_wakeups();
+                })
+                .with_context(|| {
+                    format!(
+                        "waiting for the commands of interval {}",
+                        stage.next_interval()
                     )
-                    .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
-                measurements.drain_wakeups();
-                commands.drain_wakeups();
-                control.drain_wakeups();
-                status.drain_wakeups();
-                if matches!(
-                    r,
-                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                ) {
+                })?;
+                let woke = w.notified;
+                if w.terminate {
                     bail!(
                         "terminated by a signal at interval {}",
                         stage.next_interval()
