@@ -300,6 +300,60 @@ pub(crate) fn resolve_kinematics(
     }
 }
 
+/// The setup's step count, blade count and blend duration, or the refusal naming the one out
+/// of range.
+fn check_steps_and_blades(setup: &FlightSetup) -> Result<(), SimError> {
+    let spw = setup.steps_per_wingbeat;
+    if spw < 2
+        || !spw.is_multiple_of(2)
+        || spw as usize > 2 * protocol::sim_to_sensors::MAX_STEPS_PER_INTERVAL
+    {
+        return Err(SimError::invalid(
+            "steps per wingbeat",
+            format!("must be even, 2..=1024 (a whole number per half-wingbeat), got {spw}"),
+        ));
+    }
+    if setup.blades_per_wing == 0 || setup.blades_per_wing > 200 {
+        return Err(SimError::invalid(
+            "blade elements per wing",
+            format!("must be 1..=200, got {}", setup.blades_per_wing),
+        ));
+    }
+    if !(setup.blend_wingbeats.is_finite() && setup.blend_wingbeats > 0.0) {
+        return Err(SimError::invalid(
+            "blend duration",
+            format!("must be positive, got {} wingbeats", setup.blend_wingbeats),
+        ));
+    }
+    Ok(())
+}
+
+/// Every curve of every mode in `modes` at the `2 spw` half steps of a wingbeat of frequency
+/// `f`: (slot, wing, angle, values).
+fn tabulate_mode_curves(
+    modes: &ModeSet,
+    spw: u32,
+    f: f64,
+) -> Vec<(usize, usize, usize, Vec<AngleState>)> {
+    let mut mode_curves = Vec::new();
+    for slot in 0..MAX_MODES {
+        let Some(shape) = modes.get(slot) else {
+            continue;
+        };
+        for (w, wing) in shape.curves.iter().enumerate() {
+            for (k, curve) in wing.iter().enumerate() {
+                if let Some(c) = curve {
+                    let v = (0..2 * spw)
+                        .map(|i| c.eval_phase(i as f64 / (2.0 * spw as f64), f))
+                        .collect();
+                    mode_curves.push((slot, w, k, v));
+                }
+            }
+        }
+    }
+    mode_curves
+}
+
 impl FlightSim {
     /// Free flight starting from trimmed hover of `setup.fly` (the trim is computed here
     /// unless `setup.kinematics` is given).
@@ -317,28 +371,8 @@ impl FlightSim {
         kinematics: Kinematics,
         reference_pitch_rad: f64,
     ) -> Result<FlightSim, SimError> {
+        check_steps_and_blades(setup)?;
         let spw = setup.steps_per_wingbeat;
-        if spw < 2
-            || !spw.is_multiple_of(2)
-            || spw as usize > 2 * protocol::sim_to_sensors::MAX_STEPS_PER_INTERVAL
-        {
-            return Err(SimError::invalid(
-                "steps per wingbeat",
-                format!("must be even, 2..=1024 (a whole number per half-wingbeat), got {spw}"),
-            ));
-        }
-        if setup.blades_per_wing == 0 || setup.blades_per_wing > 200 {
-            return Err(SimError::invalid(
-                "blade elements per wing",
-                format!("must be 1..=200, got {}", setup.blades_per_wing),
-            ));
-        }
-        if !(setup.blend_wingbeats.is_finite() && setup.blend_wingbeats > 0.0) {
-            return Err(SimError::invalid(
-                "blend duration",
-                format!("must be positive, got {} wingbeats", setup.blend_wingbeats),
-            ));
-        }
         let f = kinematics.frequency_hz;
         let dt = 1.0 / (f * spw as f64);
         let mut modes = ModeSet::hand_made(&kinematics);
@@ -360,22 +394,7 @@ impl FlightSim {
                 ]
             })
             .collect();
-        let mut mode_curves = Vec::new();
-        for slot in 0..MAX_MODES {
-            let Some(shape) = modes.get(slot) else {
-                continue;
-            };
-            for (w, wing) in shape.curves.iter().enumerate() {
-                for (k, curve) in wing.iter().enumerate() {
-                    if let Some(c) = curve {
-                        let v = (0..2 * spw)
-                            .map(|i| c.eval_phase(i as f64 / (2.0 * spw as f64), f))
-                            .collect();
-                        mode_curves.push((slot, w, k, v));
-                    }
-                }
-            }
-        }
+        let mode_curves = tabulate_mode_curves(&modes, spw, f);
         let table = (0..2 * spw)
             .map(|i| {
                 let frac = i as f64 / (2.0 * spw as f64);
