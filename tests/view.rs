@@ -29,30 +29,13 @@ fn chromium_exe() -> Option<PathBuf> {
     ok.then_some(exe)
 }
 
-/// Runs headless Chromium on `url` with a fresh profile and every network path closed (the
-/// proxy points at a closed port), waiting at most two minutes.
+/// Runs headless Chromium on `url` with the product's flags (`viewer::chromium`: a fresh
+/// profile and every network path closed), waiting at most two minutes.
 fn chromium(exe: &Path, scratch_dir: &Path, extra: &[String], url: &str) -> Output {
     let profile = scratch_dir.join(format!("profile-{}", extra.len() + url.len()));
     let _ = std::fs::remove_dir_all(&profile);
     std::fs::create_dir_all(&profile).unwrap();
-    let child = Command::new(exe)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--use-angle=swiftshader",
-            "--enable-unsafe-swiftshader",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--hide-scrollbars",
-            "--proxy-server=127.0.0.1:9",
-            "--proxy-bypass-list=<-loopback>",
-            "--virtual-time-budget=10000",
-        ])
-        .arg(format!("--user-data-dir={}", profile.display()))
+    let child = viewer::chromium::command(exe, &profile)
         .args(extra)
         .arg(url)
         .stdout(Stdio::piped())

@@ -16,7 +16,8 @@
 use anyhow::{anyhow, bail, Context};
 use flight::plot::{figure, Line, Panel};
 use std::path::{Path, PathBuf};
-use studies::sweep::plots::{unwrapped_pitch, Table};
+use studies::sweep::plots::unwrapped_pitch;
+use studies::sweep::results::Table;
 
 fn col(t: &Table, name: &str, p: &Path) -> anyhow::Result<usize> {
     t.col(name).with_context(|| p.display().to_string())

@@ -5,5 +5,6 @@
 //! the [`flight`] library.
 
 pub mod b1_chain;
+pub mod bench;
 pub mod closed_loop;
 pub mod sweep;

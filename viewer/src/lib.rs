@@ -32,6 +32,8 @@
 //! strip). In a page, `window.flyloop` offers `seek(wingbeat)`, `play()`, `pause()`,
 //! `setSpeed(fraction)`, `state()` and `pixelStats()`.
 
+pub mod chromium;
+
 use anyhow::{anyhow, bail, Context};
 use clap::Args;
 use glam::{DMat3, DQuat};
@@ -39,7 +41,6 @@ use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// The vendored three.js release (npm package `three`).
 pub const THREE_VERSION: &str = "0.170.0";
@@ -532,28 +533,41 @@ pub fn wing_quats(fly: &sim::Fly, angles_rad: &[f64; 6]) -> [[f64; 4]; 2] {
 /// The data the page replays, as JSON text (numbers rounded for size: 0.1 um, 1e-4 of a unit
 /// quaternion, 1e-3 deg).
 pub fn payload(run: &RunData, max_frames: usize) -> String {
-    use sensors::haltere::{knob_kinematics, HaltereGeometry, Side, StrokeWaveform};
+    use sensors::haltere::{HaltereGeometry, Side};
     let keep = run.decimate(max_frames);
-    let (row_stride, wb_stride) = run.strides(max_frames);
+    let strides = run.strides(max_frames);
     let rows: Vec<&Row> = keep.iter().map(|&i| &run.rows[i]).collect();
-    let fly = &run.fly;
-    let g = &fly.wing;
-    let mm = 1e3;
     // Right then left, as the wings.
     let hal = [
         HaltereGeometry::new(&run.halteres, Side::Right),
         HaltereGeometry::new(&run.halteres, Side::Left),
     ];
-    let wave = StrokeWaveform::from_params(&run.halteres);
+    let meta = meta(run, rows.len(), strides, &hal);
+    let mut out = String::with_capacity(rows.len() * 260 + 4096);
+    out.push_str("{\"meta\":");
+    out.push_str(&meta.to_string());
+    out.push_str(",\"frames\":{");
+    push_frames(&mut out, run, &rows, &hal);
+    out.push_str("},\"commands\":{");
+    push_commands(&mut out, &run.commands);
+    out.push_str("}},\"events\":");
+    out.push_str(&Value::from(run.events.clone()).to_string());
+    out.push('}');
+    // Inside a <script> element nothing may close it: "</" only occurs in JSON strings,
+    // where "<\/" means the same.
+    out.replace("</", "<\\/")
+}
 
+/// The wing's outline in the wing frame (x span, y towards the leading edge), mm: leading edge
+/// root to tip, then trailing edge tip to root.
+fn wing_outline_mm(g: &sim::fly::WingGeometry) -> Vec<[f64; 2]> {
+    let mm = 1e3;
     let x0 = g.x0;
     let n_outline = 48;
     let edge = |k: usize| {
         let r = g.length_m * k as f64 / n_outline as f64;
         (r, g.chord_at(r))
     };
-    // Leading edge root to tip, then trailing edge tip to root; wing frame (x span, y towards
-    // the leading edge), mm.
     let mut outline: Vec<[f64; 2]> = (0..=n_outline)
         .map(edge)
         .map(|(r, c)| [r * mm, x0 * c * mm])
@@ -564,18 +578,40 @@ pub fn payload(run: &RunData, max_frames: usize) -> String {
             .map(edge)
             .map(|(r, c)| [r * mm, -(1.0 - x0) * c * mm]),
     );
+    outline
+}
+
+/// The body's height semi-axis: the preset gives no body width or height, so the viewer draws
+/// the body 0.4 body lengths wide and, if it can, just tall enough for the wing hinges to sit
+/// on its back.
+fn body_half_height_m(fly: &sim::Fly) -> f64 {
     let body_len = fly.file.body.length_m;
     let a = body_len / 2.0;
-    let h = g.hinges_m[0];
-    // The preset gives no body width or height: the viewer draws the body 0.4 body lengths
-    // wide and, if it can, just tall enough for the wing hinges to sit on its back.
-    let c = if h.x.abs() < a {
+    let h = fly.wing.hinges_m[0];
+    if h.x.abs() < a {
         h.z.abs() / (1.0 - (h.x / a).powi(2)).sqrt()
     } else {
         0.25 * body_len
     }
-    .clamp(0.15 * body_len, 0.3 * body_len);
-    let meta = json!({
+    .clamp(0.15 * body_len, 0.3 * body_len)
+}
+
+/// The page's `meta`: the run, the decimation and the geometry of body, wings and halteres.
+fn meta(
+    run: &RunData,
+    frames: usize,
+    (row_stride, wb_stride): (usize, usize),
+    hal: &[sensors::haltere::HaltereGeometry; 2],
+) -> Value {
+    let fly = &run.fly;
+    let g = &fly.wing;
+    let mm = 1e3;
+    let x0 = g.x0;
+    let outline = wing_outline_mm(g);
+    let body_len = fly.file.body.length_m;
+    let a = body_len / 2.0;
+    let c = body_half_height_m(fly);
+    json!({
         "format": 1,
         "run": run.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         "fly": fly.name,
@@ -586,7 +622,7 @@ pub fn payload(run: &RunData, max_frames: usize) -> String {
         "samples_per_wingbeat": run.samples_per_wingbeat,
         "decimation": {
             "rows": run.rows.len(),
-            "frames": rows.len(),
+            "frames": frames,
             "row_stride": row_stride,
             "wingbeat_stride": wb_stride,
             "samples_per_wingbeat_shown": run.samples_per_wingbeat / row_stride,
@@ -608,45 +644,44 @@ pub fn payload(run: &RunData, max_frames: usize) -> String {
             "stalk_mm": run.halteres.stalk_length_m * mm,
         },
         "summary": run.summary,
-    });
-    let mut out = String::with_capacity(rows.len() * 260 + 4096);
-    out.push_str("{\"meta\":");
-    out.push_str(&meta.to_string());
-    out.push_str(",\"frames\":{");
-    push_array(&mut out, "wingbeat", rows.iter().map(|r| r.wingbeat), 5);
+    })
+}
+
+/// The frames' columns: time, body pose, wing angles and orientations, haltere knobs.
+fn push_frames(
+    out: &mut String,
+    run: &RunData,
+    rows: &[&Row],
+    hal: &[sensors::haltere::HaltereGeometry; 2],
+) {
+    use sensors::haltere::{knob_kinematics, StrokeWaveform};
+    let fly = &run.fly;
+    let mm = 1e3;
+    let wave = StrokeWaveform::from_params(&run.halteres);
+    push_array(out, "wingbeat", rows.iter().map(|r| r.wingbeat), 5);
     out.push(',');
     push_array(
-        &mut out,
+        out,
         "pos_mm",
         rows.iter().flat_map(|r| r.pos_m.map(|p| p * mm)),
         4,
     );
     out.push(',');
-    push_array(&mut out, "q", rows.iter().flat_map(|r| r.q_wxyz), 5);
+    push_array(out, "q", rows.iter().flat_map(|r| r.q_wxyz), 5);
+    out.push(',');
+    push_array(out, "euler_deg", rows.iter().flat_map(|r| r.euler_deg), 3);
     out.push(',');
     push_array(
-        &mut out,
-        "euler_deg",
-        rows.iter().flat_map(|r| r.euler_deg),
-        3,
-    );
-    out.push(',');
-    push_array(
-        &mut out,
+        out,
         "pitch_from_trim_deg",
         rows.iter().map(|r| r.pitch_from_trim_deg),
         3,
     );
     out.push(',');
-    push_array(
-        &mut out,
-        "angles_rad",
-        rows.iter().flat_map(|r| r.angles_rad),
-        4,
-    );
+    push_array(out, "angles_rad", rows.iter().flat_map(|r| r.angles_rad), 4);
     out.push(',');
     push_array(
-        &mut out,
+        out,
         "wing_q",
         rows.iter()
             .flat_map(|r| wing_quats(fly, &r.angles_rad).into_iter().flatten()),
@@ -654,7 +689,7 @@ pub fn payload(run: &RunData, max_frames: usize) -> String {
     );
     out.push(',');
     push_array(
-        &mut out,
+        out,
         "knob_mm",
         rows.iter().flat_map(|r| {
             hal.iter()
@@ -665,30 +700,27 @@ pub fn payload(run: &RunData, max_frames: usize) -> String {
         }),
         4,
     );
-    out.push_str("},\"commands\":{");
+}
+
+/// The applied commands, thinned to at most a few thousand points.
+fn push_commands(out: &mut String, commands: &Commands) {
     // At most a few thousand command points: the plot is a few hundred pixels wide.
-    let n_cmd = run.commands.applied_wingbeat.len();
+    let n_cmd = commands.applied_wingbeat.len();
     let stride = n_cmd.div_ceil(4000).max(1);
     let pick = |v: &[f64]| v.iter().copied().step_by(stride).collect::<Vec<_>>();
     push_array(
-        &mut out,
+        out,
         "wingbeat",
-        pick(&run.commands.applied_wingbeat).into_iter(),
+        pick(&commands.applied_wingbeat).into_iter(),
         4,
     );
     out.push_str(",\"modes\":{");
-    for (i, (name, vals)) in run.commands.modes.iter().enumerate() {
+    for (i, (name, vals)) in commands.modes.iter().enumerate() {
         if i > 0 {
             out.push(',');
         }
-        push_array(&mut out, name, pick(vals).into_iter(), 6);
+        push_array(out, name, pick(vals).into_iter(), 6);
     }
-    out.push_str("}},\"events\":");
-    out.push_str(&Value::from(run.events.clone()).to_string());
-    out.push('}');
-    // Inside a <script> element nothing may close it: "</" only occurs in JSON strings,
-    // where "<\/" means the same.
-    out.replace("</", "<\\/")
 }
 
 /// The whole page.
@@ -744,28 +776,6 @@ pub fn render_html(run: &RunData, max_frames: usize) -> anyhow::Result<String> {
     Ok(html)
 }
 
-/// Chromium's flags for an offline, throw-away headless session.
-pub fn chromium_flags(user_data_dir: &Path) -> Vec<String> {
-    [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--use-angle=swiftshader",
-        "--enable-unsafe-swiftshader",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--hide-scrollbars",
-        "--virtual-time-budget=10000",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .chain([format!("--user-data-dir={}", user_data_dir.display())])
-    .collect()
-}
-
 fn file_url(path: &Path) -> anyhow::Result<String> {
     let abs = std::fs::canonicalize(path)
         .with_context(|| format!("cannot resolve {}", path.display()))?;
@@ -809,8 +819,7 @@ pub fn render_strip(
         .collect::<Vec<_>>()
         .join(",");
     let url = format!("{}#strip={list}&tile={tw}x{th}", file_url(html)?);
-    let out = Command::new(chromium)
-        .args(chromium_flags(&profile))
+    let out = chromium::command(chromium, &profile)
         .arg(format!(
             "--window-size={},{}",
             tw * wingbeats.len() as u32,

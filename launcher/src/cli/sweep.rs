@@ -4,8 +4,8 @@ use anyhow::{anyhow, bail, Context};
 use clap::{Args, Subcommand};
 use flight::run::Mode;
 use std::path::{Path, PathBuf};
-use studies::sweep::exec::{self, ExecOptions, SweepRecord};
-use studies::sweep::{HeatmapSpec, Shard, Sweep};
+use studies::sweep::exec::{self, ExecOptions};
+use studies::sweep::{redraw, slurm, Shard, Sweep};
 
 /// Arguments of `flyloop sweep`.
 #[derive(Debug, Clone, Args)]
@@ -111,11 +111,6 @@ pub struct PlotArgs {
     pub facet: Option<String>,
 }
 
-fn default_out(sweep: &Sweep) -> PathBuf {
-    // Under runs/ with the runs themselves; no time stamp, so a rerun resumes.
-    PathBuf::from("runs").join("sweeps").join(&sweep.name)
-}
-
 fn cores() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())
@@ -145,7 +140,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
             );
         }
     }
-    let out = a.out.clone().unwrap_or_else(|| default_out(&sweep));
+    let out = a.out.clone().unwrap_or_else(|| sweep.default_out());
     let jobs = a.jobs.unwrap_or_else(cores);
     if jobs == 0 {
         bail!("--jobs 0: allowed 1 or more");
@@ -233,14 +228,11 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
     let sweep = Sweep::load(&a.file)?;
     let n = sweep.points.len();
-    let tasks = a.tasks.unwrap_or_else(|| n.div_ceil(32).clamp(1, 64));
-    if tasks == 0 || tasks > n {
-        bail!("--tasks {tasks}: allowed 1 to {n} (the number of points)");
-    }
+    let tasks = slurm::tasks_for(n, a.tasks)?;
     if a.cpus_per_task == 0 {
         bail!("--cpus-per-task 0: allowed 1 or more");
     }
-    let out = absolute(&a.out.clone().unwrap_or_else(|| default_out(&sweep)))?;
+    let out = absolute(&a.out.clone().unwrap_or_else(|| sweep.default_out()))?;
     // Slurm opens each task's log file itself: the folder must exist before submission.
     std::fs::create_dir_all(out.join("slurm"))
         .with_context(|| format!("cannot create {}", out.join("slurm").display()))?;
@@ -249,7 +241,7 @@ pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
     let wd = std::env::current_dir()?;
     print!(
         "{}",
-        studies::sweep::slurm::script(&studies::sweep::slurm::ScriptSpec {
+        slurm::script(&slurm::ScriptSpec {
             name: &sweep.name,
             points: n,
             tasks,
@@ -268,7 +260,7 @@ pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
 
 pub fn merge(a: &MergeArgs) -> anyhow::Result<()> {
     let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
-    let p = exec::merge(&a.dirs, &out)?;
+    let p = studies::sweep::merge::merge(&a.dirs, &out)?;
     eprintln!(
         "sweep merge: {} shard folder(s) joined into {}",
         a.dirs.len(),
@@ -279,83 +271,16 @@ pub fn merge(a: &MergeArgs) -> anyhow::Result<()> {
 }
 
 pub fn plot(a: &PlotArgs) -> anyhow::Result<()> {
-    let overlays = a
-        .critical_delay
-        .iter()
-        .map(|p| studies::sweep::plots::read_critical_delay(p))
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    if a.facet.is_some() && a.heatmap.is_empty() {
-        bail!(
-            "--facet draws the --heatmap figures as small multiples: give --heatmap X,Y[,METRIC]"
-        );
-    }
-    if a.heatmap.is_empty() && a.lines.is_empty() && !a.pitch_curves {
-        if overlays.len() > 1 {
-            bail!(
-                "--critical-delay given {} times: without --facet give it once",
-                overlays.len()
-            );
-        }
-        let written = studies::sweep::plots::draw_all_with(
-            &a.dir,
-            std::slice::from_ref(&a.dir),
-            overlays.first(),
-        )?;
-        for w in written {
-            println!("{}.png", w.display());
-        }
-        return Ok(());
-    }
-    let rec = SweepRecord::read(&a.dir)?;
-    let table = studies::sweep::plots::Table::read_results(&a.dir.join("results.csv"), &rec.axes)?;
-    let dir = a.dir.join("plots");
-    std::fs::create_dir_all(&dir)?;
-    let mut written = Vec::new();
-    for h in &a.heatmap {
-        let parts: Vec<&str> = h.split(',').map(str::trim).collect();
-        let (x, y, metric) = match parts.as_slice() {
-            [x, y] => (*x, *y, "rms_pitch_error_deg"),
-            [x, y, m] => (*x, *y, *m),
-            _ => bail!("--heatmap {h:?}: expected X,Y or X,Y,METRIC"),
-        };
-        if !exec::METRICS.iter().any(|(m, _)| *m == metric) {
-            bail!(
-                "--heatmap {h:?}: metric {metric:?}: allowed {}",
-                exec::METRICS
-                    .iter()
-                    .map(|(m, _)| *m)
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-        }
-        let spec = HeatmapSpec {
-            x: x.into(),
-            y: y.into(),
-            metric: metric.into(),
-            boundary: Some("stayed_upright".into()),
-            vmin: None,
-            vmax: None,
-        };
-        written.push(studies::sweep::plots::heatmap_facets(
-            &rec,
-            &table,
-            &spec,
-            &dir,
-            a.facet.as_deref(),
-            &overlays,
-        )?);
-    }
-    for l in &a.lines {
-        written.push(studies::sweep::plots::lines(&rec, &table, l, &dir)?);
-    }
-    if a.pitch_curves {
-        written.push(studies::sweep::plots::pitch_curves(
-            &rec,
-            &table,
-            std::slice::from_ref(&a.dir),
-            &dir,
-        )?);
-    }
+    let written = redraw::redraw(
+        &a.dir,
+        &redraw::Request {
+            heatmaps: &a.heatmap,
+            lines: &a.lines,
+            pitch_curves: a.pitch_curves,
+            facet: a.facet.as_deref(),
+            critical_delay: &a.critical_delay,
+        },
+    )?;
     for w in written {
         println!("{}.png", w.display());
     }

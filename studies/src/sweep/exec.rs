@@ -13,64 +13,16 @@
 //! A shard writes `results.shard-I-of-N.csv` and `timing.shard-I-of-N.csv` instead;
 //! `flyloop sweep merge` joins them.
 
+use super::results::{
+    results_columns, results_header, results_row, write_atomic, SweepRecord, TIMING_HEADER,
+};
 use super::{Point, Shard, Sweep};
 use anyhow::{anyhow, bail, Context};
 use flight::run::{self, Mode};
-use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-/// The summary metrics in `results.csv`, with their units.
-pub const METRICS: &[(&str, &str)] = &[
-    (
-        "rms_pitch_error_deg",
-        "RMS pitch error after the transient (deg)",
-    ),
-    ("stayed_upright", "stayed upright"),
-    ("recovered", "recovered"),
-    ("recovery_wingbeats", "time to recover (wingbeats)"),
-    ("altitude_lost_m", "altitude lost (m)"),
-    ("max_abs_pitch_error_deg", "largest pitch error (deg)"),
-    ("final_pitch_error_deg", "final pitch error (deg)"),
-    ("final_horizontal_drift_m", "horizontal drift (m)"),
-    ("wingbeats_simulated", "wingbeats simulated"),
-];
-
-/// What `sweep.json` records: enough to plot and merge without the sweep file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SweepRecord {
-    pub name: String,
-    pub origin: String,
-    pub axes: Vec<super::Axis>,
-    pub points: Vec<Point>,
-    pub plot: super::PlotSpec,
-}
-
-impl SweepRecord {
-    pub fn of(s: &Sweep) -> Self {
-        SweepRecord {
-            name: s.name.clone(),
-            origin: s.origin.clone(),
-            axes: s.axes.clone(),
-            points: s.points.clone(),
-            plot: s.plot.clone(),
-        }
-    }
-
-    pub fn read(dir: &Path) -> anyhow::Result<Self> {
-        let p = dir.join("sweep.json");
-        let text = std::fs::read_to_string(&p).with_context(|| {
-            format!(
-                "{}: no sweep.json: not the output folder of a sweep",
-                dir.display()
-            )
-        })?;
-        serde_json::from_str(&text).with_context(|| format!("{} is damaged", p.display()))
-    }
-}
 
 /// How to run a sweep.
 #[derive(Debug, Clone, Copy)]
@@ -149,19 +101,6 @@ fn clear_unfinished(dir: &Path) -> anyhow::Result<()> {
     }
     std::fs::remove_dir_all(dir)
         .with_context(|| format!("cannot clear the unfinished run {}", dir.display()))
-}
-
-/// One line, for a CSV field: no commas, quotes or line breaks (the full text is in the point's
-/// `error.txt`).
-fn csv_clean(s: &str) -> String {
-    s.chars()
-        .map(|c| match c {
-            ',' => ';',
-            '"' => '\'',
-            '\n' | '\r' => ' ',
-            c => c,
-        })
-        .collect()
 }
 
 fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Mode) -> Fate {
@@ -300,84 +239,6 @@ fn refuse_other_configuration(sweep: &Sweep, out: &Path, mine: &[&Point]) -> any
     Ok(())
 }
 
-/// The header of `results.csv`: each axis column is headed by the axis's name (`Ts`, as in
-/// the sweep file and `flyloop plot --heatmap Ts,Td`); `results.columns.json` gives its path.
-pub fn results_header(axes: &[super::Axis]) -> String {
-    let mut h = vec!["point".to_string(), "label".to_string()];
-    h.extend(axes.iter().map(|a| a.name.clone()));
-    h.push("status".into());
-    h.push("error".into());
-    h.extend(METRICS.iter().map(|(m, _)| m.to_string()));
-    h.join(",")
-}
-
-/// The header older versions wrote (axis columns by dotted path); merge still reads it.
-fn legacy_results_header(axes: &[super::Axis]) -> String {
-    let mut h = vec!["point".to_string(), "label".to_string()];
-    h.extend(axes.iter().map(|a| a.path.clone()));
-    h.push("status".into());
-    h.push("error".into());
-    h.extend(METRICS.iter().map(|(m, _)| m.to_string()));
-    h.join(",")
-}
-
-/// `results.columns.json`: what each column of `results.csv` holds (axes with their scenario
-/// path and values' unit, metrics with their meaning), in column order.
-pub fn results_columns(axes: &[super::Axis]) -> String {
-    use serde_json::json;
-    let mut cols = vec![
-        json!({"column": "point", "what": "point number (row order)"}),
-        json!({"column": "label", "what": "the point's run directory under points/"}),
-    ];
-    for a in axes {
-        cols.push(json!({
-            "column": a.name,
-            "what": "axis",
-            "path": a.path,
-            "unit": super::plots::path_unit(&a.path),
-        }));
-    }
-    cols.push(json!({"column": "status", "what": "ok or failed"}));
-    cols.push(json!({"column": "error", "what": "why a failed point failed"}));
-    for (m, d) in METRICS {
-        cols.push(json!({"column": m, "what": d}));
-    }
-    let mut text =
-        serde_json::to_string_pretty(&json!({ "columns": cols })).expect("a JSON value serializes");
-    text.push('\n');
-    text
-}
-
-fn metric_text(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::Null => String::new(),
-        serde_json::Value::Bool(b) => b.to_string(),
-        serde_json::Value::Number(n) => match n.as_f64() {
-            Some(f) => format!("{f}"),
-            None => n.to_string(),
-        },
-        other => csv_clean(&other.to_string()),
-    }
-}
-
-fn results_row(p: &Point, fate: &Fate) -> String {
-    let mut r = vec![p.index.to_string(), p.label.clone()];
-    r.extend(p.values.iter().map(|v| csv_clean(&super::value_text(v))));
-    match fate {
-        Fate::Done { summary, .. } => {
-            r.push("ok".into());
-            r.push(String::new());
-            r.extend(METRICS.iter().map(|(m, _)| metric_text(&summary[*m])));
-        }
-        Fate::Failed { error, .. } => {
-            r.push("failed".into());
-            r.push(csv_clean(error));
-            r.extend(METRICS.iter().map(|_| String::new()));
-        }
-    }
-    r.join(",")
-}
-
 fn timing_row(p: &Point, fate: &Fate) -> String {
     let (status, wall) = match fate {
         Fate::Done {
@@ -386,16 +247,6 @@ fn timing_row(p: &Point, fate: &Fate) -> String {
         Fate::Failed { wall_s, .. } => ("failed", *wall_s),
     };
     format!("{},{},{status},{wall}", p.index, p.label)
-}
-
-pub const TIMING_HEADER: &str = "point,label,status,wall_time_s";
-
-/// Writes `path` through a temporary file and a rename, so a reader never sees half a file
-/// (shards of one array may share an output folder).
-pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Checks that `out` is free or holds this very sweep, and records the sweep there.
@@ -572,7 +423,13 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         let fate = fate
             .as_ref()
             .ok_or_else(|| anyhow!("point {} was not run (a worker panicked)", p.label))?;
-        results.push_str(&results_row(p, fate));
+        results.push_str(&results_row(
+            p,
+            match fate {
+                Fate::Done { summary, .. } => Ok(summary),
+                Fate::Failed { error, .. } => Err(error),
+            },
+        ));
         results.push('\n');
         timing.push_str(&timing_row(p, fate));
         timing.push('\n');
@@ -613,181 +470,4 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         wall_s: progress.start.elapsed().as_secs_f64(),
         results: results_path,
     })
-}
-
-/// Joins the shard result files found in `dirs` into `out/results.csv` (and `timing.csv`):
-/// exactly the table an unsharded sweep writes. Refuses shards of different sweeps, a missing
-/// or doubled shard, and a point missing or present twice.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> anyhow::Result<PathBuf> {
-    if dirs.is_empty() {
-        bail!("sweep merge: give the output folders of the shards");
-    }
-    let rec = SweepRecord::read(&dirs[0])?;
-    let mut shard_files: Vec<(Shard, PathBuf, PathBuf)> = Vec::new();
-    for d in dirs {
-        let r = SweepRecord::read(d)?;
-        if r.points != rec.points || r.axes != rec.axes {
-            bail!(
-                "sweep merge: {} holds another sweep than {} ({} points against {})",
-                d.display(),
-                dirs[0].display(),
-                r.points.len(),
-                rec.points.len()
-            );
-        }
-        let entries =
-            std::fs::read_dir(d).with_context(|| format!("cannot list {}", d.display()))?;
-        let mut names: Vec<String> = entries
-            .flatten()
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        for n in names {
-            let Some(tag) = n
-                .strip_prefix("results.shard-")
-                .and_then(|t| t.strip_suffix(".csv"))
-            else {
-                continue;
-            };
-            let (i, c) = tag
-                .split_once("-of-")
-                .ok_or_else(|| anyhow!("{}: unexpected file {n}", d.display()))?;
-            let s = Shard::parse(&format!("{i}/{c}"))
-                .with_context(|| format!("{}: file {n}", d.display()))?;
-            if shard_files.iter().any(|(x, ..)| *x == s) {
-                // The same shard in two folders: keep the first, as long as it is identical.
-                let (_, first, _) = shard_files
-                    .iter()
-                    .find(|(x, ..)| *x == s)
-                    .unwrap_or_else(|| unreachable!());
-                if std::fs::read(first)? != std::fs::read(d.join(&n))? {
-                    bail!(
-                        "sweep merge: shard {} appears twice with different results ({} and {})",
-                        s.tag(),
-                        first.display(),
-                        d.join(&n).display()
-                    );
-                }
-                continue;
-            }
-            shard_files.push((s, d.join(&n), d.join(format!("timing.shard-{tag}.csv"))));
-        }
-    }
-    if shard_files.is_empty() {
-        bail!(
-            "sweep merge: no results.shard-*.csv in {}",
-            dirs.iter()
-                .map(|d| d.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
-    let count = shard_files[0].0.count;
-    if let Some((s, p, _)) = shard_files.iter().find(|(s, ..)| s.count != count) {
-        bail!(
-            "sweep merge: {} is shard {} but other shards are out of {count}",
-            p.display(),
-            s.tag()
-        );
-    }
-    let missing: Vec<usize> = (0..count)
-        .filter(|i| !shard_files.iter().any(|(s, ..)| s.index == *i))
-        .collect();
-    if !missing.is_empty() {
-        bail!(
-            "sweep merge: shards {} of {count} are missing (run them, or give the folders that hold them)",
-            missing
-                .iter()
-                .map(|i| i.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
-    let header = results_header(&rec.axes);
-    let legacy = legacy_results_header(&rec.axes);
-    let mut rows: Vec<Option<String>> = vec![None; rec.points.len()];
-    let mut trows: Vec<Option<String>> = vec![None; rec.points.len()];
-    for (s, rp, tp) in &shard_files {
-        let text = std::fs::read_to_string(rp)?;
-        let mut lines = text.lines();
-        let h = lines.next();
-        if h != Some(header.as_str()) && h != Some(legacy.as_str()) {
-            bail!("sweep merge: {} has another header", rp.display());
-        }
-        for line in lines {
-            let idx: usize = line
-                .split(',')
-                .next()
-                .and_then(|x| x.parse().ok())
-                .ok_or_else(|| anyhow!("{}: a row without a point number", rp.display()))?;
-            if idx >= rows.len() || !s.contains(idx) {
-                bail!(
-                    "sweep merge: {} lists point {idx}, which is not in shard {}",
-                    rp.display(),
-                    s.tag()
-                );
-            }
-            if rows[idx].replace(line.to_string()).is_some() {
-                bail!("sweep merge: point {idx} appears twice");
-            }
-        }
-        if let Ok(t) = std::fs::read_to_string(tp) {
-            for line in t.lines().skip(1) {
-                if let Some(idx) = line.split(',').next().and_then(|x| x.parse::<usize>().ok()) {
-                    if idx < trows.len() {
-                        trows[idx] = Some(line.to_string());
-                    }
-                }
-            }
-        }
-    }
-    let missing: Vec<&str> = rows
-        .iter()
-        .zip(&rec.points)
-        .filter(|(r, _)| r.is_none())
-        .map(|(_, p)| p.label.as_str())
-        .collect();
-    if !missing.is_empty() {
-        bail!(
-            "sweep merge: {} points have no row (first: {}): their shard did not finish",
-            missing.len(),
-            missing[0]
-        );
-    }
-    std::fs::create_dir_all(out)?;
-    if out != dirs[0].as_path() {
-        if !out.join("sweep.json").exists() {
-            write_atomic(
-                &out.join("sweep.json"),
-                &serde_json::to_string_pretty(&rec)?,
-            )?;
-        } else if SweepRecord::read(out)?.points != rec.points {
-            bail!("sweep merge: {} holds another sweep", out.display());
-        }
-    }
-    let mut text = format!("{header}\n");
-    for r in rows.into_iter().flatten() {
-        text.push_str(&r);
-        text.push('\n');
-    }
-    let results = out.join("results.csv");
-    write_atomic(&results, &text)?;
-    write_atomic(
-        &out.join("results.columns.json"),
-        &results_columns(&rec.axes),
-    )?;
-    super::parquet_out::write_beside(&results)?;
-    let mut t = format!("{TIMING_HEADER}\n");
-    for r in trows.into_iter().flatten() {
-        t.push_str(&r);
-        t.push('\n');
-    }
-    write_atomic(&out.join("timing.csv"), &t)?;
-    let mut search = vec![out.to_path_buf()];
-    search.extend(dirs.iter().cloned());
-    if let Err(e) = super::plots::draw_all(out, &search) {
-        eprintln!("sweep merge: the figures could not be drawn: {e:#}");
-    }
-    let _ = std::io::stderr().flush();
-    Ok(results)
 }

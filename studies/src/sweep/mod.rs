@@ -29,8 +29,12 @@
 //! file's folder.
 
 pub mod exec;
+pub mod merge;
+pub mod metrics;
 pub mod parquet_out;
 pub mod plots;
+pub mod redraw;
+pub mod results;
 pub mod slurm;
 
 use anyhow::{anyhow, bail, Context};
@@ -247,7 +251,237 @@ fn label_part(v: &toml::Value) -> String {
         .collect()
 }
 
+/// The `scenario` file every point starts from (at the top or inside `[base]`), resolved
+/// against `base_dir` and checked to exist.
+fn scenario_file(
+    spec: &mut SweepFileSpec,
+    origin: &str,
+    base_dir: &Path,
+) -> anyhow::Result<Option<PathBuf>> {
+    // `scenario` may sit at the top or inside [base].
+    let in_base = spec.base.remove("scenario");
+    let scenario = match (spec.scenario.take(), in_base) {
+        (Some(_), Some(_)) => {
+            bail!(
+                "sweep file {origin}: `scenario` is given both at the top and in [base]: keep one"
+            )
+        }
+        (Some(s), None) => Some(s),
+        (None, Some(toml::Value::String(s))) => Some(s),
+        (None, Some(v)) => {
+            bail!("sweep file {origin}: base.scenario = {v}: must be a file path")
+        }
+        (None, None) => None,
+    };
+    let scenario = scenario.map(|s| {
+        let p = PathBuf::from(&s);
+        if p.is_absolute() {
+            p
+        } else {
+            base_dir.join(p)
+        }
+    });
+    if let Some(s) = &scenario {
+        if !s.is_file() {
+            bail!(
+                "sweep file {origin}: scenario = {:?}: no such file",
+                s.display()
+            );
+        }
+    }
+    Ok(scenario)
+}
+
+/// Axis `i` of the file with its values (`values` or `linspace`, file paths made absolute) and
+/// its zip group (a new group unless it shares a `zip` name).
+fn expand_axis(
+    i: usize,
+    a: &AxisSpec,
+    origin: &str,
+    base_dir: &Path,
+    axes: &[Axis],
+    groups: &mut Vec<String>,
+) -> anyhow::Result<Axis> {
+    let where_ = format!("sweep file {origin}: axis {} ({})", i + 1, a.path);
+    let mut values = match (&a.values, a.linspace) {
+        (Some(_), Some(_)) => {
+            bail!("{where_}: give either `values` or `linspace`, not both")
+        }
+        (None, None) => {
+            bail!("{where_}: no values: give `values = [...]` or `linspace = [start, stop, n]`")
+        }
+        (Some(v), None) => v.clone(),
+        (None, Some((a0, a1, n))) => {
+            if n == 0 || !a0.is_finite() || !a1.is_finite() {
+                bail!("{where_}: linspace = [{a0}, {a1}, {n}]: start and stop must be finite numbers and n at least 1");
+            }
+            if n == 1 {
+                vec![toml::Value::Float(a0)]
+            } else {
+                (0..n)
+                    .map(|k| {
+                        let t = k as f64 / (n - 1) as f64;
+                        toml::Value::Float(tidy(a0 + (a1 - a0) * t))
+                    })
+                    .collect()
+            }
+        }
+    };
+    if values.is_empty() {
+        bail!("{where_}: values is empty: give at least one value");
+    }
+    for v in values.iter_mut() {
+        absolutize_value(base_dir, v);
+    }
+    if axes.iter().any(|x: &Axis| x.path == a.path) {
+        bail!("{where_}: the path appears on two axes");
+    }
+    let group = match &a.zip {
+        Some(g) => match groups.iter().position(|x| x == g) {
+            Some(k) => k,
+            None => {
+                groups.push(g.clone());
+                groups.len() - 1
+            }
+        },
+        None => {
+            groups.push(format!("\u{0}axis{i}"));
+            groups.len() - 1
+        }
+    };
+    Ok(Axis {
+        path: a.path.clone(),
+        name: a.name.clone().unwrap_or_else(|| short_name(&a.path)),
+        values,
+        group,
+    })
+}
+
+/// `sweep.repeats > 1`: one more axis, `sensors.seed` from the base's seed up.
+fn add_repeats(
+    spec: &SweepFileSpec,
+    origin: &str,
+    axes: &mut Vec<Axis>,
+    groups: &mut Vec<String>,
+) -> anyhow::Result<()> {
+    let repeats = spec.sweep.repeats.unwrap_or(1);
+    if repeats == 0 || repeats > 10_000 {
+        bail!("sweep file {origin}: sweep.repeats = {repeats}: allowed 1 to 10000");
+    }
+    if repeats > 1 {
+        if axes.iter().any(|a| a.path == "sensors.seed") {
+            bail!("sweep file {origin}: sweep.repeats and an axis on sensors.seed both set the seed: keep one");
+        }
+        let seed0 = spec
+            .base
+            .get("sensors")
+            .and_then(|s| s.get("seed"))
+            .and_then(|s| s.as_integer())
+            .unwrap_or(0);
+        axes.push(Axis {
+            path: "sensors.seed".into(),
+            name: "seed".into(),
+            values: (0..repeats as i64)
+                .map(|r| toml::Value::Integer(seed0 + r))
+                .collect(),
+            group: groups.len(),
+        });
+        groups.push("\u{0}repeats".into());
+    }
+    Ok(())
+}
+
+/// Each axis's name heads its column of `results.csv`: not a fixed column's name, not empty,
+/// no CSV specials, no two alike.
+fn check_axis_names(axes: &[Axis], origin: &str) -> anyhow::Result<()> {
+    let mut names = std::collections::BTreeSet::new();
+    for a in axes {
+        // The name heads the axis's column of results.csv.
+        let reserved = ["point", "label", "status", "error"]
+            .into_iter()
+            .chain(metrics::METRICS.iter().map(|(m, _)| *m))
+            .any(|r| r == a.name);
+        if reserved || a.name.is_empty() || a.name.contains([',', '"', '\n', '\r']) {
+            bail!(
+                "sweep file {origin}: axis {}: name = {:?}: a column of results.csv has that name, or it is empty or holds a comma, quote or line break: choose another",
+                a.path,
+                a.name
+            );
+        }
+        if !names.insert(a.name.clone()) {
+            bail!(
+                "sweep file {origin}: two axes are named {:?}: give them distinct `name`s",
+                a.name
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The number of values of each zip group; zipped axes must be equally long.
+fn zip_group_lengths(axes: &[Axis], groups: usize, origin: &str) -> anyhow::Result<Vec<usize>> {
+    // Zipped axes must be equally long.
+    let mut group_len = vec![0usize; groups];
+    for a in axes {
+        let g = &mut group_len[a.group];
+        if *g != 0 && *g != a.values.len() {
+            bail!(
+                "sweep file {origin}: axis {} has {} values but the other axes of its zip group have {}: zipped axes need equal lengths",
+                a.path,
+                a.values.len(),
+                g
+            );
+        }
+        *g = a.values.len();
+    }
+    Ok(group_len)
+}
+
+/// The points of the grid, numbered with the first group slowest, with their labels.
+fn grid_points(axes: &[Axis], group_len: &[usize]) -> Vec<Point> {
+    let total: usize = group_len.iter().product();
+    let groups = group_len.len();
+    let width = total.saturating_sub(1).to_string().len().max(4);
+    let mut points = Vec::with_capacity(total);
+    for index in 0..total {
+        // Mixed-radix digits, first group slowest.
+        let mut rest = index;
+        let mut digit = vec![0usize; groups];
+        for g in (0..groups).rev() {
+            digit[g] = rest % group_len[g];
+            rest /= group_len[g];
+        }
+        let values: Vec<toml::Value> = axes
+            .iter()
+            .map(|a| a.values[digit[a.group]].clone())
+            .collect();
+        let mut label: String = format!("{index:0width$}-");
+        let parts: Vec<String> = axes
+            .iter()
+            .zip(&values)
+            .map(|(a, v)| format!("{}{}", a.name, label_part(v)))
+            .collect();
+        let mut short = parts.join("-");
+        if short.len() > 80 {
+            short.truncate(80);
+        }
+        label.push_str(&short);
+        points.push(Point {
+            index,
+            label,
+            values,
+        });
+    }
+    points
+}
+
 impl Sweep {
+    /// Where the sweep writes unless told: `runs/sweeps/<name>`, under runs/ with the runs
+    /// themselves; no time stamp, so a rerun resumes.
+    pub fn default_out(&self) -> PathBuf {
+        PathBuf::from("runs").join("sweeps").join(&self.name)
+    }
+
     /// Reads and expands a sweep file; errors name the file, the field and what is allowed.
     pub fn load(path: &Path) -> anyhow::Result<Sweep> {
         let text = std::fs::read_to_string(path)
@@ -268,35 +502,7 @@ impl Sweep {
         if spec.axis.is_empty() {
             bail!("sweep file {origin}: no [[axis]]: a sweep needs at least one axis");
         }
-        // `scenario` may sit at the top or inside [base].
-        let in_base = spec.base.remove("scenario");
-        let scenario = match (spec.scenario.take(), in_base) {
-            (Some(_), Some(_)) => {
-                bail!("sweep file {origin}: `scenario` is given both at the top and in [base]: keep one")
-            }
-            (Some(s), None) => Some(s),
-            (None, Some(toml::Value::String(s))) => Some(s),
-            (None, Some(v)) => {
-                bail!("sweep file {origin}: base.scenario = {v}: must be a file path")
-            }
-            (None, None) => None,
-        };
-        let scenario = scenario.map(|s| {
-            let p = PathBuf::from(&s);
-            if p.is_absolute() {
-                p
-            } else {
-                base_dir.join(p)
-            }
-        });
-        if let Some(s) = &scenario {
-            if !s.is_file() {
-                bail!(
-                    "sweep file {origin}: scenario = {:?}: no such file",
-                    s.display()
-                );
-            }
-        }
+        let scenario = scenario_file(&mut spec, origin, base_dir)?;
         let mut base = Vec::new();
         flatten("", &spec.base, &mut base);
         let mut base_sets = Vec::new();
@@ -308,119 +514,12 @@ impl Sweep {
         let mut groups: Vec<String> = Vec::new();
         let mut axes = Vec::new();
         for (i, a) in spec.axis.iter().enumerate() {
-            let where_ = format!("sweep file {origin}: axis {} ({})", i + 1, a.path);
-            let mut values = match (&a.values, a.linspace) {
-                (Some(_), Some(_)) => {
-                    bail!("{where_}: give either `values` or `linspace`, not both")
-                }
-                (None, None) => {
-                    bail!("{where_}: no values: give `values = [...]` or `linspace = [start, stop, n]`")
-                }
-                (Some(v), None) => v.clone(),
-                (None, Some((a0, a1, n))) => {
-                    if n == 0 || !a0.is_finite() || !a1.is_finite() {
-                        bail!("{where_}: linspace = [{a0}, {a1}, {n}]: start and stop must be finite numbers and n at least 1");
-                    }
-                    if n == 1 {
-                        vec![toml::Value::Float(a0)]
-                    } else {
-                        (0..n)
-                            .map(|k| {
-                                let t = k as f64 / (n - 1) as f64;
-                                toml::Value::Float(tidy(a0 + (a1 - a0) * t))
-                            })
-                            .collect()
-                    }
-                }
-            };
-            if values.is_empty() {
-                bail!("{where_}: values is empty: give at least one value");
-            }
-            for v in values.iter_mut() {
-                absolutize_value(base_dir, v);
-            }
-            if axes.iter().any(|x: &Axis| x.path == a.path) {
-                bail!("{where_}: the path appears on two axes");
-            }
-            let group = match &a.zip {
-                Some(g) => match groups.iter().position(|x| x == g) {
-                    Some(k) => k,
-                    None => {
-                        groups.push(g.clone());
-                        groups.len() - 1
-                    }
-                },
-                None => {
-                    groups.push(format!("\u{0}axis{i}"));
-                    groups.len() - 1
-                }
-            };
-            axes.push(Axis {
-                path: a.path.clone(),
-                name: a.name.clone().unwrap_or_else(|| short_name(&a.path)),
-                values,
-                group,
-            });
+            let axis = expand_axis(i, a, origin, base_dir, &axes, &mut groups)?;
+            axes.push(axis);
         }
-        let repeats = spec.sweep.repeats.unwrap_or(1);
-        if repeats == 0 || repeats > 10_000 {
-            bail!("sweep file {origin}: sweep.repeats = {repeats}: allowed 1 to 10000");
-        }
-        if repeats > 1 {
-            if axes.iter().any(|a| a.path == "sensors.seed") {
-                bail!("sweep file {origin}: sweep.repeats and an axis on sensors.seed both set the seed: keep one");
-            }
-            let seed0 = spec
-                .base
-                .get("sensors")
-                .and_then(|s| s.get("seed"))
-                .and_then(|s| s.as_integer())
-                .unwrap_or(0);
-            axes.push(Axis {
-                path: "sensors.seed".into(),
-                name: "seed".into(),
-                values: (0..repeats as i64)
-                    .map(|r| toml::Value::Integer(seed0 + r))
-                    .collect(),
-                group: groups.len(),
-            });
-            groups.push("\u{0}repeats".into());
-        }
-        let mut names = std::collections::BTreeSet::new();
-        for a in &axes {
-            // The name heads the axis's column of results.csv.
-            let reserved = ["point", "label", "status", "error"]
-                .into_iter()
-                .chain(exec::METRICS.iter().map(|(m, _)| *m))
-                .any(|r| r == a.name);
-            if reserved || a.name.is_empty() || a.name.contains([',', '"', '\n', '\r']) {
-                bail!(
-                    "sweep file {origin}: axis {}: name = {:?}: a column of results.csv has that name, or it is empty or holds a comma, quote or line break: choose another",
-                    a.path,
-                    a.name
-                );
-            }
-            if !names.insert(a.name.clone()) {
-                bail!(
-                    "sweep file {origin}: two axes are named {:?}: give them distinct `name`s",
-                    a.name
-                );
-            }
-        }
-        // Zipped axes must be equally long.
-        let mut group_len = vec![0usize; groups.len()];
-        for a in &axes {
-            let g = &mut group_len[a.group];
-            if *g != 0 && *g != a.values.len() {
-                bail!(
-                    "sweep file {origin}: axis {} has {} values but the other axes of its zip group have {}: zipped axes need equal lengths",
-                    a.path,
-                    a.values.len(),
-                    g
-                );
-            }
-            *g = a.values.len();
-        }
+        add_repeats(&spec, origin, &mut axes, &mut groups)?;
+        check_axis_names(&axes, origin)?;
+        let group_len = zip_group_lengths(&axes, groups.len(), origin)?;
         let total: usize = group_len.iter().product();
         if total > 1_000_000 {
             bail!("sweep file {origin}: {total} points: at most 1000000");
@@ -430,37 +529,7 @@ impl Sweep {
             bail!("sweep file {origin}: sweep.name = {name:?}: a non-empty name without '/'");
         }
         let _ = &spec.sweep.description;
-        let width = total.saturating_sub(1).to_string().len().max(4);
-        let mut points = Vec::with_capacity(total);
-        for index in 0..total {
-            // Mixed-radix digits, first group slowest.
-            let mut rest = index;
-            let mut digit = vec![0usize; groups.len()];
-            for g in (0..groups.len()).rev() {
-                digit[g] = rest % group_len[g];
-                rest /= group_len[g];
-            }
-            let values: Vec<toml::Value> = axes
-                .iter()
-                .map(|a| a.values[digit[a.group]].clone())
-                .collect();
-            let mut label: String = format!("{index:0width$}-");
-            let parts: Vec<String> = axes
-                .iter()
-                .zip(&values)
-                .map(|(a, v)| format!("{}{}", a.name, label_part(v)))
-                .collect();
-            let mut short = parts.join("-");
-            if short.len() > 80 {
-                short.truncate(80);
-            }
-            label.push_str(&short);
-            points.push(Point {
-                index,
-                label,
-                values,
-            });
-        }
+        let points = grid_points(&axes, &group_len);
         let sweep = Sweep {
             name,
             origin: origin.to_string(),
@@ -558,12 +627,12 @@ impl Sweep {
                 self.axis_by_name(n)
                     .map_err(|e| anyhow!("sweep file {}: plot.heatmap: {e}", self.origin))?;
             }
-            if !exec::METRICS.iter().any(|(m, _)| *m == h.metric) {
+            if !metrics::METRICS.iter().any(|(m, _)| *m == h.metric) {
                 bail!(
                     "sweep file {}: plot.heatmap metric {:?}: allowed {}",
                     self.origin,
                     h.metric,
-                    exec::METRICS
+                    metrics::METRICS
                         .iter()
                         .map(|(m, _)| *m)
                         .collect::<Vec<_>>()

@@ -10,66 +10,13 @@
 //! Where a figure has fewer dimensions than the sweep (repeats, other axes), the points that
 //! share a cell are averaged (a yes/no metric becomes the fraction of yes).
 
-use super::exec::{SweepRecord, METRICS};
+use super::results::{path_unit, SweepRecord, Table, METRICS};
 use super::{axis_index, value_f64, HeatmapSpec};
-use anyhow::{anyhow, bail, Context};
+use anyhow::{anyhow, bail};
 use flight::plot::{Line, Panel};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// `results.csv` as columns.
-pub struct Table {
-    pub header: Vec<String>,
-    pub rows: Vec<Vec<String>>,
-    /// Other names of columns: (alias, header name). An axis column is headed by the axis's
-    /// name (older files: by its dotted path); either finds it.
-    pub aliases: Vec<(String, String)>,
-}
-
-impl Table {
-    pub fn read(path: &Path) -> anyhow::Result<Table> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<String> = lines
-            .next()
-            .ok_or_else(|| anyhow!("{} is empty", path.display()))?
-            .split(',')
-            .map(str::to_string)
-            .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(str::to_string).collect())
-            .collect();
-        Ok(Table {
-            header,
-            rows,
-            aliases: Vec::new(),
-        })
-    }
-
-    /// A sweep's `results.csv`, whose axis columns answer to the axis name and to its path.
-    pub fn read_results(path: &Path, axes: &[super::Axis]) -> anyhow::Result<Table> {
-        let mut t = Table::read(path)?;
-        for a in axes {
-            t.aliases.push((a.path.clone(), a.name.clone()));
-            t.aliases.push((a.name.clone(), a.path.clone()));
-        }
-        Ok(t)
-    }
-
-    pub fn col(&self, name: &str) -> anyhow::Result<usize> {
-        let find = |n: &str| self.header.iter().position(|h| h == n);
-        find(name)
-            .or_else(|| {
-                self.aliases
-                    .iter()
-                    .filter(|(a, _)| a == name)
-                    .find_map(|(_, h)| find(h))
-            })
-            .ok_or_else(|| anyhow!("results.csv has no column {name}"))
-    }
-}
 
 /// A cell value as a number: numbers as they are, true/false as 1/0, empty as none.
 fn num(s: &str) -> Option<f64> {
@@ -877,28 +824,6 @@ pub fn unwrapped_pitch(ts: &Path, reference_deg: f64) -> anyhow::Result<Vec<(f64
     let s = flight::summary::read_series(ts)?;
     let p = flight::summary::pitch_from_trim_deg(&s, reference_deg);
     Ok(s.wingbeat.iter().copied().zip(p).collect())
-}
-
-/// The unit of a scenario path, from its name's suffix (`_deg`: deg, ...); empty if none.
-pub fn path_unit(path: &str) -> &'static str {
-    let last = path.rsplit('.').next().unwrap_or(path);
-    const UNITS: &[(&str, &str)] = &[
-        ("_deg_s", "deg/s"),
-        ("_deg", "deg"),
-        ("_rad_s", "rad/s"),
-        ("_rad", "rad"),
-        ("_wingbeats", "wingbeats"),
-        ("_m_s", "m/s"),
-        ("_m", "m"),
-        ("_s", "s"),
-        ("_hz", "Hz"),
-        ("_nm", "N m"),
-    ];
-    UNITS
-        .iter()
-        .find(|(suffix, _)| last.ends_with(suffix))
-        .map(|(_, u)| *u)
-        .unwrap_or("")
 }
 
 /// `name = value unit` for a legend.

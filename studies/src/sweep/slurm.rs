@@ -23,6 +23,16 @@ pub struct ScriptSpec<'a> {
     pub in_process: bool,
 }
 
+/// The array's task count: `asked`, or one task per 32 points (at most 64); refused unless
+/// 1 to `points`.
+pub fn tasks_for(points: usize, asked: Option<usize>) -> anyhow::Result<usize> {
+    let tasks = asked.unwrap_or_else(|| points.div_ceil(32).clamp(1, 64));
+    if tasks == 0 || tasks > points {
+        anyhow::bail!("--tasks {tasks}: allowed 1 to {points} (the number of points)");
+    }
+    Ok(tasks)
+}
+
 /// Quotes a word for a POSIX shell.
 pub fn sh_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', "'\\''"))
@@ -77,6 +87,17 @@ pub fn script(s: &ScriptSpec) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_task_count_defaults_to_one_per_32_points_and_is_refused_outside_1_to_points() {
+        assert_eq!(tasks_for(1, None).unwrap(), 1);
+        assert_eq!(tasks_for(33, None).unwrap(), 2);
+        assert_eq!(tasks_for(100_000, None).unwrap(), 64);
+        assert_eq!(tasks_for(10, Some(10)).unwrap(), 10);
+        let e = tasks_for(10, Some(11)).unwrap_err().to_string();
+        assert!(e.contains("--tasks 11: allowed 1 to 10"), "{e}");
+        assert!(tasks_for(10, Some(0)).is_err());
+    }
 
     #[test]
     fn the_script_is_an_array_of_the_shards() {
