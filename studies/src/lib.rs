@@ -7,5 +7,6 @@
 pub mod b1_chain;
 pub mod b1_gains;
 pub mod b1_study;
+pub mod bench;
 pub mod closed_loop;
 pub mod sweep;
