@@ -3,8 +3,9 @@
 //! The contract between flyloop's three processes (`flyloop-sim`, `flyloop-sensors`,
 //! `flyloop-circuit`) and the launcher: the message types that travel over iceoryx2, the
 //! service names, the schedule that decides when a measurement is taken and when its command
-//! acts, the scenario file, and the one place where the iceoryx2 `Config` is built.
-//! No physics, no I/O.
+//! acts, the scenario file, the run directory's schema ([`rundir`]: every file and CSV column
+//! a run writes, and their one reader), and the one place where the iceoryx2 `Config` is
+//! built. No physics; the only I/O is [`rundir`]'s reading of run-directory files.
 //!
 //! ## Conventions
 //! - SI units everywhere, and the unit stands in the field name: `_s`, `_ns`, `_m`, `_m_s`,
@@ -28,6 +29,7 @@ pub mod control;
 pub mod fault;
 pub mod header;
 pub mod modes;
+pub mod rundir;
 pub mod scenario;
 pub mod schedule;
 pub mod sensors_to_circuit;
