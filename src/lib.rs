@@ -72,14 +72,35 @@ pub fn run_err(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+pub use protocol::rundir;
+
 /// Reads a run's `summary.json`.
 pub fn summary(run_dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json");
-    serde_json::from_str(&text).expect("summary.json is JSON")
+    rundir::read_json(&run_dir.join(rundir::SUMMARY)).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// A CSV file as header and rows of fields.
+/// A run's `events.jsonl`, every line parsed (through the run directory's reader).
+pub fn events(run_dir: &Path) -> Vec<serde_json::Value> {
+    rundir::read_events(&run_dir.join(rundir::EVENTS))
+        .unwrap_or_else(|e| panic!("{e}"))
+        .into_iter()
+        .map(|e| e.value)
+        .collect()
+}
+
+/// A CSV file as header and rows of fields. A run directory's `timeseries.csv` and
+/// `exchanges.csv` are read through [`rundir::Csv`] (header checked against the schema, a
+/// cut-off last line left out); any other table (a sweep's `results.csv`, ...) as it is.
 pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let schema = match path.file_name().and_then(|n| n.to_str()) {
+        Some(rundir::TIMESERIES) => Some(rundir::Schema::Timeseries),
+        Some(rundir::EXCHANGES) => Some(rundir::Schema::Exchanges),
+        _ => None,
+    };
+    if let Some(schema) = schema {
+        let c = rundir::Csv::open(path, schema).unwrap_or_else(|e| panic!("{e}"));
+        return (c.header().to_vec(), c.rows().to_vec());
+    }
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
     let header = lines

@@ -3,7 +3,7 @@
 //! boundary on and not before, a failed swap leaves the old circuit in charge, and a killed,
 //! hung or misbehaving process never takes the run's data with it.
 
-use flyloop_tests::{bin_dir, leftover_shm, read_csv, scratch, summary};
+use flyloop_tests::{bin_dir, events, leftover_shm, read_csv, rundir, scratch, summary};
 
 use std::path::Path;
 use std::process::Command;
@@ -28,19 +28,9 @@ fn ok(args: &[&str], fault: Option<&str>) {
     );
 }
 
-fn events(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("events.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
-}
-
 /// Shared-memory files this run left behind.
 fn leftovers(run_dir: &Path) -> Vec<String> {
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("manifest.json")).unwrap())
-            .unwrap();
+    let m = rundir::read_json(&run_dir.join(rundir::MANIFEST)).unwrap();
     let prefix = format!("flyloop_{}_", m["run_id"].as_str().unwrap());
     leftover_shm()
         .into_iter()
@@ -216,8 +206,7 @@ fn circuit_killed(policy: &str, restart: bool) {
             .any(|e| e["event"] == "process_failed" && e["instance"] == 3),
         "{ev:?}"
     );
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value = rundir::read_json(&d.join(rundir::MANIFEST)).unwrap();
     let sources = column(&d.join("exchanges.csv"), "source");
     if policy == "wait" && !restart {
         // Nothing can answer: the run stops, says why, and keeps what it wrote.
@@ -334,8 +323,7 @@ fn a_killed_sim_leaves_a_clearly_incomplete_run_directory() {
     let d = scratch("kill-sim").join("run");
     let out = flyloop(&args(&[], &d), Some("sim-1:crash-at:60"));
     assert!(!out.status.success());
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value = rundir::read_json(&d.join(rundir::MANIFEST)).unwrap();
     assert_eq!(manifest["complete"], false);
     let s = summary(&d);
     assert_eq!(s["complete"], false);

@@ -2,7 +2,7 @@
 //! column, the raised-delay note, the sweep table's axis names and the stability diagram's
 //! data, through the real executables.
 
-use flyloop_tests::{flyloop, read_csv, run_ok, scratch, summary};
+use flyloop_tests::{flyloop, read_csv, run_ok, rundir, scratch, summary};
 use std::path::Path;
 
 fn s(p: &Path) -> &str {
@@ -46,8 +46,7 @@ fn timeseries_has_the_summarys_unwrapped_pitch_from_trim() {
             .map(|i| [c[0][i], c[1][i], c[2][i], c[3][i]])
             .collect()
     };
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("sim.json")).unwrap()).unwrap();
+    let info: serde_json::Value = rundir::read_json(&run.join(rundir::SIM_INFO)).unwrap();
     let reference = info["reference_pitch_deg"].as_f64().unwrap();
     let expected = sim::pitch::unwrapped_pitch_from_trim_deg(&q, reference);
     assert_eq!(

@@ -8,7 +8,7 @@
 //! Every test that kills something removes what the killed processes leave (their processes
 //! by pid, their shared-memory files by run id) even when it fails.
 
-use flyloop_tests::{bin_dir, leftover_shm, read_csv, scratch};
+use flyloop_tests::{bin_dir, events, leftover_shm, read_csv, rundir, scratch};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -36,16 +36,7 @@ fn s(p: &Path) -> &str {
 }
 
 fn json(p: &Path) -> serde_json::Value {
-    let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&t).unwrap_or_else(|e| panic!("{}: {e}: {t:?}", p.display()))
-}
-
-fn events(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("events.jsonl"))
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
+    rundir::read_json(p).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn run_id_of(dir: &Path) -> Option<String> {

@@ -3,7 +3,7 @@
 //! point is recorded and the sweep goes on; concurrent points do not cross-talk; and, when a
 //! Slurm cluster is running, a job array of shards merges into the same table.
 
-use flyloop_tests::{bin_dir, flyloop, read_csv, run_err, run_ok, scratch};
+use flyloop_tests::{bin_dir, flyloop, read_csv, run_err, run_ok, rundir, scratch};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -32,8 +32,7 @@ fn point_column(results: &Path) -> Vec<usize> {
 }
 
 fn run_id(run: &Path) -> String {
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value = rundir::read_json(&run.join(rundir::MANIFEST)).unwrap();
     m["run_id"].as_str().unwrap().to_string()
 }
 

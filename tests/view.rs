@@ -10,7 +10,7 @@
 //!
 //! Skips with a message when `chromium` is not installed (CI installs it).
 
-use flyloop_tests::{read_csv, run_ok, scratch};
+use flyloop_tests::{read_csv, run_ok, rundir, scratch};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -257,8 +257,7 @@ fn replay_page_draws_the_fly_moves_the_wings_and_spans_the_run() {
         .map(|r| r.iter().map(|x| x.parse().unwrap()).collect())
         .collect();
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    let sim: Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("sim.json")).unwrap()).unwrap();
+    let sim: Value = rundir::read_json(&run.join(rundir::SIM_INFO)).unwrap();
     let freq = f(&sim["wingbeat_frequency_hz"]);
     let last_wb = rows.last().unwrap()[col("wingbeat")];
 

@@ -100,7 +100,7 @@ fn holder_text(run_dir: &Path, run_id: Option<u64>) -> String {
 
 /// The lock of a run directory: the second run into the same directory is refused.
 pub fn lock_run_dir(run_dir: &Path) -> anyhow::Result<FileLock> {
-    let path = run_dir.join("flyloop.lock");
+    let path = run_dir.join(protocol::rundir::LOCK);
     match FileLock::try_take(&path, Some(&holder_text(run_dir, None)))? {
         Ok(l) => Ok(l),
         Err(holder) => {
@@ -257,7 +257,7 @@ fn lockless_run_alive(ns: &RunNamespace) -> bool {
 /// incomplete and why, `events.jsonl` says so, and the summary and plot are drawn from what
 /// was written.
 fn finish_abandoned(run_dir: &Path, run_id: u64) -> bool {
-    let mpath = run_dir.join("manifest.json");
+    let mpath = run_dir.join(protocol::rundir::MANIFEST);
     let Ok(text) = std::fs::read_to_string(&mpath) else {
         return false;
     };
@@ -276,7 +276,7 @@ fn finish_abandoned(run_dir: &Path, run_id: u64) -> bool {
     }
     if let Ok(mut f) = std::fs::OpenOptions::new()
         .append(true)
-        .open(run_dir.join("events.jsonl"))
+        .open(run_dir.join(protocol::rundir::EVENTS))
     {
         let _ = f.write_all(
             format!("{}\n", json!({"event": "run_abandoned", "reason": why})).as_bytes(),

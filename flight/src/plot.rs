@@ -363,7 +363,7 @@ fn run_title(run_dir: &Path) -> String {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| run_dir.display().to_string());
-    let Some(t) = std::fs::read_to_string(run_dir.join("scenario.toml"))
+    let Some(t) = std::fs::read_to_string(run_dir.join(protocol::rundir::SCENARIO))
         .ok()
         .and_then(|t| t.parse::<toml::Table>().ok())
     else {
@@ -405,9 +405,8 @@ fn run_title(run_dir: &Path) -> String {
         num("schedule", "delay_wingbeats"),
     ) {
         // A delay the schedule raised is named with the delay flown (summary.json).
-        let raised = std::fs::read_to_string(run_dir.join("summary.json"))
+        let raised = protocol::rundir::read_json(&run_dir.join(protocol::rundir::SUMMARY))
             .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
             .and_then(|v| v["delay_raised"]["applied_delay_wingbeats_max"].as_f64());
         match raised {
             Some(a) => parts.push(format!(
@@ -456,7 +455,7 @@ pub fn run_figure(
         |v: &[f64]| -> Vec<(f64, f64)> { wb.iter().copied().zip(v.iter().copied()).collect() };
     let (fwd, up) = (pair(&series.vx_m_s), pair(&series.vz_m_s));
     figure(
-        &run_dir.join("plot"),
+        &run_dir.join(protocol::rundir::PLOT_STEM),
         &run_title(run_dir),
         "wingbeats",
         &[

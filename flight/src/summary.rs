@@ -1,7 +1,8 @@
 //! The summary of a run, computed from its `timeseries.csv` (so multi-process and in-process
 //! runs are summarised by the same code from the same bytes).
 
-use anyhow::{anyhow, bail, Context};
+use anyhow::anyhow;
+use protocol::rundir::{Csv, Schema};
 use serde::Serialize;
 use std::path::Path;
 
@@ -25,86 +26,33 @@ pub struct Series {
     pub pitch_from_trim_deg: Vec<f64>,
 }
 
-/// The lines of a run's CSV file. A process killed while writing leaves at most one cut-off
-/// last line (one without its line end): it is left out; every other line is whole.
-pub fn whole_lines(text: &str) -> Vec<&str> {
-    let mut lines: Vec<&str> = text.lines().collect();
-    if !text.is_empty() && !text.ends_with('\n') {
-        lines.pop();
-    }
-    lines
-}
-
-/// Reads the columns of `timeseries.csv` the summary needs.
+/// Reads the columns of `timeseries.csv` the summary needs (through the run directory's one
+/// reader: a cut-off last line is left out, any other short line refused).
 pub fn read_series(path: &Path) -> anyhow::Result<Series> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = whole_lines(&text).into_iter();
-    let header: Vec<&str> = lines
-        .next()
-        .ok_or_else(|| anyhow!("{} is empty", path.display()))?
-        .split(',')
-        .collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| anyhow!("{}: no column {name}", path.display()))
-    };
-    let idx = [
-        col("wingbeat")?,
-        col("pitch_deg")?,
-        col("roll_deg")?,
-        col("yaw_deg")?,
-        col("x_m")?,
-        col("y_m")?,
-        col("z_m")?,
-        col("vx_m_s")?,
-        col("vy_m_s")?,
-        col("vz_m_s")?,
-        col("qw")?,
-        col("qx")?,
-        col("qy")?,
-        col("qz")?,
-    ];
-    let from_trim = header.iter().position(|h| *h == "pitch_from_trim_deg");
-    let mut s = Series::default();
-    for (n, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != header.len() {
-            bail!(
-                "{} line {}: {} fields, the header has {}",
-                path.display(),
-                n + 2,
-                f.len(),
-                header.len()
-            );
-        }
-        let get = |i: usize| -> anyhow::Result<f64> {
-            f.get(idx[i])
-                .ok_or_else(|| anyhow!("{} line {}: too few fields", path.display(), n + 2))?
-                .parse::<f64>()
-                .with_context(|| format!("{} line {}", path.display(), n + 2))
-        };
-        s.wingbeat.push(get(0)?);
-        s.pitch_deg.push(get(1)?);
-        s.roll_deg.push(get(2)?);
-        s.yaw_deg.push(get(3)?);
-        s.x_m.push(get(4)?);
-        s.y_m.push(get(5)?);
-        s.z_m.push(get(6)?);
-        s.vx_m_s.push(get(7)?);
-        s.vy_m_s.push(get(8)?);
-        s.vz_m_s.push(get(9)?);
-        s.q.push([get(10)?, get(11)?, get(12)?, get(13)?]);
-        if let Some(c) = from_trim {
-            s.pitch_from_trim_deg.push(
-                f[c].parse::<f64>()
-                    .with_context(|| format!("{} line {}", path.display(), n + 2))?,
-            );
-        }
-    }
-    Ok(s)
+    use protocol::rundir::timeseries as ts;
+    let c = Csv::open(path, Schema::Timeseries)?;
+    let n = |name: &str| c.numbers(name);
+    let (qw, qx, qy, qz) = (n(ts::QW)?, n(ts::QX)?, n(ts::QY)?, n(ts::QZ)?);
+    Ok(Series {
+        wingbeat: n(ts::WINGBEAT)?,
+        pitch_deg: n(ts::PITCH_DEG)?,
+        roll_deg: n(ts::ROLL_DEG)?,
+        yaw_deg: n(ts::YAW_DEG)?,
+        x_m: n(ts::X_M)?,
+        y_m: n(ts::Y_M)?,
+        z_m: n(ts::Z_M)?,
+        vx_m_s: n(ts::VX_M_S)?,
+        vy_m_s: n(ts::VY_M_S)?,
+        vz_m_s: n(ts::VZ_M_S)?,
+        q: (0..qw.len())
+            .map(|i| [qw[i], qx[i], qy[i], qz[i]])
+            .collect(),
+        pitch_from_trim_deg: if c.has(ts::PITCH_FROM_TRIM_DEG) {
+            n(ts::PITCH_FROM_TRIM_DEG)?
+        } else {
+            Vec::new()
+        },
+    })
 }
 
 /// What `summary.json` reports.
@@ -240,26 +188,30 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
 /// (`latency_wall_s`) and of the delay it gave in simulated wingbeats (`applied_delay_wb`).
 /// `None` for lockstep runs, whose delays are the configured ones.
 pub fn latency_distribution(exchanges: &Path) -> anyhow::Result<Option<serde_json::Value>> {
-    let Ok(text) = std::fs::read_to_string(exchanges) else {
+    use protocol::rundir::exchanges as ex;
+    if !exchanges.is_file() {
         return Ok(None);
-    };
-    let mut lines = whole_lines(&text).into_iter();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let (Some(lc), Some(dc)) = (
-        header.iter().position(|h| *h == "latency_wall_s"),
-        header.iter().position(|h| *h == "applied_delay_wb"),
-    ) else {
+    }
+    let c = Csv::open(exchanges, Schema::Exchanges)?;
+    if !(c.has(ex::LATENCY_WALL_S) && c.has(ex::APPLIED_DELAY_WB)) {
         return Ok(None);
-    };
+    }
+    let applied = c.numbers_or_empty(ex::APPLIED_DELAY_WB)?;
     let mut wall = Vec::new();
     let mut wb = Vec::new();
-    for line in lines {
-        let f: Vec<&str> = line.split(',').collect();
-        if let (Some(l), Some(d)) = (f.get(lc), f.get(dc)) {
-            if !l.is_empty() {
-                wall.push(l.parse::<f64>()?);
-                wb.push(d.parse::<f64>()?);
-            }
+    for (l, d) in c
+        .numbers_or_empty(ex::LATENCY_WALL_S)?
+        .into_iter()
+        .zip(applied)
+    {
+        if let Some(l) = l {
+            wall.push(l);
+            wb.push(d.ok_or_else(|| {
+                anyhow!(
+                    "{}: a row with latency_wall_s has no applied_delay_wb",
+                    exchanges.display()
+                )
+            })?);
         }
     }
     if wall.is_empty() {
@@ -369,32 +321,22 @@ pub fn raised_by_schedule(schedule: &protocol::schedule::Schedule, wingbeats: u6
 
 /// The raised delays as flown, from `exchanges.csv` (`None` without that file or its columns).
 pub fn raised_in_exchanges(exchanges: &Path) -> anyhow::Result<Option<RaisedDelays>> {
-    let Ok(text) = std::fs::read_to_string(exchanges) else {
+    use protocol::rundir::exchanges as ex;
+    if !exchanges.is_file() {
         return Ok(None);
-    };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n);
-    let (Some(cr), Some(cq), Some(ca)) = (
-        col("raised"),
-        col("requested_delay_wb"),
-        col("applied_delay_wb"),
-    ) else {
+    }
+    let c = Csv::open(exchanges, Schema::Exchanges)?;
+    if !(c.has(ex::RAISED) && c.has(ex::REQUESTED_DELAY_WB) && c.has(ex::APPLIED_DELAY_WB)) {
         return Ok(None);
-    };
+    }
+    let (raised, requested) = (c.text(ex::RAISED)?, c.numbers(ex::REQUESTED_DELAY_WB)?);
     let mut r: Option<RaisedDelays> = None;
-    for (n, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        // A cut last line of a killed run is left out.
-        let (Some(raised), Some(req), Some(app)) = (f.get(cr), f.get(cq), f.get(ca)) else {
-            continue;
-        };
-        let num = |s: &str| {
-            s.parse::<f64>()
-                .with_context(|| format!("{} line {}", exchanges.display(), n + 2))
-        };
-        let Ok(app) = num(app) else { continue };
-        let rr = r.get_or_insert(RaisedDelays::new(num(req)?));
+    for ((raised, req), app) in raised
+        .iter()
+        .zip(requested)
+        .zip(c.numbers(ex::APPLIED_DELAY_WB)?)
+    {
+        let rr = r.get_or_insert(RaisedDelays::new(req));
         rr.add(*raised == "1" || *raised == "true", app);
     }
     Ok(r)
@@ -464,10 +406,10 @@ mod tests {
     fn a_cut_off_last_line_is_left_out_and_any_other_cut_line_is_refused() {
         let d = std::env::temp_dir().join(format!("flyloop-summary-cut-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
-        let p = d.join("timeseries.csv");
-        let header = sim::process::TIMESERIES_COLUMNS;
+        let p = d.join(protocol::rundir::TIMESERIES);
+        let header = protocol::rundir::timeseries::header();
         let row = |w: f64| {
-            let mut f = vec!["0".to_string(); header.split(',').count()];
+            let mut f = vec!["0".to_string(); protocol::rundir::timeseries::ALL.len()];
             f[2] = format!("{w:?}");
             f[10] = "1.0".into();
             f.join(",")

@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 
 /// `scenario.toml`: the resolved scenario the run flew (every default filled in).
 pub const SCENARIO: &str = "scenario.toml";
-/// `manifest.json`: the launcher's record of the run (run id, processes, exit, `complete`,
-/// `wall_time_s`); its presence marks a directory that holds a run.
+/// `manifest.json`: the launcher's record of the run (versions, mode, run id, `wall_time_s`,
+/// `complete`); its presence marks a directory that holds a run.
 pub const MANIFEST: &str = "manifest.json";
 /// `timeseries.csv`: the flight, `output.samples_per_wingbeat` rows per wingbeat
 /// (columns: [`timeseries`]).
@@ -45,14 +45,17 @@ pub const LOCK: &str = "flyloop.lock";
 pub const VIEW: &str = "view.html";
 /// `strip.png`: the viewer's strip of key moments (`flyloop view --frames`).
 pub const STRIP: &str = "strip.png";
+/// `logs/`: each process's stderr (multi-process runs), `<label>.log`.
+pub const LOGS: &str = "logs";
 /// `error.txt`: why a sweep point failed (in the point's run directory).
 pub const ERROR: &str = "error.txt";
 
+/// Column-name constants, each with its doc comment, and `$list`: all of them in file order.
 macro_rules! columns {
-    ($( $(#[doc = $doc:expr])* $name:ident = $text:literal, )*) => {
+    ($(#[doc = $list_doc:expr])* $list:ident; $( $(#[doc = $doc:expr])* $name:ident = $text:literal, )*) => {
         $( $(#[doc = $doc])* pub const $name: &str = $text; )*
-        /// Every column, in file order.
-        pub const ALL: &[&str] = &[$($name),*];
+        $(#[doc = $list_doc])*
+        pub const $list: &[&str] = &[$($name),*];
     };
 }
 
@@ -60,6 +63,8 @@ macro_rules! columns {
 /// frame (z up), angles and rates follow the conventions of the crate docs.
 pub mod timeseries {
     columns! {
+        /// Every column, in file order.
+        ALL;
         /// Integration step of the row (count from 0).
         STEP = "step",
         /// Simulated time, s.
@@ -131,6 +136,8 @@ pub mod exchanges {
     use crate::sensors_to_circuit::Afferent;
 
     columns! {
+        /// The columns before the afferents, in file order.
+        FIXED;
         /// Index of the measurement (count from 0).
         MEASUREMENT = "measurement",
         /// The circuit segment whose command acted.
@@ -155,9 +162,6 @@ pub mod exchanges {
         /// `wall` clock mode: measured sensing-to-arrival wall time, s; empty in lockstep.
         LATENCY_WALL_S = "latency_wall_s",
     }
-
-    /// The columns before the afferents.
-    pub const FIXED: &[&str] = ALL;
 
     /// The prefix of a command column.
     pub const CMD_PREFIX: &str = "cmd_";
@@ -329,6 +333,11 @@ impl Csv {
     /// The header's columns, in file order.
     pub fn header(&self) -> &[String] {
         &self.header
+    }
+
+    /// The whole rows, each as many fields as the header.
+    pub fn rows(&self) -> &[Vec<String>] {
+        &self.rows
     }
 
     /// Whether a cut-off last line was left out.

@@ -9,6 +9,7 @@ use crate::{FlightSetup, FlightSim};
 use anyhow::{bail, Context};
 use protocol::circuit_to_sim::{Command, CommandBatch};
 use protocol::modes::{Mode, MAX_MODES};
+use protocol::rundir;
 use protocol::scenario::{section, ClockConfig, ClockMode, OutputConfig, RunConfig};
 use protocol::schedule::{Action, Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::{Afferent, Measurement, MeasurementBatch};
@@ -431,11 +432,8 @@ struct Taken {
     latency_wall_s: Option<f64>,
 }
 
-/// Columns of `timeseries.csv`.
-pub const TIMESERIES_COLUMNS: &str =
-    "step,t_s,wingbeat,segment,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,qw,qx,qy,qz,\
-pitch_deg,roll_deg,yaw_deg,pitch_from_trim_deg,omega_x_rad_s,omega_y_rad_s,omega_z_rad_s,\
-stroke_r_rad,deviation_r_rad,wing_pitch_r_rad,stroke_l_rad,deviation_l_rad,wing_pitch_l_rad";
+/// Columns of `timeseries.csv` (named in [`protocol::rundir::timeseries`]).
+pub const TIMESERIES_COLUMNS: &[&str] = rundir::timeseries::ALL;
 
 impl SimStage {
     /// Builds the stage and creates the run directory's time-series files.
@@ -456,22 +454,12 @@ impl SimStage {
             );
         }
         let intervals = settings.schedule.intervals_for(settings.run.wingbeats);
-        let mut timeseries = RowFile::create(&run_dir.join("timeseries.csv"))?;
-        timeseries.row().push_str(TIMESERIES_COLUMNS);
+        let mut timeseries = RowFile::create(&run_dir.join(rundir::TIMESERIES))?;
+        timeseries.row().push_str(&rundir::timeseries::header());
         timeseries.end_row()?;
-        let mut exchanges = RowFile::create(&run_dir.join("exchanges.csv"))?;
+        let mut exchanges = RowFile::create(&run_dir.join(rundir::EXCHANGES))?;
         let used_modes: Vec<Mode> = Mode::ALL.to_vec();
-        let mut header = String::from(
-            "measurement,segment,source,t_s,sample_step,requested_delay_wb,applied_delay_wb,raised,applied_step,applied_t_s,latency_wall_s",
-        );
-        for a in Afferent::ALL {
-            header.push(',');
-            header.push_str(a.name());
-        }
-        for m in &used_modes {
-            header.push_str(",cmd_");
-            header.push_str(m.name());
-        }
+        let header = rundir::exchanges::header(&used_modes);
         exchanges.row().push_str(&header);
         exchanges.end_row()?;
         // The headers are on disk before the flight starts.
@@ -496,10 +484,10 @@ impl SimStage {
             },
         };
         std::fs::write(
-            run_dir.join("sim.json"),
+            run_dir.join(rundir::SIM_INFO),
             serde_json::to_string_pretty(&info)?,
         )
-        .with_context(|| format!("cannot write {}", run_dir.join("sim.json").display()))?;
+        .with_context(|| format!("cannot write {}", run_dir.join(rundir::SIM_INFO).display()))?;
         let mut stage = Self {
             flight,
             settings,
@@ -712,7 +700,7 @@ impl SimStage {
             self.events = std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
-                .open(self.run_dir.join("events.jsonl"))
+                .open(self.run_dir.join(rundir::EVENTS))
                 .ok();
         }
         if let Some(o) = fields.as_object_mut() {
@@ -1141,7 +1129,7 @@ impl SimStage {
             "intervals": self.next_interval,
             "wingbeats_per_wall_s": self.next_interval as f64 / self.settings.schedule.exchanges_per_wingbeat as f64 / loop_wall_s.max(1e-12),
         });
-        let p = self.run_dir.join("timing.json");
+        let p = self.run_dir.join(rundir::TIMING);
         std::fs::write(&p, serde_json::to_string_pretty(&timing)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
         Ok(self.next_logged)

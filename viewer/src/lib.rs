@@ -35,6 +35,7 @@
 use anyhow::{anyhow, bail, Context};
 use clap::Args;
 use glam::{DMat3, DQuat};
+use protocol::rundir::{self, timeseries as ts, Csv, Schema};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -84,7 +85,10 @@ pub struct ViewArgs {
 pub fn run_view(a: &ViewArgs) -> anyhow::Result<()> {
     let run = RunData::load(&a.run_dir)?;
     let html = render_html(&run, a.max_frames)?;
-    let out = a.out.clone().unwrap_or_else(|| a.run_dir.join("view.html"));
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| a.run_dir.join(rundir::VIEW));
     std::fs::write(&out, &html).with_context(|| format!("cannot write {}", out.display()))?;
     eprintln!(
         "flyloop: viewer written to {} ({:.2} MB, {} frames of {} rows)",
@@ -159,69 +163,46 @@ fn read(path: &Path) -> anyhow::Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
 }
 
-/// A CSV file: the header and, per wanted column, its values.
-fn csv_columns(path: &Path, wanted: &[&str]) -> anyhow::Result<Vec<Vec<f64>>> {
-    let text = read(path)?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .ok_or_else(|| anyhow!("{} is empty", path.display()))?
-        .split(',')
-        .collect();
-    let idx = wanted
-        .iter()
-        .map(|w| {
-            header
-                .iter()
-                .position(|h| h == w)
-                .ok_or_else(|| anyhow!("{}: no column {w}", path.display()))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut cols = vec![Vec::new(); wanted.len()];
-    let lines: Vec<(usize, &str)> = lines.enumerate().filter(|(_, l)| !l.is_empty()).collect();
-    for (k, &(n, line)) in lines.iter().enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        let row: anyhow::Result<Vec<f64>> = idx
-            .iter()
-            .map(|&i| {
-                let s = f
-                    .get(i)
-                    .ok_or_else(|| anyhow!("{} line {}: too few fields", path.display(), n + 2))?;
-                s.parse::<f64>()
-                    .with_context(|| format!("{} line {}: {s:?}", path.display(), n + 2))
-            })
-            .collect();
-        match row {
-            Ok(row) => cols.iter_mut().zip(row).for_each(|(c, v)| c.push(v)),
-            // A run that was killed may end in half a line: replay what was written.
-            Err(e) if k + 1 == lines.len() && k > 0 => {
-                eprintln!("flyloop: warning: {e:#}; the last line is left out");
-            }
-            Err(e) => return Err(e),
-        }
+/// Per wanted column of a run's CSV file, its values (through the run directory's one
+/// reader: a killed run's cut-off last line is left out, and said so).
+fn csv_columns(path: &Path, schema: Schema, wanted: &[&str]) -> anyhow::Result<Vec<Vec<f64>>> {
+    columns_of(&Csv::open(path, schema)?, wanted)
+}
+
+/// [`csv_columns`] of a file already read.
+fn columns_of(c: &Csv, wanted: &[&str]) -> anyhow::Result<Vec<Vec<f64>>> {
+    let path = c.path();
+    if c.cut_off() {
+        eprintln!(
+            "flyloop: warning: {} ends in a cut-off line (a killed run): it is left out",
+            path.display()
+        );
     }
-    Ok(cols)
+    Ok(wanted
+        .iter()
+        .map(|w| c.numbers(w))
+        .collect::<Result<Vec<_>, _>>()?)
 }
 
 const TS_COLUMNS: [&str; 18] = [
-    "wingbeat",
-    "segment",
-    "x_m",
-    "y_m",
-    "z_m",
-    "qw",
-    "qx",
-    "qy",
-    "qz",
-    "pitch_deg",
-    "roll_deg",
-    "yaw_deg",
-    "stroke_r_rad",
-    "deviation_r_rad",
-    "wing_pitch_r_rad",
-    "stroke_l_rad",
-    "deviation_l_rad",
-    "wing_pitch_l_rad",
+    ts::WINGBEAT,
+    ts::SEGMENT,
+    ts::X_M,
+    ts::Y_M,
+    ts::Z_M,
+    ts::QW,
+    ts::QX,
+    ts::QY,
+    ts::QZ,
+    ts::PITCH_DEG,
+    ts::ROLL_DEG,
+    ts::YAW_DEG,
+    ts::STROKE_R_RAD,
+    ts::DEVIATION_R_RAD,
+    ts::WING_PITCH_R_RAD,
+    ts::STROKE_L_RAD,
+    ts::DEVIATION_L_RAD,
+    ts::WING_PITCH_L_RAD,
 ];
 
 impl RunData {
@@ -231,8 +212,8 @@ impl RunData {
         if !dir.is_dir() {
             bail!("{} is not a run directory", dir.display());
         }
-        let scenario: toml::Table = toml::from_str(&read(&dir.join("scenario.toml"))?)
-            .with_context(|| format!("{}", dir.join("scenario.toml").display()))?;
+        let scenario: toml::Table = toml::from_str(&read(&dir.join(rundir::SCENARIO))?)
+            .with_context(|| format!("{}", dir.join(rundir::SCENARIO).display()))?;
         let section = |name: &str| {
             scenario
                 .get(name)
@@ -271,18 +252,22 @@ impl RunData {
             .and_then(|v| v.as_integer())
             .unwrap_or(20)
             .max(1) as usize;
-        let sim_json: Value = serde_json::from_str(&read(&dir.join("sim.json"))?)
-            .with_context(|| format!("{}", dir.join("sim.json").display()))?;
+        let sim_json: Value = serde_json::from_str(&read(&dir.join(rundir::SIM_INFO))?)
+            .with_context(|| format!("{}", dir.join(rundir::SIM_INFO).display()))?;
         let num = |k: &str| {
             sim_json
                 .get(k)
                 .and_then(Value::as_f64)
-                .ok_or_else(|| anyhow!("{}: no number {k}", dir.join("sim.json").display()))
+                .ok_or_else(|| anyhow!("{}: no number {k}", dir.join(rundir::SIM_INFO).display()))
         };
         let frequency_hz = num("wingbeat_frequency_hz")?;
         let reference_pitch_deg = num("reference_pitch_deg")?;
 
-        let c = csv_columns(&dir.join("timeseries.csv"), &TS_COLUMNS)?;
+        let c = csv_columns(
+            &dir.join(rundir::TIMESERIES),
+            Schema::Timeseries,
+            &TS_COLUMNS,
+        )?;
         let mut from_trim = sim::pitch::PitchFromTrim::new(reference_pitch_deg);
         let rows: Vec<Row> = (0..c[0].len())
             .map(|i| {
@@ -299,11 +284,11 @@ impl RunData {
             })
             .collect();
         if rows.is_empty() {
-            bail!("{}: no rows", dir.join("timeseries.csv").display());
+            bail!("{}: no rows", dir.join(rundir::TIMESERIES).display());
         }
         let run_wingbeats = num("wingbeats").unwrap_or(rows[rows.len() - 1].wingbeat);
-        let commands = read_commands(&dir.join("exchanges.csv"), frequency_hz)?;
-        let mut events = read_events(&dir.join("events.jsonl"))?;
+        let commands = read_commands(&dir.join(rundir::EXCHANGES), frequency_hz)?;
+        let mut events = read_events(&dir.join(rundir::EVENTS))?;
         for w in rows.windows(2) {
             if w[1].segment != w[0].segment {
                 events.push(json!({
@@ -313,10 +298,7 @@ impl RunData {
                 }));
             }
         }
-        let summary = std::fs::read_to_string(dir.join("summary.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(Value::Null);
+        let summary = rundir::read_json(&dir.join(rundir::SUMMARY)).unwrap_or(Value::Null);
         Ok(RunData {
             dir: dir.to_path_buf(),
             fly,
@@ -435,52 +417,43 @@ fn read_commands(path: &Path, frequency_hz: f64) -> anyhow::Result<Commands> {
     if !path.is_file() {
         return Ok(Commands::default());
     }
-    let text = read(path)?;
-    let header: Vec<String> = text
-        .lines()
-        .next()
-        .unwrap_or_default()
-        .split(',')
-        .map(str::to_string)
-        .collect();
-    let names: Vec<&str> = header
+    let c = Csv::open(path, Schema::Exchanges)?;
+    let names: Vec<&str> = c
+        .header()
         .iter()
-        .filter_map(|h| h.strip_prefix("cmd_"))
+        .filter_map(|h| h.strip_prefix(rundir::exchanges::CMD_PREFIX))
         .collect();
-    let mut wanted = vec!["applied_t_s".to_string()];
-    wanted.extend(names.iter().map(|n| format!("cmd_{n}")));
+    let mut wanted = vec![rundir::exchanges::APPLIED_T_S.to_string()];
+    wanted.extend(
+        names
+            .iter()
+            .map(|n| format!("{}{n}", rundir::exchanges::CMD_PREFIX)),
+    );
     let wanted: Vec<&str> = wanted.iter().map(String::as_str).collect();
-    let cols = csv_columns(path, &wanted)?;
-    let mut c = Commands {
+    let cols = columns_of(&c, &wanted)?;
+    let mut commands = Commands {
         applied_wingbeat: cols[0].iter().map(|t| t * frequency_hz).collect(),
         modes: BTreeMap::new(),
     };
     for (name, col) in names.iter().zip(&cols[1..]) {
         if col.iter().any(|v| *v != 0.0) {
-            c.modes.insert(name.to_string(), col.clone());
+            commands.modes.insert(name.to_string(), col.clone());
         }
     }
-    Ok(c)
+    Ok(commands)
 }
 
 fn read_events(path: &Path) -> anyhow::Result<Vec<Value>> {
-    if !path.is_file() {
-        return Ok(Vec::new());
-    }
     let mut out = Vec::new();
-    for (n, line) in read(path)?.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let v: Value = serde_json::from_str(line)
-            .with_context(|| format!("{} line {}", path.display(), n + 1))?;
-        if let Some(w) = v.get("wingbeat").and_then(Value::as_f64) {
-            let name = v
+    for e in rundir::read_events(path)? {
+        if let Some(w) = e.value.get("wingbeat").and_then(Value::as_f64) {
+            let name = e
+                .value
                 .get("event")
                 .and_then(Value::as_str)
                 .unwrap_or("event")
                 .to_string();
-            out.push(json!({"wingbeat": w, "event": name, "text": line}));
+            out.push(json!({"wingbeat": w, "event": name, "text": e.text}));
         }
     }
     Ok(out)
@@ -791,7 +764,7 @@ pub fn render_strip(
         bail!("--frames: no wingbeats to show");
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let png = dir.join("strip.png");
+    let png = dir.join(rundir::STRIP);
     let _ = std::fs::remove_file(&png);
     let profile = std::env::temp_dir().join(format!(
         "flyloop-view-{}-{}",

@@ -185,9 +185,8 @@ pub fn fly(a: &FlyArgs) -> anyhow::Result<()> {
 pub fn swap(a: &SwapArgs) -> anyhow::Result<()> {
     let requests = a.run.join("requests");
     // A running run's manifest says `"finished": false` until it ends.
-    let finished = std::fs::read_to_string(a.run.join("manifest.json"))
+    let finished = protocol::rundir::read_json(&a.run.join(protocol::rundir::MANIFEST))
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .is_some_and(|m| m["finished"] != serde_json::Value::Bool(false));
     if !requests.is_dir() || finished {
         bail!(
@@ -394,8 +393,7 @@ pub fn bench_cosim(a: &BenchCosimArgs) -> anyhow::Result<()> {
             let time = |mode: Mode, pin: bool, tag: &str| -> anyhow::Result<f64> {
                 let dir = root.join(format!("{tag}-{delay}-{r}"));
                 run::run_with(&resolved, &dir, mode, run::Options { pin_one_core: pin })?;
-                let t: serde_json::Value =
-                    serde_json::from_str(&std::fs::read_to_string(dir.join("timing.json"))?)?;
+                let t = protocol::rundir::read_json(&dir.join(protocol::rundir::TIMING))?;
                 t["loop_wall_s"]
                     .as_f64()
                     .ok_or_else(|| anyhow::anyhow!("timing.json without loop_wall_s"))

@@ -16,6 +16,7 @@
 use super::{Point, Shard, Sweep};
 use anyhow::{anyhow, bail, Context};
 use flight::run::{self, Mode};
+use protocol::rundir;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -117,16 +118,16 @@ pub fn point_dir(out: &Path, p: &Point) -> PathBuf {
 }
 
 fn read_json(p: &Path) -> Option<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
+    rundir::read_json(p).ok()
 }
 
 /// A finished run: its manifest says complete and its summary is there.
 fn finished(dir: &Path) -> Option<(serde_json::Value, f64)> {
-    let m = read_json(&dir.join("manifest.json"))?;
+    let m = read_json(&dir.join(rundir::MANIFEST))?;
     if m["complete"] != serde_json::Value::Bool(true) {
         return None;
     }
-    let s = read_json(&dir.join("summary.json"))?;
+    let s = read_json(&dir.join(rundir::SUMMARY))?;
     if s["complete"] != serde_json::Value::Bool(true) {
         return None;
     }
@@ -136,8 +137,9 @@ fn finished(dir: &Path) -> Option<(serde_json::Value, f64)> {
 /// Removes what an interrupted run left: its shared-memory files (the run id is in the first
 /// event) and its folder.
 fn clear_unfinished(dir: &Path) -> anyhow::Result<()> {
-    if let Ok(text) = std::fs::read_to_string(dir.join("events.jsonl")) {
-        for line in text.lines() {
+    // Best effort: the run was interrupted, so any line that is not JSON is passed over.
+    if let Ok(text) = std::fs::read_to_string(dir.join(rundir::EVENTS)) {
+        for line in rundir::whole_lines(&text) {
             if let Ok(v) = serde_json::from_str::<serde_json::Value>(line) {
                 if let Some(id) = v["run_id"].as_str() {
                     if let Ok(id) = u64::from_str_radix(id, 16) {
@@ -170,7 +172,7 @@ fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Mode) -> Fate {
     let fail = |error: String| {
         // Best effort: the error is also in results.csv.
         let _ = std::fs::create_dir_all(&dir);
-        let _ = std::fs::write(dir.join("error.txt"), format!("{error}\n"));
+        let _ = std::fs::write(dir.join(rundir::ERROR), format!("{error}\n"));
         Fate::Failed {
             error,
             wall_s: start.elapsed().as_secs_f64(),
@@ -205,13 +207,17 @@ fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Mode) -> Fate {
         }
     }
     match run::run(&resolved, &dir, mode) {
-        Ok(o) => match read_json(&dir.join("summary.json")) {
+        Ok(o) => match read_json(&dir.join(rundir::SUMMARY)) {
             Some(summary) => Fate::Done {
                 summary,
                 wall_s: o.wall_s,
                 resumed: false,
             },
-            None => fail(format!("{}: no summary.json after the run", dir.display())),
+            None => fail(format!(
+                "{}: no {} after the run",
+                dir.display(),
+                rundir::SUMMARY
+            )),
         },
         Err(e) => fail(format!("{e:#}")),
     }
@@ -239,7 +245,7 @@ fn configuration_differences(
     resolved: &flight::scenario::Resolved,
     dir: &Path,
 ) -> Option<Vec<String>> {
-    let text = std::fs::read_to_string(dir.join("scenario.toml")).ok()?;
+    let text = std::fs::read_to_string(dir.join(rundir::SCENARIO)).ok()?;
     let old: toml::Table = toml::from_str(&text).ok()?;
     // Compared as the processes read them: written and read back.
     let new: toml::Table = toml::from_str(&toml::to_string(&resolved.table).ok()?).ok()?;

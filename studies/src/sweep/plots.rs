@@ -15,6 +15,7 @@ use super::{axis_index, value_f64, HeatmapSpec};
 use anyhow::{anyhow, bail, Context};
 use flight::plot::{Line, Panel};
 use plotters::prelude::*;
+use protocol::rundir;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -937,7 +938,7 @@ pub fn pitch_curves(
         let Some(run) = search
             .iter()
             .map(|d| d.join("points").join(&p.label))
-            .find(|d| d.join("timeseries.csv").is_file())
+            .find(|d| d.join(rundir::TIMESERIES).is_file())
         else {
             eprintln!(
                 "plot: no timeseries.csv for point {} in {}: left out of the pitch curves",
@@ -950,10 +951,9 @@ pub fn pitch_curves(
             );
             continue;
         };
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(run.join("summary.json"))?)?;
+        let summary = rundir::read_json(&run.join(rundir::SUMMARY))?;
         let reference = summary["reference_pitch_deg"].as_f64().unwrap_or(0.0);
-        let points = unwrapped_pitch(&run.join("timeseries.csv"), reference)?;
+        let points = unwrapped_pitch(&run.join(rundir::TIMESERIES), reference)?;
         let label = varying
             .iter()
             .map(|&k| value_with_unit(&rec.axes[k], &p.values[k]))
