@@ -15,22 +15,14 @@
 
 use anyhow::{anyhow, bail, Context};
 use flight::plot::{figure, Line, Panel};
+use protocol::rundir::{self, Csv, Schema};
+use protocol::sensors_to_circuit::Afferent;
 use std::path::{Path, PathBuf};
-use studies::sweep::plots::{unwrapped_pitch, Table};
-
-fn col(t: &Table, name: &str, p: &Path) -> anyhow::Result<usize> {
-    t.col(name).with_context(|| p.display().to_string())
-}
-
-fn f(r: &[String], i: usize) -> f64 {
-    r.get(i)
-        .and_then(|c| c.parse::<f64>().ok())
-        .unwrap_or(f64::NAN)
-}
+use studies::sweep::plots::unwrapped_pitch;
 
 fn steps_per_wingbeat(run: &Path) -> anyhow::Result<f64> {
-    let text = std::fs::read_to_string(run.join("scenario.toml"))
-        .with_context(|| format!("cannot read {}", run.join("scenario.toml").display()))?;
+    let text = std::fs::read_to_string(run.join(rundir::SCENARIO))
+        .with_context(|| format!("cannot read {}", run.join(rundir::SCENARIO).display()))?;
     let v: toml::Table = toml::from_str(&text)?;
     let s = &v["schedule"];
     let n = s["exchanges_per_wingbeat"].as_integer().unwrap_or(2) as f64;
@@ -43,8 +35,8 @@ fn steps_per_wingbeat(run: &Path) -> anyhow::Result<f64> {
 }
 
 fn reference_pitch_deg(run: &Path) -> anyhow::Result<f64> {
-    let text = std::fs::read_to_string(run.join("sim.json"))
-        .with_context(|| format!("cannot read {}", run.join("sim.json").display()))?;
+    let text = std::fs::read_to_string(run.join(rundir::SIM_INFO))
+        .with_context(|| format!("cannot read {}", run.join(rundir::SIM_INFO).display()))?;
     let v: serde_json::Value = serde_json::from_str(&text)?;
     v["reference_pitch_deg"]
         .as_f64()
@@ -52,7 +44,7 @@ fn reference_pitch_deg(run: &Path) -> anyhow::Result<f64> {
 }
 
 fn label(run: &Path) -> anyhow::Result<String> {
-    let text = std::fs::read_to_string(run.join("scenario.toml"))?;
+    let text = std::fs::read_to_string(run.join(rundir::SCENARIO))?;
     let v: toml::Table = toml::from_str(&text)?;
     let s = &v["schedule"];
     let g = |k: &str| s.get(k).and_then(|x| x.as_float()).unwrap_or(0.0);
@@ -66,16 +58,16 @@ fn label(run: &Path) -> anyhow::Result<String> {
 /// The hover orbit's nose-up pitch rate against the step within the wingbeat (one wingbeat of
 /// rows, taken from the orbit run's last whole wingbeat).
 fn orbit_rate(orbit: &Path, spw: usize) -> anyhow::Result<Vec<f64>> {
-    let p = orbit.join("timeseries.csv");
-    let t = Table::read(&p)?;
-    let (cs, cw) = (col(&t, "step", &p)?, col(&t, "omega_y_rad_s", &p)?);
+    let p = orbit.join(rundir::TIMESERIES);
+    let t = Csv::open(&p, Schema::Timeseries)?;
     let mut by_step = vec![f64::NAN; spw];
-    for r in &t.rows {
-        let step = f(r, cs);
-        if step.is_finite() {
-            // Body y points to the fly's left: a nose-up rotation is negative about it.
-            by_step[step as usize % spw] = -f(r, cw);
-        }
+    let steps = t.numbers(rundir::timeseries::STEP)?;
+    for (step, w) in steps
+        .into_iter()
+        .zip(t.numbers(rundir::timeseries::OMEGA_Y_RAD_S)?)
+    {
+        // Body y points to the fly's left: a nose-up rotation is negative about it.
+        by_step[step as usize % spw] = -w;
     }
     if by_step.iter().any(|v| !v.is_finite()) {
         bail!(
@@ -107,24 +99,18 @@ fn main() -> anyhow::Result<()> {
     let (mut phase, mut rate, mut pitch) = (Vec::new(), Vec::new(), Vec::new());
     for run in &runs {
         let name = label(run)?;
-        let p = run.join("exchanges.csv");
-        let t = Table::read(&p)?;
-        let (cs, cr) = (
-            col(&t, "sample_step", &p)?,
-            col(&t, "pitch_rate_rad_s", &p)?,
-        );
+        let p = run.join(rundir::EXCHANGES);
+        let t = Csv::open(&p, Schema::Exchanges)?;
+        let steps = t.numbers(rundir::exchanges::SAMPLE_STEP)?;
+        let rates = t.numbers(Afferent::PitchRate.name())?;
         let mut ph = Vec::new();
         let mut sensed = Vec::new();
         let mut read = Vec::new();
-        for r in &t.rows {
-            let step = f(r, cs);
-            if !step.is_finite() {
-                continue;
-            }
+        for (step, r) in steps.into_iter().zip(rates) {
             let wb = step / spw;
             let within = step as usize % spw as usize;
             ph.push((wb, within as f64 / spw));
-            sensed.push((wb, f(r, cr)));
+            sensed.push((wb, r));
             read.push((wb, orbit_by_step[within]));
         }
         phase.push(Line {
@@ -141,7 +127,7 @@ fn main() -> anyhow::Result<()> {
         });
         pitch.push(Line {
             label: name,
-            points: unwrapped_pitch(&run.join("timeseries.csv"), reference_pitch_deg(run)?)?,
+            points: unwrapped_pitch(&run.join(rundir::TIMESERIES), reference_pitch_deg(run)?)?,
         });
     }
     figure(
