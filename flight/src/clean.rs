@@ -282,7 +282,7 @@ fn finish_abandoned(run_dir: &Path, run_id: u64) -> bool {
             format!("{}\n", json!({"event": "run_abandoned", "reason": why})).as_bytes(),
         );
     }
-    let _ = crate::run::postprocess(run_dir, false);
+    let _ = crate::finish::postprocess(run_dir, false);
     true
 }
 
@@ -375,7 +375,7 @@ mod tests {
     /// "run id ... is in use ()" (seen with nine flights started at once).
     #[test]
     fn a_lock_file_not_yet_taken_is_left_to_its_launcher() {
-        let id = crate::run::new_run_id();
+        let id = crate::procs::new_run_id();
         std::fs::create_dir_all(iox_dir()).unwrap();
         let path = namespace_lock_path(id);
         std::fs::write(&path, "").unwrap();
@@ -390,7 +390,7 @@ mod tests {
     /// A cleaner that holds a run's fresh lock for a moment (it names no run) is waited for.
     #[test]
     fn a_lock_held_for_a_moment_by_a_cleaner_is_waited_for() {
-        let id = crate::run::new_run_id();
+        let id = crate::procs::new_run_id();
         std::fs::create_dir_all(iox_dir()).unwrap();
         let path = namespace_lock_path(id);
         let cleaner = FileLock::try_take(&path, None).unwrap().unwrap();

@@ -6,10 +6,15 @@
 //! runs, and the bare iceoryx2 ring that `bench cosim` measures.
 
 pub mod clean;
+pub mod cosim_bench;
+pub mod finish;
+pub mod live_swap;
 pub mod plot;
+pub mod procs;
 pub mod ring;
 pub mod run;
 pub mod scenario;
 pub mod settings;
+pub mod settings_list;
 pub mod summary;
 pub mod supervise;

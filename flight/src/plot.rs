@@ -214,7 +214,6 @@ where
                 ))
                 .map_err(e)?;
         }
-        const LEVEL: RGBColor = RGBColor(110, 110, 110);
         for (_, y) in &panel.levels {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -248,61 +247,78 @@ where
             }
         }
         if let Some(la) = legend_area {
-            let mut y = 14i32;
-            let entries = panel
-                .lines
-                .iter()
-                .enumerate()
-                .map(|(i, l)| (l, COLORS[i % COLORS.len()], 2, has_markers(l)))
-                .chain(
-                    panel
-                        .faint
-                        .iter()
-                        .enumerate()
-                        .map(|(i, l)| (l, pale(COLORS[i % COLORS.len()], 0.35), 1, false)),
-                );
-            for (l, color, width, marker) in entries {
-                if l.label.is_empty() {
-                    continue;
-                }
-                la.draw(&PathElement::new(
-                    vec![(4, y), (28, y)],
-                    color.stroke_width(width),
-                ))
-                .map_err(e)?;
-                if marker {
-                    la.draw(&Circle::new((16, y), 3, color.filled()))
-                        .map_err(e)?;
-                }
-                la.draw(&Text::new(
-                    l.label.as_str(),
-                    (34, y - 7),
-                    legend_font.clone(),
-                ))
-                .map_err(e)?;
-                y += 20;
-            }
-            for (label, _) in &panel.levels {
-                if label.is_empty() {
-                    continue;
-                }
-                la.draw(&PathElement::new(
-                    vec![(4, y), (10, y)],
-                    LEVEL.stroke_width(1),
-                ))
-                .map_err(e)?;
-                la.draw(&PathElement::new(
-                    vec![(15, y), (21, y)],
-                    LEVEL.stroke_width(1),
-                ))
-                .map_err(e)?;
-                la.draw(&Text::new(label.as_str(), (34, y - 7), legend_font.clone()))
-                    .map_err(e)?;
-                y += 20;
-            }
+            draw_legend(&la, panel, &legend_font)?;
         }
     }
     root.present().map_err(e)?;
+    Ok(())
+}
+
+/// The colour of the dashed level lines.
+const LEVEL: RGBColor = RGBColor(110, 110, 110);
+
+/// A panel's legend, in the column right of its plot: the lines, the faint lines, the levels.
+fn draw_legend<DB: DrawingBackend>(
+    la: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel,
+    legend_font: &FontDesc,
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plot: {e:?}");
+    let mut y = 14i32;
+    let entries = panel
+        .lines
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l, COLORS[i % COLORS.len()], 2, has_markers(l)))
+        .chain(
+            panel
+                .faint
+                .iter()
+                .enumerate()
+                .map(|(i, l)| (l, pale(COLORS[i % COLORS.len()], 0.35), 1, false)),
+        );
+    for (l, color, width, marker) in entries {
+        if l.label.is_empty() {
+            continue;
+        }
+        la.draw(&PathElement::new(
+            vec![(4, y), (28, y)],
+            color.stroke_width(width),
+        ))
+        .map_err(e)?;
+        if marker {
+            la.draw(&Circle::new((16, y), 3, color.filled()))
+                .map_err(e)?;
+        }
+        la.draw(&Text::new(
+            l.label.as_str(),
+            (34, y - 7),
+            legend_font.clone(),
+        ))
+        .map_err(e)?;
+        y += 20;
+    }
+    for (label, _) in &panel.levels {
+        if label.is_empty() {
+            continue;
+        }
+        la.draw(&PathElement::new(
+            vec![(4, y), (10, y)],
+            LEVEL.stroke_width(1),
+        ))
+        .map_err(e)?;
+        la.draw(&PathElement::new(
+            vec![(15, y), (21, y)],
+            LEVEL.stroke_width(1),
+        ))
+        .map_err(e)?;
+        la.draw(&Text::new(label.as_str(), (34, y - 7), legend_font.clone()))
+            .map_err(e)?;
+        y += 20;
+    }
     Ok(())
 }
 

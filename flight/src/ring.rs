@@ -45,12 +45,12 @@ pub fn relay(a: &RingRelayArgs) -> anyhow::Result<()> {
             Ok(())
         },
     )
-    .map_err(|e| anyhow!("{e}"))
+    .map_err(|e| anyhow!("bench ring member {}: {e}", a.hop))
 }
 
 /// Median round-trip time of the bare ring, seconds; `pin` puts all three on CPU 0.
 pub fn round_trip(rounds: u64, pin: bool) -> anyhow::Result<f64> {
-    let run_id = crate::run::new_run_id();
+    let run_id = crate::procs::new_run_id();
     let ns = RunNamespace::new(run_id);
     let me = std::env::current_exe()?;
     let mut children = Vec::new();
@@ -68,20 +68,20 @@ pub fn round_trip(rounds: u64, pin: bool) -> anyhow::Result<f64> {
         ])
         .stdin(Stdio::null())
         .stdout(Stdio::null());
-        crate::run::pin_command(&mut c, pin);
+        crate::procs::pin_command(&mut c, pin);
         children.push(c.spawn().context("cannot start a ring member")?);
     }
-    crate::run::pin_self(pin);
+    crate::procs::pin_self(pin);
     let result = (|| -> anyhow::Result<f64> {
         let node = ns.node("ring0")?;
         let out = Outbox::<Header>::open(&node, &ns, Topic::Ring(0))?;
         let inbox = Inbox::<Header>::open(&node, &ns, Topic::Ring(2))?;
         let ws = WaitSetBuilder::new()
             .create::<Ipc>()
-            .map_err(|e| anyhow!("{e:?}"))?;
+            .context("bench ring: cannot create the WaitSet of ring member 0")?;
         let _g = ws
             .attach_notification(inbox.listener())
-            .map_err(|e| anyhow!("{e:?}"))?;
+            .context("bench ring: cannot attach ring member 0's inbox to its WaitSet")?;
         let start = Instant::now();
         while out.subscriber_count() < 1 || inbox.publisher_count() < 1 {
             if start.elapsed() > Duration::from_secs(30) {
@@ -108,7 +108,7 @@ pub fn round_trip(rounds: u64, pin: bool) -> anyhow::Result<f64> {
                     |_| CallbackProgression::Continue,
                     Duration::from_secs(10),
                 )
-                .map_err(|e| anyhow!("{e:?}"))?;
+                .with_context(|| format!("bench ring: waiting for round {i} to come back"))?;
                 inbox.drain_wakeups();
             }
             times.push(t.elapsed().as_secs_f64());
@@ -116,7 +116,7 @@ pub fn round_trip(rounds: u64, pin: bool) -> anyhow::Result<f64> {
         times.sort_by(f64::total_cmp);
         Ok(times[times.len() / 2])
     })();
-    crate::run::pin_self(false);
+    crate::procs::pin_self(false);
     for mut c in children {
         let _ = c.wait();
     }

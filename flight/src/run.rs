@@ -5,22 +5,21 @@
 //! `exchanges.csv`, `events.jsonl`, `sim.json`, `summary.json`, `plot.png`/`plot.svg` and, for
 //! multi-process runs, `logs/` with each process's stderr.
 
+use crate::procs::{new_run_id, EventLog};
 use crate::scenario::{self, Resolved};
 use crate::summary;
-use anyhow::{anyhow, bail, Context};
+use anyhow::{bail, Context};
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::sim_to_sensors::IntervalRecord;
 use serde_json::json;
-use sim::process::{SimInfo, SimSettings, SimStage};
-use std::io::Write;
+use sim::process::{SimSettings, SimStage};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
 use std::time::Instant;
 
-/// How the stages are driven.
+/// How a flight's stages are executed: as three processes, or in this one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
+pub enum Execution {
     /// Three processes over iceoryx2.
     MultiProcess,
     /// The same stages in one process, on the same schedule.
@@ -29,12 +28,12 @@ pub enum Mode {
     OpenLoop,
 }
 
-impl Mode {
+impl Execution {
     fn name(self) -> &'static str {
         match self {
-            Mode::MultiProcess => "multi-process",
-            Mode::InProcess => "in-process",
-            Mode::OpenLoop => "open-loop",
+            Execution::MultiProcess => "multi-process",
+            Execution::InProcess => "in-process",
+            Execution::OpenLoop => "open-loop",
         }
     }
 }
@@ -45,35 +44,6 @@ pub struct Outcome {
     pub run_dir: PathBuf,
     pub summary: summary::Summary,
     pub wall_s: f64,
-}
-
-/// Appends events to `events.jsonl`, one JSON object a line.
-pub struct EventLog {
-    file: std::fs::File,
-    start: Instant,
-}
-
-impl EventLog {
-    pub fn create(run_dir: &Path) -> anyhow::Result<Self> {
-        let p = run_dir.join("events.jsonl");
-        // Append mode: the sim appends its own events to the same file, line by line.
-        std::fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
-        let file = std::fs::OpenOptions::new().append(true).open(&p)?;
-        Ok(Self {
-            file,
-            start: Instant::now(),
-        })
-    }
-
-    pub fn log(&mut self, event: &str, mut fields: serde_json::Value) {
-        if let Some(o) = fields.as_object_mut() {
-            o.insert("event".into(), json!(event));
-            o.insert("wall_s".into(), json!(self.start.elapsed().as_secs_f64()));
-        }
-        // The event log is diagnostic: a failed write must not end the run.
-        let _ = writeln!(self.file, "{fields}");
-        let _ = self.file.flush();
-    }
 }
 
 /// Checks `run.name`, which names the run's folder under `runs/`: a plain file name, so a
@@ -92,39 +62,6 @@ pub fn check_run_name(name: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A fresh run id: distinct for runs started at the same moment (time, process id, counter).
-pub fn new_run_id() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or_default()
-        .as_nanos() as u64;
-    let c = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let mut x = t ^ ((std::process::id() as u64) << 40) ^ c.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    // splitmix64 finaliser: spread the bits.
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
-
-/// Where the three process executables are: next to the running `flyloop`.
-pub fn executable(name: &str) -> anyhow::Result<PathBuf> {
-    let me = std::env::current_exe().context("cannot locate the flyloop executable")?;
-    let dir = me
-        .parent()
-        .ok_or_else(|| anyhow!("flyloop has no parent folder"))?;
-    let p = dir.join(name);
-    if !p.is_file() {
-        bail!(
-            "missing executable {} (flyloop looks for it next to itself, in {}): build all four with `cargo build --release --workspace`, or install all four side by side (`cargo install --path` each of launcher, sim, sensors and circuit)",
-            name,
-            dir.display()
-        );
-    }
-    Ok(p)
-}
-
 fn git_hash() -> &'static str {
     option_env!("FLYLOOP_GIT_HASH").unwrap_or("unknown")
 }
@@ -139,7 +76,7 @@ pub struct Options {
 }
 
 /// Runs one flight and writes its run directory.
-pub fn run(resolved: &Resolved, run_dir: &Path, mode: Mode) -> anyhow::Result<Outcome> {
+pub fn run(resolved: &Resolved, run_dir: &Path, mode: Execution) -> anyhow::Result<Outcome> {
     run_with(resolved, run_dir, mode, Options::default())
 }
 
@@ -147,11 +84,11 @@ pub fn run(resolved: &Resolved, run_dir: &Path, mode: Mode) -> anyhow::Result<Ou
 pub fn run_with(
     resolved: &Resolved,
     run_dir: &Path,
-    mode: Mode,
+    mode: Execution,
     opts: Options,
 ) -> anyhow::Result<Outcome> {
     if resolved.scenario.clock.mode == protocol::scenario::ClockMode::Wall
-        && mode != Mode::MultiProcess
+        && mode != Execution::MultiProcess
     {
         bail!("clock.mode = \"wall\" measures real message latencies: it runs only multi-process (drop --in-process)");
     }
@@ -168,7 +105,7 @@ pub fn run_with(
     let run_id = new_run_id();
     // Multi-process: clear what dead runs left, and mark this run's namespace as alive (held
     // until its run directory is finished).
-    let _ns_lock = if mode == Mode::MultiProcess {
+    let _ns_lock = if mode == Execution::MultiProcess {
         crate::clean::clean_dead_runs();
         Some(crate::clean::lock_namespace(run_id, run_dir)?)
     } else {
@@ -200,7 +137,7 @@ pub fn run_with(
         .with_context(|| format!("cannot write {}", manifest_path.display()))?;
     let start = Instant::now();
     let result = match mode {
-        Mode::MultiProcess => crate::supervise::run_processes(
+        Execution::MultiProcess => crate::supervise::run_processes(
             resolved,
             &scenario_path,
             run_dir,
@@ -208,9 +145,12 @@ pub fn run_with(
             opts.pin_one_core,
             &mut events,
         ),
-        Mode::InProcess | Mode::OpenLoop => {
-            run_twin(&resolved.table, run_dir, run_id, mode == Mode::OpenLoop)
-        }
+        Execution::InProcess | Execution::OpenLoop => run_twin(
+            &resolved.table,
+            run_dir,
+            run_id,
+            mode == Execution::OpenLoop,
+        ),
     };
     let wall_s = start.elapsed().as_secs_f64();
     let complete = result.is_ok();
@@ -224,7 +164,7 @@ pub fn run_with(
     std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("cannot write {}", manifest_path.display()))?;
     // Whatever happened, summarise what was written.
-    let post = postprocess(run_dir, complete);
+    let post = crate::finish::postprocess(run_dir, complete);
     result?;
     let summary = post?;
     Ok(Outcome {
@@ -232,29 +172,6 @@ pub fn run_with(
         summary,
         wall_s,
     })
-}
-
-/// Writes `summary.json` and the plot from the files of the run.
-pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Summary> {
-    let info: SimInfo = serde_json::from_str(
-        &std::fs::read_to_string(run_dir.join("sim.json"))
-            .with_context(|| format!("no sim.json in {}", run_dir.display()))?,
-    )?;
-    let series = summary::read_series(&run_dir.join("timeseries.csv"))?;
-    let s = summary::summarize(&series, info.reference_pitch_deg);
-    let mut v = serde_json::to_value(&s)?;
-    v["complete"] = json!(complete);
-    if let Some(lat) = summary::latency_distribution(&run_dir.join("exchanges.csv"))? {
-        v["latency"] = lat;
-    }
-    v["delay_raised"] = json!(summary::raised_in_exchanges(
-        &run_dir.join("exchanges.csv")
-    )?);
-    let sp = run_dir.join("summary.json");
-    std::fs::write(&sp, serde_json::to_string_pretty(&v)?)
-        .with_context(|| format!("cannot write {}", sp.display()))?;
-    crate::plot::run_figure(run_dir, &series, info.reference_pitch_deg)?;
-    Ok(s)
 }
 
 /// The in-process twin: the same stages and schedule as the three processes, in one loop.
@@ -295,85 +212,31 @@ pub fn run_twin(
     Ok(())
 }
 
-/// Asks a child to stop (SIGTERM).
-pub fn terminate_child(child: &mut Child) {
-    // SAFETY: kill(2) on a pid we started; at worst the process is already gone.
-    unsafe {
-        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
-    }
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-fn cpu_set(pin: bool) -> libc::cpu_set_t {
-    // SAFETY: cpu_set_t is a plain bit set; CPU_ZERO/CPU_SET only write inside it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_ZERO(&mut set);
-        let n = if pin {
-            1
-        } else {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        };
-        for cpu in 0..n {
-            libc::CPU_SET(cpu, &mut set);
+    #[test]
+    fn a_run_name_is_a_plain_folder_name() {
+        for ok in ["default", "pitch-recovery", "a.b"] {
+            assert!(check_run_name(ok).is_ok(), "{ok}");
         }
-        set
+        for bad in ["", ".", "..", "a/b", "a\\b", "../x"] {
+            let e = check_run_name(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("allowed a plain name without path separators"),
+                "{bad}: {e}"
+            );
+        }
     }
-}
 
-/// Makes a process to be started die with the launcher: the kernel kills it (SIGKILL) when
-/// the launcher's thread that started it ends, however the launcher ends (even by SIGKILL).
-/// Its rows are on disk up to its last exchange interval, and the next flyloop run (or
-/// `flyloop clean`) removes the shared memory it leaves.
-pub fn die_with_launcher(cmd: &mut Command) {
-    use std::os::unix::process::CommandExt;
-    let parent = std::process::id() as libc::pid_t;
-    // SAFETY: prctl and getppid are async-signal-safe, as pre_exec requires.
-    unsafe {
-        cmd.pre_exec(move || {
-            if libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                libc::SIGKILL as libc::c_ulong,
-                0,
-                0,
-                0,
-            ) != 0
-            {
-                return Err(std::io::Error::last_os_error());
-            }
-            // The launcher died before the line above: do not outlive it.
-            if libc::getppid() != parent {
-                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
-            }
-            Ok(())
-        });
-    }
-}
-
-/// Puts a process to be started on CPU 0 alone (`pin`), or leaves it free.
-pub fn pin_command(cmd: &mut Command, pin: bool) {
-    if !pin {
-        return;
-    }
-    use std::os::unix::process::CommandExt;
-    let set = cpu_set(true);
-    // SAFETY: sched_setaffinity is async-signal-safe, as pre_exec requires.
-    unsafe {
-        cmd.pre_exec(move || {
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-}
-
-/// Pins the calling thread to CPU 0 (`pin`) or frees it to every CPU.
-pub fn pin_self(pin: bool) {
-    let set = cpu_set(pin);
-    // SAFETY: a valid cpu_set_t for the calling thread; failure leaves the affinity unchanged.
-    unsafe {
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    #[test]
+    fn wall_clock_runs_are_refused_in_process_before_anything_is_written() {
+        let r = scenario::load(None, &["clock.mode=\"wall\"".to_string()]).unwrap();
+        let dir = std::env::temp_dir().join(format!("flyloop-run-wall-{:016x}", new_run_id()));
+        let e = run(&r, &dir, Execution::InProcess).unwrap_err().to_string();
+        assert!(e.contains("runs only multi-process"), "{e}");
+        assert!(!dir.exists());
+        assert_eq!(Execution::OpenLoop.name(), "open-loop");
     }
 }

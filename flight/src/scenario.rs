@@ -132,7 +132,9 @@ pub fn parse_set(s: &str) -> anyhow::Result<(String, String)> {
     Ok((k.trim().to_string(), v.trim().to_string()))
 }
 
-fn is_file_ref(s: &str) -> bool {
+/// Whether a scenario value names a file (and so is taken relative to the file that names it):
+/// it has a path separator or ends in `.toml` or `.json`; otherwise it is a built-in name.
+pub fn is_file_ref(s: &str) -> bool {
     s.contains('/') || s.ends_with(".toml") || s.ends_with(".json")
 }
 
@@ -336,6 +338,20 @@ pub fn problems(s: &Scenario) -> Vec<Problem> {
         ));
     }
     let here = Path::new(".");
+    let schedule = schedule_problems(s, &mut out);
+    sensor_problems(s, here, &mut out);
+    swap_problems(s, here, &mut out);
+    circuit_problems(s, here, &mut out);
+    fly_problems(s, &mut out);
+    if schedule.is_some() {
+        sim_problems(s, here, &mut out);
+    }
+    out
+}
+
+/// The schedule, the delay the queues can hold, and the output rate against the steps; the
+/// schedule when it is valid.
+fn schedule_problems(s: &Scenario, out: &mut Vec<Problem>) -> Option<Schedule> {
     let schedule = match Schedule::new(&s.schedule) {
         Ok(sch) => Some(sch),
         Err(e) => {
@@ -371,6 +387,11 @@ pub fn problems(s: &Scenario) -> Vec<Problem> {
             ));
         }
     }
+    schedule
+}
+
+/// The sensor section and the files it names.
+fn sensor_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
     match s.sensors.validate() {
         Ok(()) => {
             if let Err(e) = sensors::SensorStage::new(&s.sensors, here) {
@@ -388,6 +409,10 @@ pub fn problems(s: &Scenario) -> Vec<Problem> {
         )),
         Err(e) => out.push(Problem::new("sensors.haltere_file", None, e.to_string())),
     }
+}
+
+/// Each scripted swap: inside the run, with a loadable circuit and a usable binary.
+fn swap_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
     for (i, w) in s.swap.iter().enumerate() {
         if w.at_wingbeat == 0 || w.at_wingbeat >= s.run.wingbeats {
             out.push(Problem::new(
@@ -416,6 +441,10 @@ pub fn problems(s: &Scenario) -> Vec<Problem> {
             }
         }
     }
+}
+
+/// The circuit and the programs named for the processes.
+fn circuit_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
     if let Err(e) = circuit::CircuitStage::new(&s.circuit, here) {
         if matches!(e, circuit::CircuitError::UnknownOverride { .. }) {
             out.push(Problem::new("circuit.params", None, e.to_string()));
@@ -441,6 +470,10 @@ pub fn problems(s: &Scenario) -> Vec<Problem> {
             }
         }
     }
+}
+
+/// The fly preset and its kinematics file.
+fn fly_problems(s: &Scenario, out: &mut Vec<Problem>) {
     match sim::FlySpec::parse(&s.fly.preset) {
         sim::FlySpec::Path(p) if !p.exists() => {
             out.push(Problem::new(
@@ -473,34 +506,35 @@ pub fn problems(s: &Scenario) -> Vec<Problem> {
             out.push(Problem::new("fly.kinematics", quoted(k), e.to_string()));
         }
     }
-    if schedule.is_some() {
-        if let Ok(table) = toml::Table::try_from(s) {
-            if let Err(e) = SimSettings::from_table(&table, here) {
-                let msg = format!("{e:#}");
-                // Messages of the sim's own checks start with their field: `path = given: why`.
-                let p = match leading_path(&msg) {
-                    Some(path) => {
-                        let rest = &msg[path.len()..];
-                        match rest.strip_prefix(" = ").and_then(|r| r.split_once(": ")) {
-                            Some((given, why)) => {
-                                Problem::new(path, Some(given.to_string()), why.to_string())
-                            }
-                            None => Problem::new(
-                                path,
-                                None,
-                                rest.trim_start_matches([':', ' ']).to_string(),
-                            ),
+}
+
+/// What the sim's own settings check refuses (unless a problem of that field is already known).
+fn sim_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
+    if let Ok(table) = toml::Table::try_from(s) {
+        if let Err(e) = SimSettings::from_table(&table, here) {
+            let msg = format!("{e:#}");
+            // Messages of the sim's own checks start with their field: `path = given: why`.
+            let p = match leading_path(&msg) {
+                Some(path) => {
+                    let rest = &msg[path.len()..];
+                    match rest.strip_prefix(" = ").and_then(|r| r.split_once(": ")) {
+                        Some((given, why)) => {
+                            Problem::new(path, Some(given.to_string()), why.to_string())
                         }
+                        None => Problem::new(
+                            path,
+                            None,
+                            rest.trim_start_matches([':', ' ']).to_string(),
+                        ),
                     }
-                    None => Problem::new("", None, msg),
-                };
-                if !out.iter().any(|q| q.path == p.path) {
-                    out.push(p);
                 }
+                None => Problem::new("", None, msg),
+            };
+            if !out.iter().any(|q| q.path == p.path) {
+                out.push(p);
             }
         }
     }
-    out
 }
 
 /// Writes the resolved scenario to `path`.
@@ -535,5 +569,112 @@ mod tests {
         assert_eq!(t["sensors"]["kind"].as_str(), Some("halteres"));
         assert_eq!(t["circuit"]["params"]["K_P"].as_float(), Some(0.5));
         assert!(set_dotted(&mut t, "run.wingbeats.x", "1").is_err());
+    }
+}
+
+#[cfg(test)]
+mod settings_tests {
+    //! The settings table against the scenario's own fields and the embedded default.
+    use crate::settings::{check_table, find, Origin, SETTINGS};
+
+    fn leaves(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
+        for (k, v) in t {
+            let p = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(inner) if p != "circuit.params" => leaves(&p, inner, out),
+                _ => out.push(p),
+            }
+        }
+    }
+
+    /// A field added to a scenario section without a row here would be refused as unknown:
+    /// every field of the default scenario (and of a pulse and a swap) must have its row.
+    #[test]
+    fn every_scenario_field_has_a_setting() {
+        let mut s = crate::scenario::Scenario::default();
+        s.perturbation.pulse = Some(sim::process::PulseSection {
+            start_wingbeats: 1.0,
+            duration_wingbeats: 0.5,
+            torque_body_nm: [0.0, 1e-10, 0.0],
+        });
+        s.swap.push(crate::scenario::SwapConfig {
+            at_wingbeat: 2,
+            circuit: "pid-pitch".into(),
+            inherit_state: false,
+            binary: Some("x".into()),
+        });
+        s.fly.kinematics = Some("k.toml".into());
+        s.fly.basis = Some("b.toml".into());
+        s.sensors.haltere_file = Some("h.toml".into());
+        s.sensors.lowpass_hz = Some(1.0);
+        s.sensors.cancel_reafference = Some(true);
+        s.sensors.adaptation_wingbeats = Some(10.0);
+        s.sensors.attitude_leak_wingbeats = Some(6.0);
+        s.sensors.decoder_lead_wingbeats = Some(0.5);
+        s.sensors.sensilla_file = Some("s.toml".into());
+        s.processes.sensors = Some(vec!["a".into()]);
+        s.processes.circuit = Some(vec!["b".into()]);
+        let t = toml::Table::try_from(&s).unwrap();
+        let mut paths = Vec::new();
+        leaves("", &t, &mut paths);
+        for p in &paths {
+            if p == "swap" {
+                continue;
+            }
+            assert!(find(p).is_some(), "{p} has no row in SETTINGS");
+        }
+        for k in t["swap"].as_array().unwrap()[0].as_table().unwrap().keys() {
+            assert!(find(&format!("swap[0].{k}")).is_some(), "swap.{k}");
+        }
+        // Every optional row is optional in the struct too: the table above set them all.
+        for set in SETTINGS {
+            if !set.path.starts_with("swap[]") {
+                let p = set.path.to_string();
+                assert!(paths.contains(&p), "{p} is listed but not a scenario field");
+            }
+        }
+        assert!(
+            check_table(&t, true).is_empty(),
+            "{:?}",
+            check_table(&t, true)
+        );
+    }
+
+    #[test]
+    fn the_embedded_default_passes_and_problems_are_all_reported_with_lines() {
+        let t: toml::Table = toml::from_str(crate::scenario::DEFAULT_SCENARIO).unwrap();
+        assert!(check_table(&t, true).is_empty());
+        let text = "[run]\nwingbeats = -1\n\n[clock]\nmode = \"fast\"\nslowdown = inf\n";
+        let t: toml::Table = toml::from_str(text).unwrap();
+        let p = check_table(&t, true);
+        let o = Origin::file("f.toml", text);
+        let r = o.report(&p);
+        assert!(r.starts_with("f.toml: 3 problems:"), "{r}");
+        assert!(
+            r.contains("f.toml:2: run.wingbeats = -1: out of range; allowed: 1 to 100000"),
+            "{r}"
+        );
+        assert!(r.contains("f.toml:5: clock.mode = \"fast\""), "{r}");
+        assert!(
+            r.contains("f.toml:6: clock.slowdown = inf: not a finite number"),
+            "{r}"
+        );
+        // A table made by an override: its missing fields are the override's.
+        let mut t: toml::Table = toml::from_str(crate::scenario::DEFAULT_SCENARIO).unwrap();
+        crate::scenario::set_dotted(&mut t, "perturbation.pulse.start_wingbeats", "1").unwrap();
+        let mut o = Origin::file("d.toml", crate::scenario::DEFAULT_SCENARIO);
+        o.add_override(
+            "perturbation.pulse.start_wingbeats",
+            "--set perturbation.pulse.start_wingbeats=1".into(),
+        );
+        let r = o.report(&check_table(&t, true));
+        assert!(
+            r.contains("--set perturbation.pulse.start_wingbeats=1: perturbation.pulse.duration_wingbeats: missing"),
+            "{r}"
+        );
     }
 }

@@ -6,13 +6,12 @@
 //! given and what is allowed; [`Origin`] turns a path into where it was written (the file and
 //! line, or the `--set` override). Checks that tie several fields together (the schedule's
 //! whole steps, a swap inside the run, files that must load) follow in
-//! [`crate::scenario::validate`].
+//! `scenario::validate`.
 
-use serde::Serialize;
 use std::collections::BTreeMap;
 
 /// The queue-limited largest delay at one exchange per wingbeat (the tightest limit is
-/// checked with the exchange count, in [`crate::scenario::validate`]).
+/// checked with the exchange count, in `scenario::validate`).
 pub const MAX_DELAY_WINGBEATS: f64 = (protocol::services::QUEUE_DEPTH / 2 - 2) as f64;
 const MAX_STEPS: i64 = protocol::sim_to_sensors::MAX_STEPS_PER_INTERVAL as i64;
 const MAX_WINGBEATS: i64 = 100_000;
@@ -378,21 +377,57 @@ fn in_float_range(x: f64, min: f64, max: f64, open: bool, zero: bool) -> bool {
 }
 
 /// Checks one value against its setting; `ranges: false` checks only the type.
-fn check_value(path: &str, set: &Setting, v: &toml::Value, ranges: bool, out: &mut Vec<Problem>) {
-    let allowed = set.ty.allowed();
-    let unit = if set.unit.is_empty() {
-        String::new()
-    } else {
-        format!(" ({})", set.unit)
-    };
-    let bad = |reason: String| Problem::new(path, Some(shown(v)), reason);
-    let wrong_type = |expected: &str| {
-        bad(format!(
-            "{} where {expected} is expected; allowed: {allowed}{unit}",
-            type_word(v)
+/// What a refused value is reported with: its path, the value, and what is allowed.
+struct Refusal<'a> {
+    path: &'a str,
+    v: &'a toml::Value,
+    allowed: String,
+    unit: String,
+}
+
+impl Refusal<'_> {
+    fn bad(&self, reason: String) -> Problem {
+        Problem::new(self.path, Some(shown(self.v)), reason)
+    }
+
+    fn wrong_type(&self, expected: &str) -> Problem {
+        self.bad(format!(
+            "{} where {expected} is expected; allowed: {}{}",
+            type_word(self.v),
+            self.allowed,
+            self.unit
         ))
+    }
+}
+
+fn check_value(path: &str, set: &Setting, v: &toml::Value, ranges: bool, out: &mut Vec<Problem>) {
+    let r = Refusal {
+        path,
+        v,
+        allowed: set.ty.allowed(),
+        unit: if set.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", set.unit)
+        },
     };
     match set.ty {
+        Ty::Int { .. } | Ty::IntSet(_) | Ty::Float { .. } | Ty::Vec3 { .. } => {
+            check_number(&r, &set.ty, ranges, out)
+        }
+        Ty::Bool | Ty::Text | Ty::File | Ty::Program | Ty::Label | Ty::Enum(_) => {
+            check_word(&r, &set.ty, out)
+        }
+        Ty::EnumList(_) | Ty::Command | Ty::Params => check_list(&r, &set.ty, out),
+    }
+}
+
+/// Numbers: integers, sets of integers, floats and 3-vectors, in range when `ranges`.
+fn check_number(r: &Refusal, ty: &Ty, ranges: bool, out: &mut Vec<Problem>) {
+    let (v, allowed, unit) = (r.v, &r.allowed, &r.unit);
+    let bad = |reason: String| r.bad(reason);
+    let wrong_type = |expected: &str| r.wrong_type(expected);
+    match *ty {
         Ty::Int { min, max, zero } => match v {
             toml::Value::Integer(i) => {
                 if ranges && !((zero && *i == 0) || (*i >= min && *i <= max)) {
@@ -455,16 +490,18 @@ fn check_value(path: &str, set: &Setting, v: &toml::Value, ranges: bool, out: &m
             ))),
             _ => out.push(wrong_type("a list of 3 numbers")),
         },
-        Ty::Bool => {
-            if !v.is_bool() {
-                out.push(wrong_type("true or false"));
-            }
-        }
-        Ty::Text | Ty::File | Ty::Program => {
-            if !v.is_str() {
-                out.push(wrong_type("a string"));
-            }
-        }
+        _ => {}
+    }
+}
+
+/// Single values: booleans, strings, file and program names, labels, words.
+fn check_word(r: &Refusal, ty: &Ty, out: &mut Vec<Problem>) {
+    let (v, allowed) = (r.v, &r.allowed);
+    let bad = |reason: String| r.bad(reason);
+    let wrong_type = |expected: &str| r.wrong_type(expected);
+    match *ty {
+        Ty::Bool if !v.is_bool() => out.push(wrong_type("true or false")),
+        Ty::Text | Ty::File | Ty::Program if !v.is_str() => out.push(wrong_type("a string")),
         Ty::Label => match v.as_str() {
             Some(t) => {
                 if t.is_empty() || t.contains('/') || t.contains('\\') || t == ".." || t == "." {
@@ -481,14 +518,24 @@ fn check_value(path: &str, set: &Setting, v: &toml::Value, ranges: bool, out: &m
             }
             None => out.push(wrong_type("a string")),
         },
+        _ => {}
+    }
+}
+
+/// Lists and tables: lists of words, command lines, circuit parameters.
+fn check_list(r: &Refusal, ty: &Ty, out: &mut Vec<Problem>) {
+    let (path, v, allowed) = (r.path, r.v, &r.allowed);
+    let bad = |reason: String| r.bad(reason);
+    let wrong_type = |expected: &str| r.wrong_type(expected);
+    match *ty {
         Ty::EnumList(w) => match v.as_array() {
             Some(a) => {
                 let mut seen = Vec::new();
                 for e in a {
                     match e.as_str() {
-                        Some(t) if !w.contains(&t) => out.push(bad(format!(
-                            "unknown term \"{t}\"; allowed: {allowed}"
-                        ))),
+                        Some(t) if !w.contains(&t) => {
+                            out.push(bad(format!("unknown term \"{t}\"; allowed: {allowed}")))
+                        }
                         Some(t) if seen.contains(&t) => {
                             out.push(bad(format!("\"{t}\" twice; allowed: {allowed}")))
                         }
@@ -536,6 +583,7 @@ fn check_value(path: &str, set: &Setting, v: &toml::Value, ranges: bool, out: &m
             }
             None => out.push(wrong_type("a table of numbers")),
         },
+        _ => {}
     }
 }
 
@@ -827,258 +875,4 @@ pub fn line_map(text: &str, prefix: &str) -> BTreeMap<String, usize> {
     }
     go(doc.get_ref(), prefix, &line, &mut out);
     out
-}
-
-/// One row of `flyloop settings --json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct SettingRow {
-    pub path: String,
-    #[serde(rename = "type")]
-    pub ty: String,
-    /// The value when the field is left out of a scenario file ("none": no value).
-    pub default: String,
-    /// The value in the embedded default scenario (what `flyloop run` with no file flies).
-    pub default_scenario: String,
-    pub unit: String,
-    pub allowed: String,
-    /// The allowed range as numbers, for tools: `{"min", "max", "min_excluded", "zero_allowed"}`
-    /// (numbers and integers), or `null`.
-    pub range: Option<serde_json::Value>,
-    /// The allowed words or whole numbers, for tools, or `null`.
-    pub choices: Option<serde_json::Value>,
-    pub meaning: String,
-    /// Whether `--set` can set it (the `[[swap]]` entries are written in a file, or given with
-    /// `flyloop run --swap-*`).
-    pub settable: bool,
-    pub optional: bool,
-    pub required_in_table: bool,
-}
-
-fn lookup<'a>(t: &'a toml::Table, path: &str) -> Option<&'a toml::Value> {
-    let mut parts = path.split('.');
-    let mut v = t.get(parts.next()?)?;
-    for p in parts {
-        v = v.as_table()?.get(p)?;
-    }
-    Some(v)
-}
-
-/// Every setting with its default, as `flyloop settings` prints it.
-pub fn rows() -> Vec<SettingRow> {
-    let defaults = toml::Table::try_from(crate::scenario::Scenario::default()).unwrap_or_default();
-    let embedded: toml::Table =
-        toml::from_str(crate::scenario::DEFAULT_SCENARIO).unwrap_or_default();
-    SETTINGS
-        .iter()
-        .map(|s| {
-            let default = if s.path.starts_with("swap[]") || s.path.contains(".pulse.") {
-                if s.required {
-                    "none (required in its table)".to_string()
-                } else {
-                    match s.path.rsplit('.').next() {
-                        Some("inherit_state") => "false".into(),
-                        _ => "none".into(),
-                    }
-                }
-            } else if s.ty == Ty::Params {
-                "{} (the file's values)".into()
-            } else {
-                lookup(&defaults, s.path)
-                    .map(shown)
-                    .unwrap_or_else(|| "none".into())
-            };
-            let default_scenario = lookup(&embedded, s.path)
-                .map(shown)
-                .unwrap_or_else(|| default.clone());
-            SettingRow {
-                path: if s.ty == Ty::Params {
-                    format!("{}.NAME", s.path)
-                } else {
-                    s.path.to_string()
-                },
-                ty: s.ty.name().to_string(),
-                default,
-                default_scenario,
-                unit: s.unit.to_string(),
-                allowed: s.ty.allowed(),
-                range: match s.ty {
-                    Ty::Int { min, max, zero } => Some(serde_json::json!({
-                        "min": min, "max": max, "min_excluded": false, "zero_allowed": zero
-                    })),
-                    Ty::Float {
-                        min,
-                        max,
-                        open,
-                        zero,
-                    } => Some(serde_json::json!({
-                        "min": min, "max": max, "min_excluded": open, "zero_allowed": zero
-                    })),
-                    Ty::Vec3 { max } => Some(serde_json::json!({
-                        "min": -max, "max": max, "min_excluded": false, "zero_allowed": true
-                    })),
-                    _ => None,
-                },
-                choices: match s.ty {
-                    Ty::IntSet(v) => Some(serde_json::json!(v)),
-                    Ty::Enum(w) | Ty::EnumList(w) => Some(serde_json::json!(w)),
-                    _ => None,
-                },
-                meaning: s.meaning.to_string(),
-                settable: !s.path.starts_with("swap[]"),
-                optional: s.optional,
-                required_in_table: s.required,
-            }
-        })
-        .collect()
-}
-
-/// The settings as a Markdown table (the README's).
-pub fn markdown() -> String {
-    let esc = |t: &str| t.replace('|', "\\|");
-    let mut out = String::from(
-        "| path | type | default | unit | allowed | meaning |\n|---|---|---|---|---|---|\n",
-    );
-    for r in rows() {
-        let default = if r.default_scenario != r.default {
-            format!(
-                "`{}` (default scenario: `{}`)",
-                r.default, r.default_scenario
-            )
-        } else {
-            format!("`{}`", r.default)
-        };
-        out.push_str(&format!(
-            "| `{}` | {} | {} | {} | {} | {} |\n",
-            r.path,
-            esc(&r.ty),
-            esc(&default),
-            esc(&r.unit),
-            esc(&r.allowed),
-            esc(&r.meaning)
-        ));
-    }
-    out
-}
-
-/// The settings as aligned text.
-pub fn text() -> String {
-    let mut out = String::new();
-    for r in rows() {
-        out.push_str(&format!("{}  ({}", r.path, r.ty));
-        if !r.unit.is_empty() {
-            out.push_str(&format!(", {}", r.unit));
-        }
-        out.push_str(&format!(")\n    default {}", r.default));
-        if r.default_scenario != r.default {
-            out.push_str(&format!(" (default scenario: {})", r.default_scenario));
-        }
-        out.push_str(&format!("; allowed: {}\n    {}\n", r.allowed, r.meaning));
-    }
-    out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn leaves(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
-        for (k, v) in t {
-            let p = if prefix.is_empty() {
-                k.clone()
-            } else {
-                format!("{prefix}.{k}")
-            };
-            match v {
-                toml::Value::Table(inner) if p != "circuit.params" => leaves(&p, inner, out),
-                _ => out.push(p),
-            }
-        }
-    }
-
-    /// A field added to a scenario section without a row here would be refused as unknown:
-    /// every field of the default scenario (and of a pulse and a swap) must have its row.
-    #[test]
-    fn every_scenario_field_has_a_setting() {
-        let mut s = crate::scenario::Scenario::default();
-        s.perturbation.pulse = Some(sim::process::PulseSection {
-            start_wingbeats: 1.0,
-            duration_wingbeats: 0.5,
-            torque_body_nm: [0.0, 1e-10, 0.0],
-        });
-        s.swap.push(crate::scenario::SwapConfig {
-            at_wingbeat: 2,
-            circuit: "pid-pitch".into(),
-            inherit_state: false,
-            binary: Some("x".into()),
-        });
-        s.fly.kinematics = Some("k.toml".into());
-        s.fly.basis = Some("b.toml".into());
-        s.sensors.haltere_file = Some("h.toml".into());
-        s.sensors.lowpass_hz = Some(1.0);
-        s.sensors.cancel_reafference = Some(true);
-        s.sensors.adaptation_wingbeats = Some(10.0);
-        s.sensors.attitude_leak_wingbeats = Some(6.0);
-        s.sensors.decoder_lead_wingbeats = Some(0.5);
-        s.sensors.sensilla_file = Some("s.toml".into());
-        s.processes.sensors = Some(vec!["a".into()]);
-        s.processes.circuit = Some(vec!["b".into()]);
-        let t = toml::Table::try_from(&s).unwrap();
-        let mut paths = Vec::new();
-        leaves("", &t, &mut paths);
-        for p in &paths {
-            if p == "swap" {
-                continue;
-            }
-            assert!(find(p).is_some(), "{p} has no row in SETTINGS");
-        }
-        for k in t["swap"].as_array().unwrap()[0].as_table().unwrap().keys() {
-            assert!(find(&format!("swap[0].{k}")).is_some(), "swap.{k}");
-        }
-        // Every optional row is optional in the struct too: the table above set them all.
-        for set in SETTINGS {
-            if !set.path.starts_with("swap[]") {
-                let p = set.path.to_string();
-                assert!(paths.contains(&p), "{p} is listed but not a scenario field");
-            }
-        }
-        assert!(
-            check_table(&t, true).is_empty(),
-            "{:?}",
-            check_table(&t, true)
-        );
-    }
-
-    #[test]
-    fn the_embedded_default_passes_and_problems_are_all_reported_with_lines() {
-        let t: toml::Table = toml::from_str(crate::scenario::DEFAULT_SCENARIO).unwrap();
-        assert!(check_table(&t, true).is_empty());
-        let text = "[run]\nwingbeats = -1\n\n[clock]\nmode = \"fast\"\nslowdown = inf\n";
-        let t: toml::Table = toml::from_str(text).unwrap();
-        let p = check_table(&t, true);
-        let o = Origin::file("f.toml", text);
-        let r = o.report(&p);
-        assert!(r.starts_with("f.toml: 3 problems:"), "{r}");
-        assert!(
-            r.contains("f.toml:2: run.wingbeats = -1: out of range; allowed: 1 to 100000"),
-            "{r}"
-        );
-        assert!(r.contains("f.toml:5: clock.mode = \"fast\""), "{r}");
-        assert!(
-            r.contains("f.toml:6: clock.slowdown = inf: not a finite number"),
-            "{r}"
-        );
-        // A table made by an override: its missing fields are the override's.
-        let mut t: toml::Table = toml::from_str(crate::scenario::DEFAULT_SCENARIO).unwrap();
-        crate::scenario::set_dotted(&mut t, "perturbation.pulse.start_wingbeats", "1").unwrap();
-        let mut o = Origin::file("d.toml", crate::scenario::DEFAULT_SCENARIO);
-        o.add_override(
-            "perturbation.pulse.start_wingbeats",
-            "--set perturbation.pulse.start_wingbeats=1".into(),
-        );
-        let r = o.report(&check_table(&t, true));
-        assert!(
-            r.contains("--set perturbation.pulse.start_wingbeats=1: perturbation.pulse.duration_wingbeats: missing"),
-            "{r}"
-        );
-    }
 }

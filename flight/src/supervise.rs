@@ -7,11 +7,14 @@
 //! Process instance ids: sim 1, sensors 2, first circuit 3; every process started later (a
 //! swap's successor, a restart) gets the next free id from 4 on.
 
-use crate::run::{executable, pin_command, EventLog};
+use crate::procs::{
+    die_with_launcher, executable, pin_command, terminate_child, EventLog, StderrTail,
+};
 use crate::scenario::{Resolved, SwapConfig};
 use anyhow::{anyhow, bail, Context};
 use protocol::control::{Control, ControlKind, SnapshotMsg, Status, StatusKind, AT_NEXT_INTERVAL};
 use protocol::scenario::FallbackPolicy;
+use protocol::services::Ipc;
 use protocol::services::{Inbox, Outbox, RunNamespace, Topic, TransportError};
 use protocol::Header;
 use serde_json::json;
@@ -61,48 +64,6 @@ struct Proc {
     tail: StderrTail,
 }
 
-/// Copies a child's stderr into its log file, keeping the last lines.
-#[derive(Clone, Default)]
-struct StderrTail {
-    lines: std::sync::Arc<std::sync::Mutex<std::collections::VecDeque<String>>>,
-    done: std::sync::Arc<AtomicBool>,
-}
-
-impl StderrTail {
-    fn follow(&self, from: impl std::io::Read + Send + 'static, mut log: std::fs::File) {
-        let me = self.clone();
-        std::thread::spawn(move || {
-            use std::io::{BufRead, Write};
-            for line in std::io::BufReader::new(from).lines() {
-                let Ok(line) = line else { break };
-                // The log is best effort: a full disk must not stop the copy.
-                let _ = writeln!(log, "{line}");
-                if let Ok(mut l) = me.lines.lock() {
-                    if !line.trim().is_empty() {
-                        l.push_back(line);
-                        if l.len() > 3 {
-                            l.pop_front();
-                        }
-                    }
-                }
-            }
-            me.done.store(true, Ordering::SeqCst);
-        });
-    }
-
-    /// The last lines, once the child's stderr has closed (waiting at most a second).
-    fn text(&self) -> String {
-        let t0 = Instant::now();
-        while !self.done.load(Ordering::SeqCst) && t0.elapsed() < Duration::from_secs(1) {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        self.lines
-            .lock()
-            .map(|l| l.iter().cloned().collect::<Vec<_>>().join(" | "))
-            .unwrap_or_default()
-    }
-}
-
 #[derive(Debug, Clone)]
 struct SwapTicket {
     id: String,
@@ -140,12 +101,38 @@ fn log_tail(run_dir: &Path, label: &str) -> String {
     lines[lines.len().saturating_sub(3)..].join(" | ")
 }
 
+/// The supervisor's own ports on the run's namespace: controls out, status and snapshots in.
+/// Fields drop in order, so the ports go before their node.
+struct Links {
+    control: Outbox<Control>,
+    status: Inbox<Status>,
+    snapshots: Inbox<SnapshotMsg>,
+    _node: iceoryx2::node::Node<Ipc>,
+}
+
+impl Links {
+    fn open(ns: &RunNamespace) -> anyhow::Result<Self> {
+        let node = ns.node("launcher")?;
+        Ok(Self {
+            control: Outbox::<Control>::open(&node, ns, Topic::Control)?,
+            status: Inbox::<Status>::open(&node, ns, Topic::Status)?,
+            snapshots: Inbox::<SnapshotMsg>::open(&node, ns, Topic::Snapshots)?,
+            _node: node,
+        })
+    }
+}
+
+/// The supervisor of one multi-process run: its processes, their swaps and restarts, and how
+/// the run is ending. [`run_processes`] starts it and calls [`Supervisor::step`] until every
+/// process has ended.
 struct Supervisor<'a> {
     run_dir: &'a Path,
     scenario_path: String,
     run_id: u64,
     pin: bool,
     resolved: &'a Resolved,
+    events: &'a mut EventLog,
+    links: Links,
     procs: Vec<Proc>,
     next_instance: u64,
     restarts: u32,
@@ -159,6 +146,112 @@ struct Supervisor<'a> {
     ready: Vec<u64>,
     /// Controls for processes that are not listening yet: (kind, target, successor, at).
     pending_controls: Vec<(ControlKind, u64, u64, u64)>,
+    /// Where live swap requests arrive (`RUN_DIR/requests/`).
+    requests: PathBuf,
+    /// A circuit silent for longer than this is hung.
+    silent_after: Duration,
+    /// When the processes were asked to stop (SIGTERM).
+    stopping_since: Option<Instant>,
+    /// When the sim ended cleanly.
+    sim_done_at: Option<Instant>,
+    /// Restarts waiting out their backoff.
+    restart_due: Vec<(Instant, Role)>,
+}
+
+/// Checks the scripted swaps of `resolved` and returns them in the order they happen.
+fn scripted_swaps(resolved: &Resolved) -> anyhow::Result<Vec<SwapConfig>> {
+    let s = &resolved.scenario;
+    let mut scripted = s.swap.clone();
+    scripted.sort_by_key(|w| w.at_wingbeat);
+    for w in &scripted {
+        if w.at_wingbeat == 0 || w.at_wingbeat >= s.run.wingbeats {
+            bail!(
+                "swap.at_wingbeat = {}: allowed 1 to {} (inside the run)",
+                w.at_wingbeat,
+                s.run.wingbeats - 1
+            );
+        }
+    }
+    Ok(scripted)
+}
+
+/// Writes a live swap request's result for `flyloop swap`; a failure to write it is an event
+/// (and a line on stderr), since the run itself goes on.
+fn write_swap_result(events: &mut EventLog, file: &Path, result: &serde_json::Value) {
+    if let Err(e) = std::fs::write(file, result.to_string()) {
+        events.log(
+            "swap_result_unwritten",
+            json!({"file": file.display().to_string(), "error": e.to_string()}),
+        );
+        eprintln!(
+            "flyloop: cannot write the swap result {}: {e}",
+            file.display()
+        );
+    }
+}
+
+/// Runs the three processes of `resolved` to the end of the run.
+pub fn run_processes(
+    resolved: &Resolved,
+    scenario: &Path,
+    run_dir: &Path,
+    run_id: u64,
+    pin: bool,
+    events: &mut EventLog,
+) -> anyhow::Result<()> {
+    for n in ["flyloop-sim", "flyloop-sensors", "flyloop-circuit"] {
+        executable(n)?;
+    }
+    let s = &resolved.scenario;
+    let ns = RunNamespace::new(run_id);
+    let scripted = scripted_swaps(resolved)?;
+    let links = Links::open(&ns)?;
+    let mut sup = Supervisor {
+        run_dir,
+        scenario_path: scenario.to_string_lossy().into_owned(),
+        run_id,
+        pin,
+        resolved,
+        events: &mut *events,
+        links,
+        procs: Vec::new(),
+        next_instance: 4,
+        restarts: 0,
+        failure: None,
+        latest_snapshot: None,
+        last_snapshot_at: None,
+        intervals_per_wingbeat: s.schedule.exchanges_per_wingbeat as u64,
+        scripted,
+        next_scripted: 0,
+        ready: Vec::new(),
+        pending_controls: Vec::new(),
+        requests: run_dir.join("requests"),
+        silent_after: Duration::from_secs_f64(s.fallback.silent_after_s),
+        stopping_since: None,
+        sim_done_at: None,
+        restart_due: Vec::new(),
+    };
+    catch_termination();
+    sup.start()?;
+    while !sup.step()? {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let failure = sup.failure.take();
+    // The supervisor's ports close before the run's files are removed.
+    drop(sup);
+    // Every process of the run has ended: clean up what dead ones left, then the run's files.
+    ns.remove_files();
+    let left = ns.leftover_files();
+    if !left.is_empty() {
+        events.log(
+            "leftover_files",
+            json!({"files": left.iter().map(|p| p.display().to_string()).collect::<Vec<_>>()}),
+        );
+    }
+    match failure {
+        Some(f) => Err(anyhow!("run failed: {f}")),
+        None => Ok(()),
+    }
 }
 
 impl Supervisor<'_> {
@@ -211,7 +304,7 @@ impl Supervisor<'_> {
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
         pin_command(&mut cmd, self.pin);
-        crate::run::die_with_launcher(&mut cmd);
+        die_with_launcher(&mut cmd);
         let mut child = cmd
             .spawn()
             .with_context(|| format!("cannot start {}", exe.display()))?;
@@ -245,14 +338,13 @@ impl Supervisor<'_> {
     /// control waits here, so none is lost to a process still starting.
     fn control_circuit(
         &mut self,
-        out: &Outbox<Control>,
         kind: ControlKind,
         target: u64,
         successor: u64,
         at: u64,
     ) -> Result<(), TransportError> {
         if self.ready.contains(&target) {
-            self.send_control(out, kind, target, successor, at)
+            self.send_control(kind, target, successor, at)
         } else {
             self.pending_controls.push((kind, target, successor, at));
             Ok(())
@@ -261,13 +353,12 @@ impl Supervisor<'_> {
 
     fn send_control(
         &self,
-        out: &Outbox<Control>,
         kind: ControlKind,
         target: u64,
         successor: u64,
         at: u64,
     ) -> Result<(), TransportError> {
-        out.send_with(|c| {
+        self.links.control.send_with(|c| {
             c.header = Header::new(self.run_id, 0, 0, 0, 0);
             c.kind = kind as u32;
             c.target_instance = target;
@@ -284,12 +375,7 @@ impl Supervisor<'_> {
     }
 
     /// Starts the successor of a swap in standby.
-    fn start_standby(
-        &mut self,
-        events: &mut EventLog,
-        t: SwapTicket,
-        binary: Option<&str>,
-    ) -> anyhow::Result<()> {
+    fn start_standby(&mut self, t: SwapTicket, binary: Option<&str>) -> anyhow::Result<()> {
         let instance = self.next_instance;
         self.next_instance += 1;
         let mut extra = vec![
@@ -307,315 +393,311 @@ impl Supervisor<'_> {
         }
         let program = self.circuit_program(binary);
         let i = self.spawn(Role::Standby, instance, &extra, program.as_ref())?;
-        events.log("swap_started", json!({"swap": t.id, "successor": instance, "circuit": t.circuit, "inherit_state": t.inherit, "at_interval": t.at_interval}));
+        self.events.log("swap_started", json!({"swap": t.id, "successor": instance, "circuit": t.circuit, "inherit_state": t.inherit, "at_interval": t.at_interval}));
         self.procs[i].swap = Some(t);
         Ok(())
     }
 
-    fn finish_swap(&mut self, events: &mut EventLog, instance: u64, ok: bool, detail: &str) {
+    fn finish_swap(&mut self, instance: u64, ok: bool, detail: &str) {
         let Some(p) = self.procs.iter_mut().find(|p| p.instance == instance) else {
             return;
         };
         let Some(t) = p.swap.take() else { return };
         if ok {
             p.role = Role::Circuit;
-            events.log("swap_done", json!({"swap": t.id, "successor": instance, "circuit": t.circuit, "detail": detail}));
+            self.events.log("swap_done", json!({"swap": t.id, "successor": instance, "circuit": t.circuit, "detail": detail}));
             eprintln!(
                 "flyloop: swap {}: circuit instance {instance} ({}) is in charge: {detail}",
                 t.id, t.circuit
             );
         } else {
-            events.log("swap_failed", json!({"swap": t.id, "successor": instance, "circuit": t.circuit, "detail": detail}));
+            self.events.log("swap_failed", json!({"swap": t.id, "successor": instance, "circuit": t.circuit, "detail": detail}));
             eprintln!(
                 "flyloop: SWAP FAILED ({}): {detail}; the old circuit stays in charge",
                 t.id
             );
         }
         if let Some(f) = &t.result_file {
-            let _ = std::fs::write(
-                f,
-                json!({"ok": ok, "successor": instance, "detail": detail}).to_string(),
-            );
+            let result = json!({"ok": ok, "successor": instance, "detail": detail});
+            write_swap_result(self.events, f, &result);
         }
     }
-}
 
-/// Runs the three processes of `resolved` to the end of the run.
-pub fn run_processes(
-    resolved: &Resolved,
-    scenario: &Path,
-    run_dir: &Path,
-    run_id: u64,
-    pin: bool,
-    events: &mut EventLog,
-) -> anyhow::Result<()> {
-    for n in ["flyloop-sim", "flyloop-sensors", "flyloop-circuit"] {
-        executable(n)?;
-    }
-    let s = &resolved.scenario;
-    let ns = RunNamespace::new(run_id);
-    let intervals_per_wingbeat = s.schedule.exchanges_per_wingbeat as u64;
-    let mut scripted = s.swap.clone();
-    scripted.sort_by_key(|w| w.at_wingbeat);
-    for w in &scripted {
-        if w.at_wingbeat == 0 || w.at_wingbeat >= s.run.wingbeats {
-            bail!(
-                "swap.at_wingbeat = {}: allowed 1 to {} (inside the run)",
-                w.at_wingbeat,
-                s.run.wingbeats - 1
+    /// Starts the sensors, the first circuit (and a scripted swap's successor), waits until the
+    /// circuits listen when a scripted swap needs them to, then starts the sim.
+    fn start(&mut self) -> anyhow::Result<()> {
+        let sensors_prog = self.resolved.scenario.processes.sensors.clone();
+        self.spawn(Role::Sensors, 2, &[], sensors_prog.as_ref())?;
+        let mut first = Vec::new();
+        if let Some(w) = self.scripted.first() {
+            first = vec![
+                "--hand-over-at".to_string(),
+                (w.at_wingbeat * self.intervals_per_wingbeat).to_string(),
+            ];
+        }
+        let prog = self.circuit_program(None);
+        self.spawn(Role::Circuit, 3, &first, prog.as_ref())?;
+        for p in &self.procs {
+            self.events.log(
+                "process_started",
+                json!({"process": p.label, "instance": p.instance, "pid": p.child.id()}),
             );
         }
-    }
-    let mut sup = Supervisor {
-        run_dir,
-        scenario_path: scenario.to_string_lossy().into_owned(),
-        run_id,
-        pin,
-        resolved,
-        procs: Vec::new(),
-        next_instance: 4,
-        restarts: 0,
-        failure: None,
-        latest_snapshot: None,
-        last_snapshot_at: None,
-        intervals_per_wingbeat,
-        scripted,
-        next_scripted: 0,
-        ready: Vec::new(),
-        pending_controls: Vec::new(),
-    };
-    // The launcher's own node: controls out, status and snapshots in.
-    let node = ns.node("launcher")?;
-    let control = Outbox::<Control>::open(&node, &ns, Topic::Control)?;
-    let status = Inbox::<Status>::open(&node, &ns, Topic::Status)?;
-    let snapshots = Inbox::<SnapshotMsg>::open(&node, &ns, Topic::Snapshots)?;
-    catch_termination();
-    let rd = run_dir.to_string_lossy().into_owned();
-    let sensors_prog = s.processes.sensors.clone();
-    sup.spawn(Role::Sensors, 2, &[], sensors_prog.as_ref())?;
-    let mut first = Vec::new();
-    if let Some(w) = sup.scripted.first() {
-        first = vec![
-            "--hand-over-at".to_string(),
-            (w.at_wingbeat * intervals_per_wingbeat).to_string(),
-        ];
-    }
-    let prog = sup.circuit_program(None);
-    sup.spawn(Role::Circuit, 3, &first, prog.as_ref())?;
-    for p in &sup.procs {
-        events.log(
+        if let Some(w) = self.scripted.first().cloned() {
+            self.next_scripted = 1;
+            let t = SwapTicket::scripted(&w, self.intervals_per_wingbeat);
+            self.start_standby(t, w.binary.as_deref())?;
+        }
+        // With a scripted swap, the sim starts only when the circuits listen, so the hand-over
+        // happens exactly at its interval however slowly the processes start.
+        if self.next_scripted > 0 {
+            self.wait_for_circuits()?;
+        }
+        // Tell the old circuit whom it hands over to (it may have missed the successor's ready).
+        if let (Some(w), Some(succ)) = (self.scripted.first(), self.standby()) {
+            let at = w.at_wingbeat * self.intervals_per_wingbeat;
+            self.control_circuit(ControlKind::HandOver, 3, succ, at)?;
+        }
+        let rd = self.run_dir.to_string_lossy().into_owned();
+        let i = self.spawn(Role::Sim, 1, &["--run-dir".into(), rd], None)?;
+        self.events.log(
             "process_started",
-            json!({"process": p.label, "instance": p.instance, "pid": p.child.id()}),
+            json!({"process": "flyloop-sim", "instance": 1, "pid": self.procs[i].child.id()}),
         );
+        std::fs::create_dir_all(&self.requests)?;
+        Ok(())
     }
-    if let Some(w) = sup.scripted.first().cloned() {
-        sup.next_scripted = 1;
-        let t = SwapTicket::scripted(&w, intervals_per_wingbeat);
-        sup.start_standby(events, t, w.binary.as_deref())?;
-    }
-    // With a scripted swap, the sim starts only when the circuits listen, so the hand-over
-    // happens exactly at its interval however slowly the processes start.
-    if sup.next_scripted > 0 {
-        let standby = sup
-            .procs
+
+    /// The instance of the swap successor started first (in standby), if any.
+    fn standby(&self) -> Option<u64> {
+        self.procs
             .iter()
             .find(|p| p.role == Role::Standby)
-            .map(|p| p.instance);
+            .map(|p| p.instance)
+    }
+
+    /// Waits (at most 30 s, or until a signal) until the first circuit and the standby
+    /// successor report ready, or the successor has ended.
+    fn wait_for_circuits(&mut self) -> anyhow::Result<()> {
+        let standby = self.standby();
         let t0 = Instant::now();
         loop {
-            status.receive_each(|m: &Status| -> Result<(), TransportError> {
-                if StatusKind::from_u32(m.kind) == Some(StatusKind::Ready)
-                    && !sup.ready.contains(&m.instance)
-                {
-                    sup.ready.push(m.instance);
+            let mut ready = Vec::new();
+            self.links
+                .status
+                .receive_each(|m: &Status| -> Result<(), TransportError> {
+                    if StatusKind::from_u32(m.kind) == Some(StatusKind::Ready) {
+                        ready.push(m.instance);
+                    }
+                    Ok(())
+                })?;
+            for i in ready {
+                if !self.ready.contains(&i) {
+                    self.ready.push(i);
                 }
-                Ok(())
-            })?;
-            let standby_gone = sup
+            }
+            let standby_gone = self
                 .procs
                 .iter_mut()
                 .any(|p| p.role == Role::Standby && matches!(p.child.try_wait(), Ok(Some(_))));
-            if sup.ready.contains(&3)
-                && (standby.is_none_or(|i| sup.ready.contains(&i)) || standby_gone)
+            if self.ready.contains(&3)
+                && (standby.is_none_or(|i| self.ready.contains(&i)) || standby_gone)
             {
-                break;
+                return Ok(());
             }
             if t0.elapsed() > Duration::from_secs(30) || INTERRUPTED.load(Ordering::SeqCst) {
-                break;
+                return Ok(());
             }
             std::thread::sleep(Duration::from_millis(2));
         }
     }
-    // Tell the old circuit whom it hands over to (it may have missed the successor's ready).
-    if let (Some(w), Some(succ)) = (
-        sup.scripted.first(),
-        sup.procs
-            .iter()
-            .find(|p| p.role == Role::Standby)
-            .map(|p| p.instance),
-    ) {
-        let at = w.at_wingbeat * intervals_per_wingbeat;
-        sup.control_circuit(&control, ControlKind::HandOver, 3, succ, at)?;
-    }
-    let i = sup.spawn(Role::Sim, 1, &["--run-dir".into(), rd], None)?;
-    events.log(
-        "process_started",
-        json!({"process": "flyloop-sim", "instance": 1, "pid": sup.procs[i].child.id()}),
-    );
-    let requests = run_dir.join("requests");
-    std::fs::create_dir_all(&requests)?;
-    let silent_after = Duration::from_secs_f64(s.fallback.silent_after_s);
-    let mut stopping_since: Option<Instant> = None;
-    let mut sim_done_at: Option<Instant> = None;
-    let mut restart_due: Vec<(Instant, Role)> = Vec::new();
-    loop {
-        if sup.failure.is_none() && INTERRUPTED.load(Ordering::SeqCst) {
-            events.log(
+
+    /// One round of supervision. Returns true when every process has ended and no restart is
+    /// due: the run is over.
+    fn step(&mut self) -> anyhow::Result<bool> {
+        if self.failure.is_none() && INTERRUPTED.load(Ordering::SeqCst) {
+            self.events.log(
                 "interrupted",
                 json!({"reason": "SIGINT or SIGTERM to flyloop"}),
             );
-            sup.failure = Some("interrupted by a signal; the files written so far are kept".into());
+            self.failure =
+                Some("interrupted by a signal; the files written so far are kept".into());
         }
-        // Snapshots: keep the newest of the circuit in charge.
-        let current = sup.current_circuit();
-        snapshots.receive_each(|m: &SnapshotMsg| -> Result<(), TransportError> {
-            if Some(m.header.sender_instance_id) == current {
-                if let Some(t) = m.text() {
-                    sup.latest_snapshot = Some((
-                        m.header.sender_instance_id,
-                        m.header.interval,
-                        t.to_string(),
-                    ));
-                    sup.last_snapshot_at = Some(Instant::now());
+        self.take_snapshots()?;
+        self.take_status()?;
+        if self.failure.is_none() {
+            self.take_swap_requests();
+        }
+        self.take_exits()?;
+        self.start_due_restarts()?;
+        self.check_hung();
+        let all_done = self.procs.iter().all(|p| p.status.is_some());
+        if all_done && self.restart_due.is_empty() {
+            return Ok(true);
+        }
+        self.stop_when_due();
+        Ok(false)
+    }
+
+    /// Snapshots: keeps the newest of the circuit in charge (what a restarted circuit inherits,
+    /// and the sign that the circuit still answers).
+    fn take_snapshots(&mut self) -> anyhow::Result<()> {
+        let current = self.current_circuit();
+        let mut newest = None;
+        self.links
+            .snapshots
+            .receive_each(|m: &SnapshotMsg| -> Result<(), TransportError> {
+                if Some(m.header.sender_instance_id) == current {
+                    if let Some(t) = m.text() {
+                        newest = Some((
+                            m.header.sender_instance_id,
+                            m.header.interval,
+                            t.to_string(),
+                        ));
+                    }
                 }
-            }
-            Ok(())
-        })?;
-        // Status reports: hand-overs.
+                Ok(())
+            })?;
+        if let Some(snapshot) = newest {
+            self.latest_snapshot = Some(snapshot);
+            self.last_snapshot_at = Some(Instant::now());
+        }
+        Ok(())
+    }
+
+    /// Status reports: circuits that listen, and the steps of a hand-over.
+    fn take_status(&mut self) -> anyhow::Result<()> {
         let mut reports = Vec::new();
-        status.receive_each(|s: &Status| -> Result<(), TransportError> {
-            reports.push(*s);
-            Ok(())
-        })?;
+        self.links
+            .status
+            .receive_each(|s: &Status| -> Result<(), TransportError> {
+                reports.push(*s);
+                Ok(())
+            })?;
         for r in reports {
             match StatusKind::from_u32(r.kind) {
-                Some(StatusKind::Ready) => {
-                    if !sup.ready.contains(&r.instance) {
-                        sup.ready.push(r.instance);
-                    }
-                    let due: Vec<_> = sup
-                        .pending_controls
-                        .iter()
-                        .filter(|c| c.1 == r.instance)
-                        .copied()
-                        .collect();
-                    sup.pending_controls.retain(|c| c.1 != r.instance);
-                    for (kind, target, successor, at) in due {
-                        sup.send_control(&control, kind, target, successor, at)?;
-                    }
-                    let live = sup
-                        .procs
-                        .iter()
-                        .find(|p| p.instance == r.instance && p.role == Role::Standby)
-                        .and_then(|p| p.swap.clone());
-                    if let (Some(t), Some(old)) = (live, sup.current_circuit()) {
-                        // A live swap hands over at the old circuit's next interval, a scripted
-                        // one at its own.
-                        let at = t.at_interval.unwrap_or(AT_NEXT_INTERVAL);
-                        sup.control_circuit(&control, ControlKind::HandOver, old, r.instance, at)?;
-                    }
-                }
+                Some(StatusKind::Ready) => self.on_ready(r.instance)?,
                 Some(StatusKind::HandedOver) => {
-                    if let Some(p) = sup.procs.iter_mut().find(|p| p.instance == r.instance) {
+                    if let Some(p) = self.procs.iter_mut().find(|p| p.instance == r.instance) {
                         p.role = Role::Retired;
                     }
-                    events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / intervals_per_wingbeat as f64}));
+                    self.events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
                 }
                 Some(StatusKind::TookOver) => {
-                    sup.finish_swap(
-                        events,
+                    self.finish_swap(
                         r.instance,
                         true,
                         &format!("took over at interval {}", r.interval),
                     );
-                    events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / intervals_per_wingbeat as f64}));
-                    if let Some(w) = sup.scripted.get(sup.next_scripted).cloned() {
-                        sup.next_scripted += 1;
-                        let t = SwapTicket::scripted(&w, intervals_per_wingbeat);
-                        sup.start_standby(events, t, w.binary.as_deref())?;
+                    self.events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
+                    if let Some(w) = self.scripted.get(self.next_scripted).cloned() {
+                        self.next_scripted += 1;
+                        let t = SwapTicket::scripted(&w, self.intervals_per_wingbeat);
+                        self.start_standby(t, w.binary.as_deref())?;
                     }
                 }
-                Some(StatusKind::Refused) => {
-                    let standby = sup
-                        .procs
-                        .iter()
-                        .filter(|p| p.role == Role::Standby && p.status.is_none())
-                        .map(|p| p.instance)
-                        .next();
-                    if let Some(i) = standby {
-                        sup.finish_swap(
-                            events,
-                            i,
-                            false,
-                            &format!(
-                                "the old circuit refused the hand-over at interval {}",
-                                r.interval
-                            ),
-                        );
-                        if let Some(p) = sup.procs.iter_mut().find(|p| p.instance == i) {
-                            crate::run::terminate_child(&mut p.child);
-                        }
-                    }
-                }
+                Some(StatusKind::Refused) => self.on_refused(r.interval),
                 _ => {}
             }
         }
-        // Live swap requests from `flyloop swap`.
-        if sup.failure.is_none() {
-            if let Ok(dir) = std::fs::read_dir(&requests) {
-                let mut files: Vec<PathBuf> = dir
-                    .flatten()
-                    .map(|e| e.path())
-                    .filter(|p| p.extension().is_some_and(|x| x == "request"))
-                    .collect();
-                files.sort();
-                for f in files {
-                    let text = std::fs::read_to_string(&f).unwrap_or_default();
-                    let _ = std::fs::remove_file(&f);
-                    let result_file = f.with_extension("result");
-                    match serde_json::from_str::<SwapRequest>(&text) {
-                        Ok(req) => {
-                            let t = SwapTicket {
-                                id: f
-                                    .file_stem()
-                                    .map(|s| s.to_string_lossy().into_owned())
-                                    .unwrap_or_default(),
-                                circuit: req.circuit.clone(),
-                                inherit: req.inherit_state,
-                                at_interval: None,
-                                result_file: Some(result_file),
-                            };
-                            if let Err(e) = sup.start_standby(events, t, req.binary.as_deref()) {
-                                let _ = std::fs::write(
-                                    f.with_extension("result"),
-                                    json!({"ok": false, "detail": format!("{e:#}")}).to_string(),
-                                );
-                            }
-                        }
-                        Err(e) => {
-                            let _ = std::fs::write(
-                                &result_file,
-                                json!({"ok": false, "detail": format!("bad request: {e}")})
-                                    .to_string(),
-                            );
-                        }
+        Ok(())
+    }
+
+    /// A circuit listens: send it what waited for it, and if it is a live swap's successor, ask
+    /// the circuit in charge to hand over.
+    fn on_ready(&mut self, instance: u64) -> anyhow::Result<()> {
+        if !self.ready.contains(&instance) {
+            self.ready.push(instance);
+        }
+        let due: Vec<_> = self
+            .pending_controls
+            .iter()
+            .filter(|c| c.1 == instance)
+            .copied()
+            .collect();
+        self.pending_controls.retain(|c| c.1 != instance);
+        for (kind, target, successor, at) in due {
+            self.send_control(kind, target, successor, at)?;
+        }
+        let live = self
+            .procs
+            .iter()
+            .find(|p| p.instance == instance && p.role == Role::Standby)
+            .and_then(|p| p.swap.clone());
+        if let (Some(t), Some(old)) = (live, self.current_circuit()) {
+            // A live swap hands over at the old circuit's next interval, a scripted one at its
+            // own.
+            let at = t.at_interval.unwrap_or(AT_NEXT_INTERVAL);
+            self.control_circuit(ControlKind::HandOver, old, instance, at)?;
+        }
+        Ok(())
+    }
+
+    /// The old circuit refused the hand-over: the swap failed, its successor is stopped.
+    fn on_refused(&mut self, interval: u64) {
+        let standby = self
+            .procs
+            .iter()
+            .filter(|p| p.role == Role::Standby && p.status.is_none())
+            .map(|p| p.instance)
+            .next();
+        if let Some(i) = standby {
+            self.finish_swap(
+                i,
+                false,
+                &format!("the old circuit refused the hand-over at interval {interval}"),
+            );
+            if let Some(p) = self.procs.iter_mut().find(|p| p.instance == i) {
+                terminate_child(&mut p.child);
+            }
+        }
+    }
+
+    /// Live swap requests from `flyloop swap`: each starts a successor in standby, or is
+    /// answered at once with why it cannot.
+    fn take_swap_requests(&mut self) {
+        let Ok(dir) = std::fs::read_dir(&self.requests) else {
+            return;
+        };
+        let mut files: Vec<PathBuf> = dir
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "request"))
+            .collect();
+        files.sort();
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap_or_default();
+            let _ = std::fs::remove_file(&f);
+            let result_file = f.with_extension("result");
+            match serde_json::from_str::<SwapRequest>(&text) {
+                Ok(req) => {
+                    let t = SwapTicket {
+                        id: f
+                            .file_stem()
+                            .map(|s| s.to_string_lossy().into_owned())
+                            .unwrap_or_default(),
+                        circuit: req.circuit.clone(),
+                        inherit: req.inherit_state,
+                        at_interval: None,
+                        result_file: Some(result_file.clone()),
+                    };
+                    if let Err(e) = self.start_standby(t, req.binary.as_deref()) {
+                        let result = json!({"ok": false, "detail": format!("{e:#}")});
+                        write_swap_result(self.events, &result_file, &result);
                     }
+                }
+                Err(e) => {
+                    let result = json!({"ok": false, "detail": format!("bad request: {e}")});
+                    write_swap_result(self.events, &result_file, &result);
                 }
             }
         }
-        // Exits.
+    }
+
+    /// Processes that have ended since the last round: what each ending means for the run.
+    fn take_exits(&mut self) -> anyhow::Result<()> {
         let mut exited = Vec::new();
-        for (i, p) in sup.procs.iter_mut().enumerate() {
+        for (i, p) in self.procs.iter_mut().enumerate() {
             if p.status.is_none() {
                 if let Some(st) = p.child.try_wait()? {
                     p.status = Some(st);
@@ -624,102 +706,111 @@ pub fn run_processes(
             }
         }
         for i in exited {
-            let (label, role, instance, st) = {
-                let p = &sup.procs[i];
-                (
-                    p.label.clone(),
-                    p.role,
-                    p.instance,
-                    p.status.unwrap_or_default(),
-                )
-            };
-            let crashed = !st.success();
-            let tail = {
-                let from_pipe = sup.procs[i].tail.text();
-                if from_pipe.is_empty() {
-                    log_tail(run_dir, &label)
-                } else {
-                    from_pipe
-                }
-            };
-            events.log(if crashed { "process_failed" } else { "process_exited" }, json!({"process": label, "instance": instance, "status": st.to_string(), "stderr_tail": tail}));
-            if sup.failure.is_some() {
-                continue;
-            }
-            match role {
-                Role::Sim if crashed => {
-                    sup.failure = Some(format!("{label} ended with {st}: {tail}"))
-                }
-                Role::Sim => sim_done_at = Some(Instant::now()),
-                Role::Standby => {
-                    sup.finish_swap(
-                        events,
-                        instance,
-                        false,
-                        &format!("the successor ended before taking over ({st}): {tail}"),
-                    );
-                    if let Some(old) = sup.current_circuit() {
-                        sup.control_circuit(
-                            &control,
-                            ControlKind::SuccessorFailed,
-                            old,
-                            instance,
-                            0,
-                        )?;
-                    }
-                }
-                Role::Retired => {}
-                // A peer ended in failure while the sim still flies (a clean exit is the end of
-                // its part of the run).
-                Role::Circuit | Role::Sensors if crashed && sim_done_at.is_none() => {
-                    // A peer is gone while the sim still flies.
-                    if role == Role::Circuit && sup.current_circuit().is_some() {
-                        continue; // another circuit is in charge
-                    }
-                    sup.send_control(&control, ControlKind::PeerLost, instance, 0, 0)?;
-                    let r = &s.restart;
-                    let allowed = match role {
-                        Role::Circuit => r.circuit,
-                        _ => r.sensors,
-                    };
-                    if allowed && sup.restarts < r.max_restarts {
-                        let backoff = r.backoff_s * 2f64.powi(sup.restarts as i32);
-                        sup.restarts += 1;
-                        events.log("restart_scheduled", json!({"process": label, "in_s": backoff, "restart": sup.restarts, "of": r.max_restarts}));
-                        restart_due.push((Instant::now() + Duration::from_secs_f64(backoff), role));
-                    } else if s.fallback.policy == FallbackPolicy::Wait {
-                        sup.failure = Some(format!(
-                            "{label} is gone ({st}), the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
-                            if role == Role::Circuit { "circuit" } else { "sensors" },
-                            allowed,
-                            sup.restarts,
-                            r.max_restarts
-                        ));
-                    } else {
-                        events.log("fallback", json!({"process": label, "policy": format!("{:?}", s.fallback.policy), "restart": false}));
-                    }
-                }
-                _ => {}
-            }
+            self.on_exit(i)?;
         }
-        // Restarts that are due.
+        Ok(())
+    }
+
+    fn on_exit(&mut self, i: usize) -> anyhow::Result<()> {
+        let (label, role, instance, st) = {
+            let p = &self.procs[i];
+            (
+                p.label.clone(),
+                p.role,
+                p.instance,
+                p.status.unwrap_or_default(),
+            )
+        };
+        let crashed = !st.success();
+        let tail = {
+            let from_pipe = self.procs[i].tail.text();
+            if from_pipe.is_empty() {
+                log_tail(self.run_dir, &label)
+            } else {
+                from_pipe
+            }
+        };
+        self.events.log(if crashed { "process_failed" } else { "process_exited" }, json!({"process": label, "instance": instance, "status": st.to_string(), "stderr_tail": tail}));
+        if self.failure.is_some() {
+            return Ok(());
+        }
+        match role {
+            Role::Sim if crashed => self.failure = Some(format!("{label} ended with {st}: {tail}")),
+            Role::Sim => self.sim_done_at = Some(Instant::now()),
+            Role::Standby => {
+                self.finish_swap(
+                    instance,
+                    false,
+                    &format!("the successor ended before taking over ({st}): {tail}"),
+                );
+                if let Some(old) = self.current_circuit() {
+                    self.control_circuit(ControlKind::SuccessorFailed, old, instance, 0)?;
+                }
+            }
+            Role::Retired => {}
+            // A peer ended in failure while the sim still flies (a clean exit is the end of
+            // its part of the run).
+            Role::Circuit | Role::Sensors if crashed && self.sim_done_at.is_none() => {
+                // A peer is gone while the sim still flies.
+                if role == Role::Circuit && self.current_circuit().is_some() {
+                    return Ok(()); // another circuit is in charge
+                }
+                self.send_control(ControlKind::PeerLost, instance, 0, 0)?;
+                self.on_peer_lost(&label, role, st);
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// A lost sensor or circuit process: restart it if the scenario allows another restart,
+    /// else fail the run (fallback `wait`) or fly on under the fallback.
+    fn on_peer_lost(&mut self, label: &str, role: Role, st: std::process::ExitStatus) {
+        let s = &self.resolved.scenario;
+        let r = &s.restart;
+        let allowed = match role {
+            Role::Circuit => r.circuit,
+            _ => r.sensors,
+        };
+        if allowed && self.restarts < r.max_restarts {
+            let backoff = r.backoff_s * 2f64.powi(self.restarts as i32);
+            self.restarts += 1;
+            self.events.log("restart_scheduled", json!({"process": label, "in_s": backoff, "restart": self.restarts, "of": r.max_restarts}));
+            self.restart_due
+                .push((Instant::now() + Duration::from_secs_f64(backoff), role));
+        } else if s.fallback.policy == FallbackPolicy::Wait {
+            self.failure = Some(format!(
+                "{label} is gone ({st}), the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
+                if role == Role::Circuit { "circuit" } else { "sensors" },
+                allowed,
+                self.restarts,
+                r.max_restarts
+            ));
+        } else {
+            self.events.log("fallback", json!({"process": label, "policy": format!("{:?}", s.fallback.policy), "restart": false}));
+        }
+    }
+
+    /// Restarts whose backoff has passed; a restarted circuit inherits the newest snapshot.
+    fn start_due_restarts(&mut self) -> anyhow::Result<()> {
         let now = Instant::now();
-        let due: Vec<Role> = restart_due
+        let due: Vec<Role> = self
+            .restart_due
             .iter()
             .filter(|(t, _)| *t <= now)
             .map(|(_, r)| *r)
             .collect();
-        restart_due.retain(|(t, _)| *t > now);
+        self.restart_due.retain(|(t, _)| *t > now);
         for role in due {
-            if sup.failure.is_some() {
+            if self.failure.is_some() {
                 break;
             }
-            let instance = sup.next_instance;
-            sup.next_instance += 1;
+            let instance = self.next_instance;
+            self.next_instance += 1;
             let mut extra = Vec::new();
             if role == Role::Circuit {
-                if let Some((from, interval, text)) = &sup.latest_snapshot {
-                    let dir = run_dir.join("snapshots");
+                if let Some((from, interval, text)) = &self.latest_snapshot {
+                    let dir = self.run_dir.join("snapshots");
                     std::fs::create_dir_all(&dir)?;
                     let f = dir.join(format!("circuit-{from}-interval-{interval}.json"));
                     std::fs::write(&f, text)?;
@@ -730,88 +821,143 @@ pub fn run_processes(
                 }
             }
             let prog = if role == Role::Circuit {
-                sup.circuit_program(None)
+                self.circuit_program(None)
             } else {
-                s.processes.sensors.clone()
+                self.resolved.scenario.processes.sensors.clone()
             };
-            let i = sup.spawn(role, instance, &extra, prog.as_ref())?;
-            let p = &sup.procs[i];
-            events.log("process_restarted", json!({"process": p.label, "instance": instance, "pid": p.child.id(), "inherits": extra.get(1)}));
+            let i = self.spawn(role, instance, &extra, prog.as_ref())?;
+            let p = &self.procs[i];
+            self.events.log("process_restarted", json!({"process": p.label, "instance": instance, "pid": p.child.id(), "inherits": extra.get(1)}));
         }
-        // A circuit that is alive but has stopped answering: hung.
-        if sup.failure.is_none() && sim_done_at.is_none() {
-            if let (Some(t), Some(cur)) = (sup.last_snapshot_at, sup.current_circuit()) {
-                if t.elapsed() > silent_after
-                    && sup.alive(Role::Sim).count() > 0
-                    && sup.alive(Role::Sensors).count() > 0
-                {
-                    if let Some(p) = sup
-                        .procs
-                        .iter_mut()
-                        .find(|p| p.instance == cur && p.status.is_none())
-                    {
-                        events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": t.elapsed().as_secs_f64(), "action": "SIGKILL"}));
-                        eprintln!(
-                            "flyloop: {} has not answered for {:.1} s: killing it",
-                            p.label,
-                            t.elapsed().as_secs_f64()
-                        );
-                        let _ = p.child.kill();
-                    }
-                    sup.last_snapshot_at = None;
+        Ok(())
+    }
+
+    /// A circuit that is alive but has stopped answering (no snapshot for `silent_after`
+    /// while the sim and the sensors run): hung, so it is killed and treated as lost.
+    fn check_hung(&mut self) {
+        if self.failure.is_some() || self.sim_done_at.is_some() {
+            return;
+        }
+        let (Some(t), Some(cur)) = (self.last_snapshot_at, self.current_circuit()) else {
+            return;
+        };
+        if t.elapsed() > self.silent_after
+            && self.alive(Role::Sim).count() > 0
+            && self.alive(Role::Sensors).count() > 0
+        {
+            if let Some(p) = self
+                .procs
+                .iter_mut()
+                .find(|p| p.instance == cur && p.status.is_none())
+            {
+                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": t.elapsed().as_secs_f64(), "action": "SIGKILL"}));
+                eprintln!(
+                    "flyloop: {} has not answered for {:.1} s: killing it",
+                    p.label,
+                    t.elapsed().as_secs_f64()
+                );
+                let _ = p.child.kill();
+            }
+            self.last_snapshot_at = None;
+        }
+    }
+
+    /// Ending the run: after the sim ends the others end by themselves (given a second), after
+    /// a failure they are asked to stop; whoever has not stopped 5 s after SIGTERM is killed.
+    fn stop_when_due(&mut self) {
+        if let Some(t) = self.sim_done_at {
+            if t.elapsed() > Duration::from_secs(1) && self.stopping_since.is_none() {
+                for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+                    self.events.log("process_stopped", json!({"process": p.label, "reason": "still running 1 s after the sim finished"}));
+                    terminate_child(&mut p.child);
                 }
+                self.stopping_since = Some(Instant::now());
             }
+            self.restart_due.clear();
         }
-        let all_done = sup.procs.iter().all(|p| p.status.is_some());
-        if all_done && restart_due.is_empty() {
-            break;
-        }
-        // After the sim ends, the others end by themselves; give them a moment, then stop them.
-        if let Some(t) = sim_done_at {
-            if t.elapsed() > Duration::from_secs(1) && stopping_since.is_none() {
-                for p in sup.procs.iter_mut().filter(|p| p.status.is_none()) {
-                    events.log("process_stopped", json!({"process": p.label, "reason": "still running 1 s after the sim finished"}));
-                    crate::run::terminate_child(&mut p.child);
-                }
-                stopping_since = Some(Instant::now());
+        if self.failure.is_some() && self.stopping_since.is_none() {
+            for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+                terminate_child(&mut p.child);
             }
-            restart_due.clear();
+            self.stopping_since = Some(Instant::now());
+            self.restart_due.clear();
         }
-        if sup.failure.is_some() && stopping_since.is_none() {
-            for p in sup.procs.iter_mut().filter(|p| p.status.is_none()) {
-                crate::run::terminate_child(&mut p.child);
-            }
-            stopping_since = Some(Instant::now());
-            restart_due.clear();
-        }
-        if let Some(t) = stopping_since {
+        if let Some(t) = self.stopping_since {
             if t.elapsed() > Duration::from_secs(5) {
-                for p in sup.procs.iter_mut().filter(|p| p.status.is_none()) {
+                for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
                     let _ = p.child.kill();
-                    events.log(
+                    self.events.log(
                         "process_killed",
                         json!({"process": p.label, "reason": "did not stop 5 s after SIGTERM"}),
                     );
                 }
             }
         }
-        std::thread::sleep(Duration::from_millis(5));
     }
-    drop(control);
-    drop(status);
-    drop(snapshots);
-    drop(node);
-    // Every process of the run has ended: clean up what dead ones left, then the run's files.
-    ns.remove_files();
-    let left = ns.leftover_files();
-    if !left.is_empty() {
-        events.log(
-            "leftover_files",
-            json!({"files": left.iter().map(|p| p.display().to_string()).collect::<Vec<_>>()}),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procs::new_run_id;
+
+    fn swap(at_wingbeat: u64) -> SwapConfig {
+        SwapConfig {
+            at_wingbeat,
+            circuit: "pid-pitch".into(),
+            inherit_state: true,
+            binary: None,
+        }
+    }
+
+    #[test]
+    fn scripted_swaps_come_in_order_and_inside_the_run() {
+        let mut r = crate::scenario::load(None, &["run.wingbeats=100".to_string()]).unwrap();
+        r.scenario.swap = vec![swap(60), swap(20)];
+        let s = scripted_swaps(&r).unwrap();
+        assert_eq!(
+            s.iter().map(|w| w.at_wingbeat).collect::<Vec<_>>(),
+            [20, 60]
         );
+        let t = SwapTicket::scripted(&s[0], 2);
+        assert_eq!(t.at_interval, Some(40));
+        assert_eq!(t.id, "scripted@20");
+        assert!(t.inherit && t.result_file.is_none());
+        for at in [0, 100, 150] {
+            r.scenario.swap = vec![swap(at)];
+            let e = scripted_swaps(&r).unwrap_err().to_string();
+            assert_eq!(
+                e,
+                format!("swap.at_wingbeat = {at}: allowed 1 to 99 (inside the run)")
+            );
+        }
     }
-    match sup.failure {
-        Some(f) => Err(anyhow!("run failed: {f}")),
-        None => Ok(()),
+
+    #[test]
+    fn a_swap_result_that_cannot_be_written_is_an_event() {
+        let d = std::env::temp_dir().join(format!("flyloop-swap-result-{:016x}", new_run_id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let mut events = EventLog::create(&d).unwrap();
+        let ok = d.join("a.result");
+        write_swap_result(&mut events, &ok, &json!({"ok": true}));
+        assert_eq!(std::fs::read_to_string(&ok).unwrap(), r#"{"ok":true}"#);
+        let unwritable = d.join("no-such-folder").join("b.result");
+        write_swap_result(&mut events, &unwritable, &json!({"ok": false}));
+        let log = std::fs::read_to_string(d.join("events.jsonl")).unwrap();
+        let e: serde_json::Value = serde_json::from_str(log.lines().last().unwrap()).unwrap();
+        assert_eq!(e["event"], "swap_result_unwritten");
+        assert!(e["file"].as_str().unwrap().ends_with("b.result"), "{e}");
+        assert!(!e["error"].as_str().unwrap().is_empty());
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn the_log_tail_is_the_last_three_lines_that_say_something() {
+        let d = std::env::temp_dir().join(format!("flyloop-log-tail-{:016x}", new_run_id()));
+        std::fs::create_dir_all(d.join("logs")).unwrap();
+        std::fs::write(d.join("logs/flyloop-sim.log"), "a\nb\n\nc\nd\n\n").unwrap();
+        assert_eq!(log_tail(&d, "flyloop-sim"), "b | c | d");
+        assert_eq!(log_tail(&d, "flyloop-circuit"), "");
+        std::fs::remove_dir_all(&d).unwrap();
     }
 }

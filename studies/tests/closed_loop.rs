@@ -1,7 +1,7 @@
 //! The closed-loop Floquet analysis of the fly against nonlinear flights through the same
 //! stages.
 
-use flight::run::{run, Mode};
+use flight::run::{run, Execution};
 use flight::scenario;
 use studies::closed_loop::{analyze, flight_decays, fly_pitch, FlyLoop, LoopSetup};
 
@@ -25,7 +25,7 @@ fn the_loop_flies_the_in_process_runs_stages() {
     let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("closed-loop-twin-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    run(&r, &dir, Mode::InProcess).unwrap();
+    run(&r, &dir, Execution::InProcess).unwrap();
     let series = flight::summary::read_series(&dir.join("timeseries.csv")).unwrap();
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("sim.json")).unwrap()).unwrap();

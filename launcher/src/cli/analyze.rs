@@ -8,6 +8,7 @@
 //!   multipliers (Wang 2016, section 2.2, Fig. 3); a sweep over vertical speed draws the
 //!   stability diagram (moduli of the multipliers against ascent speed, after Fig. 3b).
 
+use super::flags::{load_fly, FlyAirArgs};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use nalgebra::Complex;
@@ -17,7 +18,7 @@ use sim::analysis::floquet::{
     analyze_floquet, FloquetAnalysis, FloquetOptions, ShootingOptions, StateSpace,
 };
 use sim::analysis::{mode_shape, Mode};
-use sim::{AeroOptions, CoefficientSet, Fly, FlySpec, Kinematics, TrimOptions};
+use sim::{AeroOptions, Fly, Kinematics, TrimOptions};
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -39,15 +40,8 @@ pub enum AnalyzeCommand {
 /// Options shared by both analyses.
 #[derive(Debug, Clone, Args)]
 pub struct FlightArgs {
-    /// Fly preset name (cornell, flybody, beatus-flysim) or a preset file.
-    #[arg(long, default_value = "cornell")]
-    pub fly: String,
-    /// Translational coefficients: dickinson1999 or plate.
-    #[arg(long, default_value = "dickinson1999")]
-    pub aero: String,
-    /// Aerodynamic terms, comma-separated: translational, rotational, added-mass.
-    #[arg(long, default_value = "translational,rotational,added-mass")]
-    pub terms: String,
+    #[command(flatten)]
+    pub setup: FlyAirArgs,
     /// Use the hover trim at every vertical speed instead of trimming for each.
     #[arg(long)]
     pub hover_trim: bool,
@@ -117,17 +111,6 @@ pub fn run(cmd: &AnalyzeCommand) -> anyhow::Result<()> {
         AnalyzeCommand::Floquet(a) => run_floquet(a),
         AnalyzeCommand::ClosedLoop(a) => studies::closed_loop::run_closed_loop(a),
     }
-}
-
-fn aero_options(aero: &str, terms: &str) -> anyhow::Result<AeroOptions> {
-    let coefficients = CoefficientSet::parse(aero)
-        .with_context(|| format!("--aero {aero}: allowed dickinson1999 or plate"))?;
-    AeroOptions {
-        coefficients,
-        ..Default::default()
-    }
-    .with_terms(terms)
-    .map_err(|e| anyhow::anyhow!("--terms: {e}"))
 }
 
 /// A trimmed wingstroke for one vertical speed, and how it was obtained.
@@ -202,11 +185,8 @@ fn averaged_json(a: &AveragedAnalysis) -> Value {
 
 pub fn run_averaged(args: &AveragedArgs) -> anyhow::Result<()> {
     let f = &args.flight;
-    let spec = FlySpec::parse(&f.fly);
-    let fly = spec
-        .load()
-        .with_context(|| format!("loading fly {}", spec.label()))?;
-    let aero = aero_options(&f.aero, &f.terms)?;
+    let fly = load_fly(&f.setup.fly)?;
+    let aero = f.setup.air.options()?;
     let v = args.vertical_speed_m_s;
     let t = trimmed(&fly, &aero, v, f.hover_trim)?;
     let mut opts = AveragedOptions::default();
@@ -562,11 +542,8 @@ fn shoot(
 
 pub fn run_floquet(args: &FloquetArgs) -> anyhow::Result<()> {
     let f = &args.flight;
-    let spec = FlySpec::parse(&f.fly);
-    let fly = spec
-        .load()
-        .with_context(|| format!("loading fly {}", spec.label()))?;
-    let aero = aero_options(&f.aero, &f.terms)?;
+    let fly = load_fly(&f.setup.fly)?;
+    let aero = f.setup.air.options()?;
     let space = StateSpace::parse(&args.state)
         .with_context(|| format!("--state {}: allowed longitudinal or full", args.state))?;
     let vs = speeds(args)?;

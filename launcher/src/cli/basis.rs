@@ -1,6 +1,7 @@
 //! `flyloop basis fit | check | plot`: basis wingstrokes by regression (thin commands over
 //! [`sim::basis`]).
 
+use super::flags::{load_fly, AirArgs};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use flight::plot::{figure, Line, Panel};
@@ -9,7 +10,7 @@ use sim::basis::{
     check_basis, fit_basis, reference_scales, Baseline, BasisFile, CheckOptions, FitOptions,
     ModeCheck, ANGLES, COMPONENTS,
 };
-use sim::{AeroOptions, CoefficientSet, Fly, FlySpec};
+use sim::{AeroOptions, Fly};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -31,12 +32,8 @@ pub struct FlyArgs {
     /// basis file's fly, else cornell.
     #[arg(long)]
     pub fly: Option<String>,
-    /// Translational coefficients: dickinson1999 or plate.
-    #[arg(long, default_value = "dickinson1999")]
-    pub aero: String,
-    /// Aerodynamic terms, comma-separated: translational, rotational, added-mass.
-    #[arg(long, default_value = "translational,rotational,added-mass")]
-    pub terms: String,
+    #[command(flatten)]
+    pub air: AirArgs,
 }
 
 /// Arguments of `flyloop basis fit`.
@@ -106,18 +103,8 @@ fn air(args: &FlyArgs, file_fly: Option<&str>) -> anyhow::Result<(Fly, String, A
         .clone()
         .or(file_fly.map(str::to_string))
         .unwrap_or_else(|| "cornell".to_string());
-    let spec = FlySpec::parse(&label);
-    let fly = spec
-        .load()
-        .with_context(|| format!("loading fly {}", spec.label()))?;
-    let coefficients = CoefficientSet::parse(&args.aero)
-        .with_context(|| format!("--aero {}: allowed dickinson1999 or plate", args.aero))?;
-    let aero = AeroOptions {
-        coefficients,
-        ..Default::default()
-    }
-    .with_terms(&args.terms)
-    .map_err(|e| anyhow::anyhow!("--terms: {e}"))?;
+    let fly = load_fly(&label)?;
+    let aero = args.air.options()?;
     Ok((fly, label, aero))
 }
 
@@ -133,11 +120,11 @@ fn command_line(a: &FitArgs, label: &str) -> String {
         a.bounds_deg[2],
         a.samples_per_wingbeat
     );
-    if a.air.aero != "dickinson1999" {
-        s += &format!(" --aero {}", a.air.aero);
+    if a.air.air.aero != "dickinson1999" {
+        s += &format!(" --aero {}", a.air.air.aero);
     }
-    if a.air.terms != "translational,rotational,added-mass" {
-        s += &format!(" --terms {}", a.air.terms);
+    if a.air.air.terms != "translational,rotational,added-mass" {
+        s += &format!(" --terms {}", a.air.air.terms);
     }
     s + &format!(" --out {}", a.out.display())
 }
@@ -356,8 +343,10 @@ mod tests {
         let out = dir.join("small.json");
         let air = FlyArgs {
             fly: None,
-            aero: "dickinson1999".into(),
-            terms: "translational,rotational,added-mass".into(),
+            air: AirArgs {
+                aero: "dickinson1999".into(),
+                terms: "translational,rotational,added-mass".into(),
+            },
         };
         let fit = FitArgs {
             air: air.clone(),

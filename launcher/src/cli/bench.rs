@@ -4,7 +4,7 @@
 
 use anyhow::bail;
 use clap::Args;
-use flight::run::{self, Mode};
+use flight::run::Execution;
 use serde_json::json;
 use studies::sweep::exec::{self, ExecOptions};
 use studies::sweep::{Shard, Sweep};
@@ -50,13 +50,16 @@ pub fn run(a: &BenchSweepArgs) -> anyhow::Result<()> {
         .iter()
         .filter(|p| shard.contains(p.index))
         .count();
-    let root = std::env::temp_dir().join(format!("flyloop-bench-sweep-{:016x}", run::new_run_id()));
+    let root = std::env::temp_dir().join(format!(
+        "flyloop-bench-sweep-{:016x}",
+        flight::procs::new_run_id()
+    ));
     let mut rows = Vec::new();
     let mut reference: Option<Vec<u8>> = None;
     let mut identical = true;
     for &jobs in &a.jobs {
-        for mode in [Mode::MultiProcess, Mode::InProcess] {
-            let tag = if mode == Mode::InProcess {
+        for mode in [Execution::MultiProcess, Execution::InProcess] {
+            let tag = if mode == Execution::InProcess {
                 "in-process"
             } else {
                 "multi-process"

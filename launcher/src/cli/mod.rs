@@ -6,6 +6,7 @@ pub mod b1_chain;
 pub mod basis;
 pub mod bench;
 pub mod circuit;
+pub mod flags;
 pub mod physics;
 pub mod run;
 pub mod sweep;

@@ -1,26 +1,20 @@
 //! `flyloop tethered`, `flyloop trim` and `flyloop bench physics`: thin commands over the sim library.
 
+use super::flags::{load_fly, FlyAirArgs};
 use anyhow::Context;
 use clap::Args;
-use sim::{AeroOptions, CoefficientSet, FlySpec, Kinematics, KinematicsFile, TetheredOptions};
+use sim::{Kinematics, KinematicsFile, TetheredOptions};
 use std::io::Write;
 use std::path::PathBuf;
 
 /// Arguments of `flyloop tethered`.
 #[derive(Debug, Clone, Args)]
 pub struct TetheredArgs {
-    /// Fly preset name (cornell, flybody, beatus-flysim) or a preset file.
-    #[arg(long, default_value = "cornell")]
-    pub fly: String,
+    #[command(flatten)]
+    pub setup: FlyAirArgs,
     /// Kinematics file (as written by `flyloop trim`); default: the preset's own.
     #[arg(long)]
     pub kinematics: Option<PathBuf>,
-    /// Translational coefficients: dickinson1999 or plate.
-    #[arg(long, default_value = "dickinson1999")]
-    pub aero: String,
-    /// Aerodynamic terms, comma-separated: translational, rotational, added-mass.
-    #[arg(long, default_value = "translational,rotational,added-mass")]
-    pub terms: String,
     /// Body pitch (long axis above the horizontal), deg; default: the kinematics file's hover
     /// pitch, else the stroke plane level.
     #[arg(long, allow_hyphen_values = true)]
@@ -42,14 +36,8 @@ pub struct TetheredArgs {
 /// Arguments of `flyloop trim`.
 #[derive(Debug, Clone, Args)]
 pub struct TrimArgs {
-    #[arg(long, default_value = "cornell")]
-    pub fly: String,
-    /// Translational coefficients: dickinson1999 or plate.
-    #[arg(long, default_value = "dickinson1999")]
-    pub aero: String,
-    /// Aerodynamic terms, comma-separated: translational, rotational, added-mass.
-    #[arg(long, default_value = "translational,rotational,added-mass")]
-    pub terms: String,
+    #[command(flatten)]
+    pub setup: FlyAirArgs,
     /// Write the trimmed kinematics to this file (loadable with `--kinematics`); default stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -79,23 +67,9 @@ pub struct BenchPhysicsArgs {
 /// The speed-up `bench physics --baseline` checks for (issue 16's physics-step target).
 pub const PHYSICS_SPEEDUP_TARGET: f64 = 1.3;
 
-fn aero_options(aero: &str, terms: &str) -> anyhow::Result<AeroOptions> {
-    let coefficients = CoefficientSet::parse(aero)
-        .with_context(|| format!("--aero {aero}: allowed dickinson1999 or plate"))?;
-    AeroOptions {
-        coefficients,
-        ..Default::default()
-    }
-    .with_terms(terms)
-    .map_err(|e| anyhow::anyhow!("--terms: {e}"))
-}
-
 pub fn run_tethered(args: &TetheredArgs) -> anyhow::Result<()> {
-    let spec = FlySpec::parse(&args.fly);
-    let fly = spec
-        .load()
-        .with_context(|| format!("loading fly {}", spec.label()))?;
-    let aero = aero_options(&args.aero, &args.terms)?;
+    let fly = load_fly(&args.setup.fly)?;
+    let aero = args.setup.air.options()?;
     let kinematics = match &args.kinematics {
         Some(p) => Kinematics::from_file(&KinematicsFile::load(p)?)
             .with_context(|| format!("kinematics {}", p.display()))?,
@@ -152,8 +126,8 @@ pub fn run_tethered(args: &TetheredArgs) -> anyhow::Result<()> {
     }
     let v = serde_json::json!({
         "fly": fly.name,
-        "aero": args.aero,
-        "terms": args.terms,
+        "aero": args.setup.air.aero,
+        "terms": args.setup.air.terms,
         "body_pitch_deg": r.body_pitch_deg,
         "stroke_plane_to_horizontal_deg": r.stroke_plane_to_horizontal_deg,
         "mean_force_world_N": r.mean_force_world_n,
@@ -194,19 +168,16 @@ pub fn run_tethered(args: &TetheredArgs) -> anyhow::Result<()> {
 }
 
 pub fn run_trim(args: &TrimArgs) -> anyhow::Result<()> {
-    let spec = FlySpec::parse(&args.fly);
-    let fly = spec
-        .load()
-        .with_context(|| format!("loading fly {}", spec.label()))?;
-    let aero = aero_options(&args.aero, &args.terms)?;
+    let fly = load_fly(&args.setup.fly)?;
+    let aero = args.setup.air.options()?;
     let t = sim::trim_hover(&fly, &aero, &sim::TrimOptions::default())
         .with_context(|| format!("trimming {}", fly.name))?;
     let file = t.kinematics.to_file();
     let text = format!(
         "# Hover kinematics of fly '{}', trimmed by flyloop ({} coefficients, terms {}).\n# Residuals: vertical force / weight - 1 = {:.3e}, forward force / weight = {:.3e}, pitch torque / (weight x wing length) = {:.3e}.\n{}",
         fly.name,
-        args.aero,
-        args.terms,
+        args.setup.air.aero,
+        args.setup.air.terms,
         t.residuals[0],
         t.residuals[1],
         t.residuals[2],
@@ -419,12 +390,12 @@ mod tests {
             "{v}"
         );
         assert!(physics_verdict(4000.0).contains("NOT met (0.80x"));
-        let c = crate::cli::run::cosim_verdict(1.26, 41.0, 94.0);
+        let c = flight::cosim_bench::verdict(1.26, 41.0, 94.0);
         assert!(
             c.contains("aim of at most 1.2x") && c.contains("NOT met (1.260x)"),
             "{c}"
         );
         assert!(c.contains("0.44x iceoryx2's own round trip"), "{c}");
-        assert!(crate::cli::run::cosim_verdict(1.1, 10.0, 94.0).contains("met (1.100x)"));
+        assert!(flight::cosim_bench::verdict(1.1, 10.0, 94.0).contains("met (1.100x)"));
     }
 }

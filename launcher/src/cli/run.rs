@@ -2,9 +2,8 @@
 
 use anyhow::{bail, Context};
 use clap::Args;
-use flight::run::{self, Mode};
+use flight::run::{self, Execution};
 use flight::scenario;
-use serde_json::json;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `flyloop run`.
@@ -149,9 +148,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         }
     }
     let mode = if a.in_process {
-        Mode::InProcess
+        Execution::InProcess
     } else {
-        Mode::MultiProcess
+        Execution::MultiProcess
     };
     let o = run::run_with(
         &resolved,
@@ -175,7 +174,7 @@ pub fn fly(a: &FlyArgs) -> anyhow::Result<()> {
     }
     sets.extend(a.sets.iter().cloned());
     let resolved = scenario::load(a.scenario.as_deref(), &sets)?;
-    let o = run::run(&resolved, &a.out, Mode::OpenLoop)?;
+    let o = run::run(&resolved, &a.out, Execution::OpenLoop)?;
     print_outcome(&o);
     Ok(())
 }
@@ -183,65 +182,19 @@ pub fn fly(a: &FlyArgs) -> anyhow::Result<()> {
 /// `flyloop swap`: asks a running `flyloop run` (through its run directory) to hand its
 /// circuit over, and waits for the answer.
 pub fn swap(a: &SwapArgs) -> anyhow::Result<()> {
-    let requests = a.run.join("requests");
-    // A running run's manifest says `"finished": false` until it ends.
-    let finished = std::fs::read_to_string(a.run.join("manifest.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|m| m["finished"] != serde_json::Value::Bool(false));
-    if !requests.is_dir() || finished {
-        bail!(
-            "{} is not a running multi-process run (no requests/ folder, or it has finished: its manifest.json says so)",
-            a.run.display()
-        );
-    }
-    let here = std::env::current_dir()?;
-    let abs = |s: &str| -> String {
-        if (s.contains('/') || s.ends_with(".toml")) && !Path::new(s).is_absolute() {
-            here.join(s).to_string_lossy().into_owned()
-        } else {
-            s.to_string()
-        }
-    };
-    let cfg = circuit::CircuitConfig {
-        file: abs(&a.circuit),
-        params: Default::default(),
-    };
-    circuit::CircuitStage::new(&cfg, Path::new("."))
-        .with_context(|| format!("--circuit {:?}", a.circuit))?;
-    let req = flight::supervise::SwapRequest {
-        circuit: cfg.file.clone(),
-        binary: a.binary.as_deref().map(abs),
-        inherit_state: a.inherit_state,
-    };
-    let stem = format!("swap-{}", run::new_run_id());
-    let tmp = requests.join(format!("{stem}.tmp"));
-    std::fs::write(&tmp, serde_json::to_string(&req)?)?;
-    std::fs::rename(&tmp, requests.join(format!("{stem}.request")))?;
+    let asked =
+        flight::live_swap::request(&a.run, &a.circuit, a.binary.as_deref(), a.inherit_state)?;
     eprintln!(
         "flyloop swap: asked {} to hand over to {}",
         a.run.display(),
-        req.circuit
+        asked.circuit
     );
-    let result = requests.join(format!("{stem}.result"));
-    let t0 = std::time::Instant::now();
-    loop {
-        if let Ok(text) = std::fs::read_to_string(&result) {
-            let v: serde_json::Value = serde_json::from_str(&text)?;
-            println!("{v}");
-            if v["ok"] == true {
-                return Ok(());
-            }
-            bail!("the swap failed: {}", v["detail"]);
-        }
-        if t0.elapsed().as_secs_f64() > a.timeout_s {
-            bail!(
-                "no answer from the run within {} s (is it still running?)",
-                a.timeout_s
-            );
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
+    let v = asked.wait(a.timeout_s)?;
+    println!("{v}");
+    if v["ok"] == true {
+        return Ok(());
     }
+    bail!("the swap failed: {}", v["detail"]);
 }
 
 fn looks_like_circuit(path: &Path) -> anyhow::Result<bool> {
@@ -331,12 +284,12 @@ pub fn settings(a: &SettingsArgs) -> anyhow::Result<()> {
     let text = if a.json {
         format!(
             "{}\n",
-            serde_json::to_string_pretty(&flight::settings::rows())?
+            serde_json::to_string_pretty(&flight::settings_list::rows())?
         )
     } else if a.markdown {
-        flight::settings::markdown()
+        flight::settings_list::markdown()
     } else {
-        flight::settings::text()
+        flight::settings_list::text()
     };
     // Piped into `head` and the like: a closed pipe ends the listing, it is not an error.
     use std::io::Write;
@@ -346,117 +299,35 @@ pub fn settings(a: &SettingsArgs) -> anyhow::Result<()> {
     }
 }
 
-/// The project's aim for the co-simulation: the multi-process loop at most this many times
-/// the in-process twin's wall time.
-pub const COSIM_AIM_RATIO: f64 = 1.2;
-
-/// What `bench cosim` compares against, and the verdict.
-pub fn cosim_verdict(ratio: f64, overhead_us: f64, round_trip_us: f64) -> String {
-    format!(
-        "against the aim of at most {COSIM_AIM_RATIO}x the in-process twin: {}; the {overhead_us:.1} us per exchange is {:.2}x iceoryx2's own round trip measured just now ({round_trip_us:.1} us)",
-        if ratio <= COSIM_AIM_RATIO {
-            format!("met ({ratio:.3}x)")
-        } else {
-            format!("NOT met ({ratio:.3}x)")
-        },
-        overhead_us / round_trip_us
-    )
-}
-
 pub fn bench_cosim(a: &BenchCosimArgs) -> anyhow::Result<()> {
-    if a.repeats == 0 {
-        bail!("--repeats must be at least 1");
-    }
-    let root = std::env::temp_dir().join(format!("flyloop-bench-{:016x}", run::new_run_id()));
-    let med = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    // iceoryx2's own three-process round trip, measured here, now.
-    let ring_free = flight::ring::round_trip(2000, false)?;
-    let ring_pinned = flight::ring::round_trip(2000, true)?;
-    eprintln!(
-        "bench cosim: bare iceoryx2 three-process round trip: {:.1} us free, {:.1} us on one core",
-        ring_free * 1e6,
-        ring_pinned * 1e6
-    );
-    let mut rows = Vec::new();
-    for delay in [0.0, 1.0] {
-        let sets = vec![
-            format!("run.wingbeats={}", a.wingbeats),
-            format!("schedule.delay_wingbeats={delay}"),
-        ];
-        let resolved = scenario::load(None, &sets)?;
-        let (mut free, mut pinned, mut inproc) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut r_free, mut r_pinned) = (Vec::new(), Vec::new());
-        for r in 0..a.repeats {
-            // The integration loop's own wall time (start-up of processes and trim excluded).
-            let time = |mode: Mode, pin: bool, tag: &str| -> anyhow::Result<f64> {
-                let dir = root.join(format!("{tag}-{delay}-{r}"));
-                run::run_with(&resolved, &dir, mode, run::Options { pin_one_core: pin })?;
-                let t: serde_json::Value =
-                    serde_json::from_str(&std::fs::read_to_string(dir.join("timing.json"))?)?;
-                t["loop_wall_s"]
-                    .as_f64()
-                    .ok_or_else(|| anyhow::anyhow!("timing.json without loop_wall_s"))
-            };
-            // Interleaved, so a drift of the machine's speed hits all three alike.
-            let i = time(Mode::InProcess, false, "ip")?;
-            let m = time(Mode::MultiProcess, false, "mp")?;
-            let p = time(Mode::MultiProcess, true, "pin")?;
-            eprintln!("bench cosim: Td={delay} wb, round {}: in-process {i:.3} s, multi-process {m:.3} s ({:.3}x), pinned to one core {p:.3} s ({:.3}x)", r + 1, m / i, p / i);
-            free.push(m);
-            pinned.push(p);
-            inproc.push(i);
-            r_free.push(m / i);
-            r_pinned.push(p / i);
-        }
-        let exchanges =
-            (a.wingbeats * resolved.scenario.schedule.exchanges_per_wingbeat as u64) as f64;
-        let (m, p, i) = (med(free), med(pinned), med(inproc));
-        rows.push(json!({
-            "delay_wingbeats": delay,
-            "in_process_s": i,
-            "multi_process_s": m,
-            "multi_process_pinned_s": p,
-            "ratio_multi_over_in": med(r_free),
-            "ratio_pinned_over_in": med(r_pinned),
-            "per_exchange_overhead_us": (m - i) / exchanges * 1e6,
-            "per_exchange_overhead_pinned_us": (p - i) / exchanges * 1e6,
-        }));
-    }
-    let _ = std::fs::remove_dir_all(&root);
-    let out = json!({
-        "wingbeats": a.wingbeats,
-        "repeats": a.repeats,
-        "iceoryx2_round_trip_us": ring_free * 1e6,
-        "iceoryx2_round_trip_pinned_us": ring_pinned * 1e6,
-        "runs": rows,
-    });
+    let out = flight::cosim_bench::measure(a.wingbeats, a.repeats)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
-    } else {
+        return Ok(());
+    }
+    let ring_free_us = out["iceoryx2_round_trip_us"].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "bare iceoryx2 3-process round trip: {:.1} us (free), {:.1} us (one core)",
+        ring_free_us,
+        out["iceoryx2_round_trip_pinned_us"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    );
+    for r in out["runs"].as_array().into_iter().flatten() {
+        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
         println!(
-            "bare iceoryx2 3-process round trip: {:.1} us (free), {:.1} us (one core)",
-            ring_free * 1e6,
-            ring_pinned * 1e6
+            "Td {} wb, {} wingbeats: in-process {:.3} s; multi-process {:.3} s = {:.3}x ({:.1} us/exchange); on one core {:.3} s = {:.3}x ({:.1} us/exchange)",
+            r["delay_wingbeats"], a.wingbeats, f("in_process_s"), f("multi_process_s"), f("ratio_multi_over_in"),
+            f("per_exchange_overhead_us"), f("multi_process_pinned_s"), f("ratio_pinned_over_in"), f("per_exchange_overhead_pinned_us")
         );
-        for r in out["runs"].as_array().into_iter().flatten() {
-            let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-            println!(
-                "Td {} wb, {} wingbeats: in-process {:.3} s; multi-process {:.3} s = {:.3}x ({:.1} us/exchange); on one core {:.3} s = {:.3}x ({:.1} us/exchange)",
-                r["delay_wingbeats"], a.wingbeats, f("in_process_s"), f("multi_process_s"), f("ratio_multi_over_in"),
-                f("per_exchange_overhead_us"), f("multi_process_pinned_s"), f("ratio_pinned_over_in"), f("per_exchange_overhead_pinned_us")
-            );
-            println!(
-                "  {}",
-                cosim_verdict(
-                    f("ratio_multi_over_in"),
-                    f("per_exchange_overhead_us"),
-                    ring_free * 1e6
-                )
-            );
-        }
+        println!(
+            "  {}",
+            flight::cosim_bench::verdict(
+                f("ratio_multi_over_in"),
+                f("per_exchange_overhead_us"),
+                ring_free_us
+            )
+        );
     }
     Ok(())
 }

@@ -2,7 +2,7 @@
 
 use anyhow::{anyhow, bail, Context};
 use clap::{Args, Subcommand};
-use flight::run::Mode;
+use flight::run::Execution;
 use std::path::{Path, PathBuf};
 use studies::sweep::exec::{self, ExecOptions, SweepRecord};
 use studies::sweep::{HeatmapSpec, Shard, Sweep};
@@ -151,9 +151,9 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         bail!("--jobs 0: allowed 1 or more");
     }
     let mode = if a.in_process {
-        Mode::InProcess
+        Execution::InProcess
     } else {
-        Mode::MultiProcess
+        Execution::MultiProcess
     };
     eprintln!(
         "sweep {}: {} points{}, {jobs} at a time, {} -> {}",

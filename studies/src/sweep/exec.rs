@@ -15,7 +15,7 @@
 
 use super::{Point, Shard, Sweep};
 use anyhow::{anyhow, bail, Context};
-use flight::run::{self, Mode};
+use flight::run::{self, Execution};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -77,7 +77,7 @@ impl SweepRecord {
 pub struct ExecOptions {
     /// Points flown at once.
     pub jobs: usize,
-    pub mode: Mode,
+    pub mode: Execution,
     pub shard: Option<Shard>,
     /// Draw the figures at the end.
     pub plots: bool,
@@ -164,7 +164,7 @@ fn csv_clean(s: &str) -> String {
         .collect()
 }
 
-fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Mode) -> Fate {
+fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Execution) -> Fate {
     let start = Instant::now();
     let dir = point_dir(out, p);
     let fail = |error: String| {

@@ -34,6 +34,7 @@ pub mod plots;
 pub mod slurm;
 
 use anyhow::{anyhow, bail, Context};
+use flight::scenario::is_file_ref;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -152,10 +153,6 @@ pub fn is_sweep_file(path: &Path) -> bool {
         .ok()
         .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
         .is_some_and(|t| t.contains_key("axis"))
-}
-
-fn is_file_ref(s: &str) -> bool {
-    s.contains('/') || s.ends_with(".toml") || s.ends_with(".json")
 }
 
 /// Makes a relative file reference absolute against the sweep file's folder.
