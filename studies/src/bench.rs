@@ -5,7 +5,7 @@
 use crate::sweep::exec::{self, ExecOptions};
 use crate::sweep::{Shard, Sweep};
 use anyhow::bail;
-use flight::run::{self, Mode};
+use flight::run::Execution;
 use serde_json::json;
 
 /// The shipped phase diagram, embedded so the benchmark runs from any folder.
@@ -63,13 +63,16 @@ pub fn sweep_bench(
         .iter()
         .filter(|p| shard.contains(p.index))
         .count();
-    let root = std::env::temp_dir().join(format!("flyloop-bench-sweep-{:016x}", run::new_run_id()));
+    let root = std::env::temp_dir().join(format!(
+        "flyloop-bench-sweep-{:016x}",
+        flight::procs::new_run_id()
+    ));
     let mut rows = Vec::new();
     let mut reference: Option<Vec<u8>> = None;
     let mut identical = true;
     for &jobs in jobs {
-        for mode in [Mode::MultiProcess, Mode::InProcess] {
-            let tag = if mode == Mode::InProcess {
+        for mode in [Execution::MultiProcess, Execution::InProcess] {
+            let tag = if mode == Execution::InProcess {
                 "in-process"
             } else {
                 "multi-process"

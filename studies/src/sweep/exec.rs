@@ -18,7 +18,7 @@ use super::results::{
 };
 use super::{Point, Shard, Sweep};
 use anyhow::{anyhow, bail, Context};
-use flight::run::{self, Mode};
+use flight::run::{self, Execution};
 use protocol::rundir;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 pub struct ExecOptions {
     /// Points flown at once.
     pub jobs: usize,
-    pub mode: Mode,
+    pub mode: Execution,
     pub shard: Option<Shard>,
     /// Draw the figures at the end.
     pub plots: bool,
@@ -105,7 +105,7 @@ fn clear_unfinished(dir: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("cannot clear the unfinished run {}", dir.display()))
 }
 
-fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Mode) -> Fate {
+fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Execution) -> Fate {
     let start = Instant::now();
     let dir = point_dir(out, p);
     let fail = |error: String| {
