@@ -274,16 +274,37 @@ fn finish_abandoned(run_dir: &Path, run_id: u64) -> bool {
     if std::fs::write(&mpath, serde_json::to_string_pretty(&m).unwrap_or_default()).is_err() {
         return false;
     }
-    if let Ok(mut f) = std::fs::OpenOptions::new()
-        .append(true)
-        .open(run_dir.join(protocol::rundir::EVENTS))
-    {
-        let _ = f.write_all(
-            format!("{}\n", json!({"event": "run_abandoned", "reason": why})).as_bytes(),
-        );
+    let events = run_dir.join(protocol::rundir::EVENTS);
+    if let Err(e) = append_abandoned(&events, why) {
+        eprintln!("flyloop clean: {}: {e:#}", events.display());
     }
     let _ = crate::finish::postprocess(run_dir, false);
     true
+}
+
+/// Appends the `run_abandoned` event to a dead run's `events.jsonl`. A launcher killed in the
+/// middle of a write leaves a cut-off last line; appending after it would leave that line in
+/// the middle of the file, where the one reader (`protocol::rundir::read_events`) refuses it.
+/// So the cut-off text is taken off the end and carried, whole, in the new event's
+/// `cut_off_line`: nothing written is lost, and the file is whole lines again.
+fn append_abandoned(events: &Path, why: &str) -> anyhow::Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(events)
+        .with_context(|| format!("cannot open {}", events.display()))?;
+    let mut bytes = Vec::new();
+    f.read_to_end(&mut bytes)?;
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let mut event = json!({"event": "run_abandoned", "reason": why});
+    if whole < bytes.len() {
+        event["cut_off_line"] = json!(String::from_utf8_lossy(&bytes[whole..]));
+        f.set_len(whole as u64)?;
+    }
+    f.seek(std::io::SeekFrom::Start(whole as u64))?;
+    f.write_all(format!("{event}\n").as_bytes())?;
+    f.sync_data()?;
+    Ok(())
 }
 
 /// Removes the shared memory of every dead flyloop run on this machine (of this user) and
@@ -385,6 +406,46 @@ mod tests {
         drop(lock_namespace(id, &d).unwrap());
         assert!(!path.exists(), "the run removes its lock file when it ends");
         let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// A dead run's events.jsonl that ends in a cut-off line (its launcher was killed while
+    /// writing) is still whole lines after the cleaner's `run_abandoned`, and the cut-off text
+    /// is kept in that event. The cleaner used to append after the cut line, leaving it in the
+    /// middle of the file, where the run-directory reader refuses the whole file.
+    #[test]
+    fn a_cut_off_event_line_is_carried_into_the_abandoned_event() {
+        let abandon = |events_text: &str| {
+            let id = crate::procs::new_run_id();
+            let d = scratch_dir(id);
+            let manifest = json!({"finished": false, "run_id": format!("{id:016x}")});
+            std::fs::write(d.join(protocol::rundir::MANIFEST), manifest.to_string()).unwrap();
+            let events = d.join(protocol::rundir::EVENTS);
+            std::fs::write(&events, events_text).unwrap();
+            assert!(finish_abandoned(&d, id));
+            let read = protocol::rundir::read_events(&events);
+            let _ = std::fs::remove_dir_all(&d);
+            read.unwrap()
+        };
+        let cut = r#"{"event":"swap_sta"#;
+        let read = abandon(&format!(
+            "{}
+{cut}",
+            r#"{"event":"run_started"}"#
+        ));
+        let names: Vec<&str> = read
+            .iter()
+            .map(|e| e.value["event"].as_str().unwrap())
+            .collect();
+        assert_eq!(names, ["run_started", "run_abandoned"]);
+        assert_eq!(read[1].value["cut_off_line"], cut);
+        // A file of whole lines gets the event and no cut_off_line.
+        let read = abandon(&format!(
+            "{}
+",
+            r#"{"event":"run_started"}"#
+        ));
+        assert_eq!(read.len(), 2);
+        assert!(read[1].value.get("cut_off_line").is_none());
     }
 
     /// A cleaner that holds a run's fresh lock for a moment (it names no run) is waited for.
