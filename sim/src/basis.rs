@@ -504,205 +504,35 @@ pub fn fit_basis(
     aero: &AeroOptions,
     opts: &FitOptions,
 ) -> Result<BasisFile, SimError> {
-    if opts.degree < 3 || opts.degree > 40 {
-        return Err(SimError::invalid(
-            "basis degree",
-            format!("must be 3..=40, got {}", opts.degree),
-        ));
-    }
-    if !opts.bounds_deg.iter().all(|b| b.is_finite() && *b >= 0.0)
-        || opts.bounds_deg.iter().all(|b| *b == 0.0)
-    {
-        return Err(SimError::invalid(
-            "perturbation bounds",
-            format!(
-                "must be finite, non-negative and not all zero: {:?}",
-                opts.bounds_deg
-            ),
-        ));
-    }
+    check_fit_options(opts)?;
     let q = c2_subspace(opts.degree);
-    let m = q.ncols();
     // Active angles: those with a non-zero bound.
     let active: Vec<usize> = (0..3).filter(|k| opts.bounds_deg[*k] > 0.0).collect();
-    let unknowns = 2 * active.len() * m;
+    let unknowns = 2 * active.len() * q.ncols();
     let draws = opts.samples / 4;
-    if 2 * draws * (FOLDS - 1) / FOLDS <= unknowns {
-        return Err(SimError::invalid(
-            "basis samples",
-            format!(
-                "{} samples give {} regression rows per fold for {} unknowns; give at least {}",
-                opts.samples,
-                2 * draws * (FOLDS - 1) / FOLDS,
-                unknowns,
-                4 * (unknowns * FOLDS / (2 * (FOLDS - 1)) + 2)
-            ),
-        ));
-    }
+    check_sample_count(opts.samples, draws, unknowns)?;
     let (spw, blades) = (
         opts.samples_per_wingbeat.max(4),
         opts.blades_per_wing.max(1),
     );
     let scales = reference_scales(fly);
     let y0 = respond(fly, baseline, aero, spw, blades, None);
-
-    // Coefficient scales: s_n ~ 2^(-n/2), summing to the bound.
-    let weights: Vec<f64> = (0..=opts.degree)
-        .map(|n| 0.5f64.powf(n as f64 / 2.0))
-        .collect();
-    let wsum: f64 = weights.iter().sum();
-
-    let mut rng = Xoshiro256::seed(opts.seed);
-    // Regression rows: subspace coordinates z (unknowns) and odd responses.
-    let mut z_rows: Vec<Vec<f64>> = Vec::with_capacity(2 * draws);
-    let mut odd_rows: Vec<[f64; 6]> = Vec::with_capacity(2 * draws);
-    let mut all_rows: Vec<(Vec<f64>, [f64; 6])> = Vec::with_capacity(4 * draws);
-    for _ in 0..draws {
-        let mut p: Perturbation = Default::default();
-        for wing in p.iter_mut() {
-            for (k, curve) in wing.iter_mut().enumerate() {
-                let bound = opts.bounds_deg[k].to_radians();
-                let raw: Vec<f64> = weights
-                    .iter()
-                    .map(|w| rng.symmetric() * bound * w / wsum)
-                    .collect();
-                *curve = if bound > 0.0 {
-                    LegendreSeries::periodic(raw).0.coefficients().to_vec()
-                } else {
-                    vec![0.0; opts.degree + 1]
-                };
-            }
-        }
-        let mirror: Perturbation = [p[LEFT].clone(), p[RIGHT].clone()];
-        for x in [p, mirror] {
-            let set = mode_set_of(&x, 0);
-            let yp = respond(fly, baseline, aero, spw, blades, Some((&set, 0, 1.0)));
-            let ym = respond(fly, baseline, aero, spw, blades, Some((&set, 0, -1.0)));
-            let mut z = Vec::with_capacity(unknowns);
-            for wing in &x {
-                for &k in &active {
-                    let c = DVector::from_column_slice(&wing[k]);
-                    z.extend((q.transpose() * c).iter());
-                }
-            }
-            let mut odd = [0.0; 6];
-            for i in 0..6 {
-                odd[i] = 0.5 * (yp[i] - ym[i]) / scales[i];
-            }
-            let zm: Vec<f64> = z.iter().map(|v| -v).collect();
-            all_rows.push((z.clone(), yp));
-            all_rows.push((zm, ym));
-            z_rows.push(z);
-            odd_rows.push(odd);
-        }
-    }
-    let rows = z_rows.len();
-    // Unit-variance coordinates (the draws are symmetric about zero).
-    let sigma: Vec<f64> = (0..unknowns)
-        .map(|j| {
-            let v = z_rows.iter().map(|z| z[j] * z[j]).sum::<f64>() / rows as f64;
-            v.sqrt().max(1e-300)
-        })
-        .collect();
-    let a = DMatrix::from_fn(rows, unknowns, |i, j| z_rows[i][j] / sigma[j]);
-    let y = DMatrix::from_fn(rows, 6, |i, j| odd_rows[i][j]);
-
-    // Ridge by 5-fold cross-validation; rows of a draw (and its mirror) share a fold.
-    let mut cv = Vec::new();
-    let mut best = (f64::INFINITY, 0.0);
-    for &lambda in &LAMBDAS {
-        let mut sse = 0.0;
-        let mut ok = true;
-        for fold in 0..FOLDS {
-            let test = |i: usize| (i / 2) % FOLDS == fold;
-            let train: Vec<usize> = (0..rows).filter(|i| !test(*i)).collect();
-            let held: Vec<usize> = (0..rows).filter(|i| test(*i)).collect();
-            let at = a.select_rows(&train);
-            let yt = y.select_rows(&train);
-            let Some(g) = ridge(&at, &yt, lambda) else {
-                ok = false;
-                break;
-            };
-            let pred = a.select_rows(&held) * g;
-            sse += (pred - y.select_rows(&held)).norm_squared();
-        }
-        let mse = if ok {
-            sse / (rows * 6) as f64
-        } else {
-            f64::INFINITY
-        };
-        cv.push([lambda, mse]);
-        if mse < best.0 {
-            best = (mse, lambda);
-        }
-    }
-    let lambda = best.1;
-    let g_t = ridge(&a, &y, lambda).ok_or_else(|| {
+    let tethered = Tethered {
+        fly,
+        baseline,
+        aero,
+        spw,
+        blades,
+    };
+    let rows = draw_rows(&tethered, opts, &q, &active, &scales);
+    let regression = Regression::new(&rows, unknowns);
+    let (lambda, cv) = choose_ridge(&regression.a, &regression.y);
+    let g_t = ridge(&regression.a, &regression.y, lambda).ok_or_else(|| {
         SimError::invalid("basis regression", "the normal equations are singular")
     })?; // unknowns x 6, scaled responses per unit-variance coordinate
     let g = g_t.transpose(); // 6 x unknowns
-
-    // R^2: odd part, and the full linear model against every sample.
-    let pred_odd = &a * &g_t;
-    let mut r2_odd = [0.0; 6];
-    let mut r2 = [0.0; 6];
-    for i in 0..6 {
-        let mean = (0..rows).map(|r| y[(r, i)]).sum::<f64>() / rows as f64;
-        let tot: f64 = (0..rows).map(|r| (y[(r, i)] - mean).powi(2)).sum();
-        let res: f64 = (0..rows)
-            .map(|r| (y[(r, i)] - pred_odd[(r, i)]).powi(2))
-            .sum();
-        r2_odd[i] = 1.0 - res / tot.max(f64::MIN_POSITIVE);
-        let n_all = all_rows.len() as f64;
-        let ys: Vec<f64> = all_rows.iter().map(|(_, yy)| yy[i] / scales[i]).collect();
-        let mean_all = ys.iter().sum::<f64>() / n_all;
-        let mut tot_all = 0.0;
-        let mut res_all = 0.0;
-        for ((z, _), yv) in all_rows.iter().zip(&ys) {
-            let lin: f64 = (0..unknowns).map(|j| g[(i, j)] * z[j] / sigma[j]).sum();
-            let model = y0[i] / scales[i] + lin;
-            tot_all += (yv - mean_all).powi(2);
-            res_all += (yv - model).powi(2);
-        }
-        r2[i] = 1.0 - res_all / f64::max(tot_all, f64::MIN_POSITIVE);
-    }
-
-    // Modes: b_i = G^T (G G^T)^-1 e_i, in unit-variance coordinates and per reference unit.
-    let ggt = &g * g.transpose();
-    let inv = ggt.clone().try_inverse().ok_or_else(|| {
-        SimError::invalid(
-            "basis regression",
-            "the fitted response matrix has rank below 6 (is an angle's bound zero?)",
-        )
-    })?;
-    let mut modes = Vec::new();
-    for (i, mode) in TARGETS.iter().enumerate() {
-        let mut e = DVector::zeros(6);
-        e[i] = 1.0 / scales[i];
-        let b = g.transpose() * (&inv * e);
-        let mut right = WingCurves::default();
-        let mut left = WingCurves::default();
-        let mut col = 0;
-        for w in 0..2 {
-            for &k in &active {
-                let z = DVector::from_fn(m, |j, _| b[col + j] * sigma[col + j]);
-                col += m;
-                let c = &q * z;
-                let coeffs = c.as_slice().to_vec();
-                if w == 0 {
-                    right.set(k, Some(coeffs));
-                } else {
-                    left.set(k, Some(coeffs));
-                }
-            }
-        }
-        modes.push(BasisMode {
-            name: mode.name().to_string(),
-            unit: Some(mode.unit().to_string()),
-            right,
-            left,
-        });
-    }
+    let (r2, r2_odd) = goodness_of_fit(&regression, &rows, &g_t, &g, &y0, &scales);
+    let modes = modes_of_fit(&g, &regression.sigma, &q, &active, &scales)?;
     let samples = 4 * draws;
     let mut file = BasisFile {
         format: FORMAT.to_string(),
@@ -739,34 +569,313 @@ pub fn fit_basis(
         }),
     };
     if opts.check {
-        let checks = check_basis(
-            fly,
-            baseline,
-            aero,
-            &file,
-            &CheckOptions {
-                samples_per_wingbeat: spw,
-                blades_per_wing: blades,
-                ..Default::default()
-            },
-        )?;
-        if let Some(fit) = &mut file.fit {
-            fit.cross_talk = checks
-                .iter()
-                .filter(|c| TARGETS.iter().any(|t| t.name() == c.mode))
-                .map(|c| {
-                    let i = target_index(&c.mode).unwrap_or(0);
-                    let mut row = [0.0; 6];
-                    for j in 0..6 {
-                        row[j] = c.per_unit[j] * scales[i] / scales[j];
-                    }
-                    row
-                })
-                .collect();
-            fit.checks = checks;
-        }
+        attach_checks(&tethered, &mut file, &scales)?;
     }
     Ok(file)
+}
+
+/// The fly, hover and aerodynamics the tethered wingstrokes of a fit are flown with.
+struct Tethered<'a> {
+    fly: &'a Fly,
+    baseline: &'a Baseline,
+    aero: &'a AeroOptions,
+    /// Samples per wingbeat of each tethered average.
+    spw: u32,
+    blades: u32,
+}
+
+/// Refuses a degree or perturbation bounds a fit cannot use.
+fn check_fit_options(opts: &FitOptions) -> Result<(), SimError> {
+    if opts.degree < 3 || opts.degree > 40 {
+        return Err(SimError::invalid(
+            "basis degree",
+            format!("must be 3..=40, got {}", opts.degree),
+        ));
+    }
+    if !opts.bounds_deg.iter().all(|b| b.is_finite() && *b >= 0.0)
+        || opts.bounds_deg.iter().all(|b| *b == 0.0)
+    {
+        return Err(SimError::invalid(
+            "perturbation bounds",
+            format!(
+                "must be finite, non-negative and not all zero: {:?}",
+                opts.bounds_deg
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses too few samples for the unknowns of the cross-validated regression.
+fn check_sample_count(samples: usize, draws: usize, unknowns: usize) -> Result<(), SimError> {
+    if 2 * draws * (FOLDS - 1) / FOLDS <= unknowns {
+        return Err(SimError::invalid(
+            "basis samples",
+            format!(
+                "{} samples give {} regression rows per fold for {} unknowns; give at least {}",
+                samples,
+                2 * draws * (FOLDS - 1) / FOLDS,
+                unknowns,
+                4 * (unknowns * FOLDS / (2 * (FOLDS - 1)) + 2)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The regression rows of the tethered wingstrokes.
+struct Rows {
+    /// Subspace coordinates (the unknowns) of each draw and of its mirror image.
+    z: Vec<Vec<f64>>,
+    /// Odd responses of each row of `z`, per reference unit.
+    odd: Vec<[f64; 6]>,
+    /// Every sample (each row and its negative) with its response.
+    all: Vec<(Vec<f64>, [f64; 6])>,
+}
+
+/// Draws `opts.samples / 4` random perturbations and flies each, its negative and both mirror
+/// images tethered.
+fn draw_rows(
+    t: &Tethered,
+    opts: &FitOptions,
+    q: &DMatrix<f64>,
+    active: &[usize],
+    scales: &[f64; 6],
+) -> Rows {
+    let draws = opts.samples / 4;
+    let unknowns = 2 * active.len() * q.ncols();
+    // Coefficient scales: s_n ~ 2^(-n/2), summing to the bound.
+    let weights: Vec<f64> = (0..=opts.degree)
+        .map(|n| 0.5f64.powf(n as f64 / 2.0))
+        .collect();
+    let wsum: f64 = weights.iter().sum();
+
+    let mut rng = Xoshiro256::seed(opts.seed);
+    let mut rows = Rows {
+        z: Vec::with_capacity(2 * draws),
+        odd: Vec::with_capacity(2 * draws),
+        all: Vec::with_capacity(4 * draws),
+    };
+    for _ in 0..draws {
+        let mut p: Perturbation = Default::default();
+        for wing in p.iter_mut() {
+            for (k, curve) in wing.iter_mut().enumerate() {
+                let bound = opts.bounds_deg[k].to_radians();
+                let raw: Vec<f64> = weights
+                    .iter()
+                    .map(|w| rng.symmetric() * bound * w / wsum)
+                    .collect();
+                *curve = if bound > 0.0 {
+                    LegendreSeries::periodic(raw).0.coefficients().to_vec()
+                } else {
+                    vec![0.0; opts.degree + 1]
+                };
+            }
+        }
+        let mirror: Perturbation = [p[LEFT].clone(), p[RIGHT].clone()];
+        for x in [p, mirror] {
+            let set = mode_set_of(&x, 0);
+            let (fly, baseline, aero, spw, blades) = (t.fly, t.baseline, t.aero, t.spw, t.blades);
+            let yp = respond(fly, baseline, aero, spw, blades, Some((&set, 0, 1.0)));
+            let ym = respond(fly, baseline, aero, spw, blades, Some((&set, 0, -1.0)));
+            let mut z = Vec::with_capacity(unknowns);
+            for wing in &x {
+                for &k in active {
+                    let c = DVector::from_column_slice(&wing[k]);
+                    z.extend((q.transpose() * c).iter());
+                }
+            }
+            let mut odd = [0.0; 6];
+            for i in 0..6 {
+                odd[i] = 0.5 * (yp[i] - ym[i]) / scales[i];
+            }
+            let zm: Vec<f64> = z.iter().map(|v| -v).collect();
+            rows.all.push((z.clone(), yp));
+            rows.all.push((zm, ym));
+            rows.z.push(z);
+            rows.odd.push(odd);
+        }
+    }
+    rows
+}
+
+/// The regression in unit-variance coordinates.
+struct Regression {
+    /// Standard deviation of each unknown over the rows.
+    sigma: Vec<f64>,
+    /// Rows x unknowns, in unit-variance coordinates.
+    a: DMatrix<f64>,
+    /// Rows x 6 odd responses.
+    y: DMatrix<f64>,
+}
+
+impl Regression {
+    fn new(r: &Rows, unknowns: usize) -> Regression {
+        let rows = r.z.len();
+        // Unit-variance coordinates (the draws are symmetric about zero).
+        let sigma: Vec<f64> = (0..unknowns)
+            .map(|j| {
+                let v = r.z.iter().map(|z| z[j] * z[j]).sum::<f64>() / rows as f64;
+                v.sqrt().max(1e-300)
+            })
+            .collect();
+        let a = DMatrix::from_fn(rows, unknowns, |i, j| r.z[i][j] / sigma[j]);
+        let y = DMatrix::from_fn(rows, 6, |i, j| r.odd[i][j]);
+        Regression { sigma, a, y }
+    }
+}
+
+/// The ridge parameter of [`LAMBDAS`] with the least cross-validated error, and the error of
+/// each, by 5-fold cross-validation; rows of a draw (and its mirror) share a fold.
+fn choose_ridge(a: &DMatrix<f64>, y: &DMatrix<f64>) -> (f64, Vec<[f64; 2]>) {
+    let rows = a.nrows();
+    let mut cv = Vec::new();
+    let mut best = (f64::INFINITY, 0.0);
+    for &lambda in &LAMBDAS {
+        let mut sse = 0.0;
+        let mut ok = true;
+        for fold in 0..FOLDS {
+            let test = |i: usize| (i / 2) % FOLDS == fold;
+            let train: Vec<usize> = (0..rows).filter(|i| !test(*i)).collect();
+            let held: Vec<usize> = (0..rows).filter(|i| test(*i)).collect();
+            let at = a.select_rows(&train);
+            let yt = y.select_rows(&train);
+            let Some(g) = ridge(&at, &yt, lambda) else {
+                ok = false;
+                break;
+            };
+            let pred = a.select_rows(&held) * g;
+            sse += (pred - y.select_rows(&held)).norm_squared();
+        }
+        let mse = if ok {
+            sse / (rows * 6) as f64
+        } else {
+            f64::INFINITY
+        };
+        cv.push([lambda, mse]);
+        if mse < best.0 {
+            best = (mse, lambda);
+        }
+    }
+    (best.1, cv)
+}
+
+/// R^2 of the fit: (the full linear model against every sample, the odd part).
+fn goodness_of_fit(
+    reg: &Regression,
+    rows: &Rows,
+    g_t: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    y0: &[f64; 6],
+    scales: &[f64; 6],
+) -> ([f64; 6], [f64; 6]) {
+    let (a, y, sigma) = (&reg.a, &reg.y, &reg.sigma);
+    let n_rows = a.nrows();
+    let unknowns = a.ncols();
+    let all_rows = &rows.all;
+    let pred_odd = a * g_t;
+    let mut r2_odd = [0.0; 6];
+    let mut r2 = [0.0; 6];
+    for i in 0..6 {
+        let mean = (0..n_rows).map(|r| y[(r, i)]).sum::<f64>() / n_rows as f64;
+        let tot: f64 = (0..n_rows).map(|r| (y[(r, i)] - mean).powi(2)).sum();
+        let res: f64 = (0..n_rows)
+            .map(|r| (y[(r, i)] - pred_odd[(r, i)]).powi(2))
+            .sum();
+        r2_odd[i] = 1.0 - res / tot.max(f64::MIN_POSITIVE);
+        let n_all = all_rows.len() as f64;
+        let ys: Vec<f64> = all_rows.iter().map(|(_, yy)| yy[i] / scales[i]).collect();
+        let mean_all = ys.iter().sum::<f64>() / n_all;
+        let mut tot_all = 0.0;
+        let mut res_all = 0.0;
+        for ((z, _), yv) in all_rows.iter().zip(&ys) {
+            let lin: f64 = (0..unknowns).map(|j| g[(i, j)] * z[j] / sigma[j]).sum();
+            let model = y0[i] / scales[i] + lin;
+            tot_all += (yv - mean_all).powi(2);
+            res_all += (yv - model).powi(2);
+        }
+        r2[i] = 1.0 - res_all / f64::max(tot_all, f64::MIN_POSITIVE);
+    }
+    (r2, r2_odd)
+}
+
+/// The modes: b_i = G^T (G G^T)^-1 e_i, in unit-variance coordinates and per reference unit,
+/// back in Legendre coefficients per wing and active angle.
+fn modes_of_fit(
+    g: &DMatrix<f64>,
+    sigma: &[f64],
+    q: &DMatrix<f64>,
+    active: &[usize],
+    scales: &[f64; 6],
+) -> Result<Vec<BasisMode>, SimError> {
+    let m = q.ncols();
+    let ggt = g * g.transpose();
+    let inv = ggt.clone().try_inverse().ok_or_else(|| {
+        SimError::invalid(
+            "basis regression",
+            "the fitted response matrix has rank below 6 (is an angle's bound zero?)",
+        )
+    })?;
+    let mut modes = Vec::new();
+    for (i, mode) in TARGETS.iter().enumerate() {
+        let mut e = DVector::zeros(6);
+        e[i] = 1.0 / scales[i];
+        let b = g.transpose() * (&inv * e);
+        let mut right = WingCurves::default();
+        let mut left = WingCurves::default();
+        let mut col = 0;
+        for w in 0..2 {
+            for &k in active {
+                let z = DVector::from_fn(m, |j, _| b[col + j] * sigma[col + j]);
+                col += m;
+                let c = q * z;
+                let coeffs = c.as_slice().to_vec();
+                if w == 0 {
+                    right.set(k, Some(coeffs));
+                } else {
+                    left.set(k, Some(coeffs));
+                }
+            }
+        }
+        modes.push(BasisMode {
+            name: mode.name().to_string(),
+            unit: Some(mode.unit().to_string()),
+            right,
+            left,
+        });
+    }
+    Ok(modes)
+}
+
+/// Checks the fitted `file` and writes the checks and the cross-talk matrix into its report.
+fn attach_checks(t: &Tethered, file: &mut BasisFile, scales: &[f64; 6]) -> Result<(), SimError> {
+    let checks = check_basis(
+        t.fly,
+        t.baseline,
+        t.aero,
+        file,
+        &CheckOptions {
+            samples_per_wingbeat: t.spw,
+            blades_per_wing: t.blades,
+            ..Default::default()
+        },
+    )?;
+    if let Some(fit) = &mut file.fit {
+        fit.cross_talk = checks
+            .iter()
+            .filter(|c| TARGETS.iter().any(|t| t.name() == c.mode))
+            .map(|c| {
+                let i = target_index(&c.mode).unwrap_or(0);
+                let mut row = [0.0; 6];
+                for j in 0..6 {
+                    row[j] = c.per_unit[j] * scales[i] / scales[j];
+                }
+                row
+            })
+            .collect();
+        fit.checks = checks;
+    }
+    Ok(())
 }
 
 fn target_index(name: &str) -> Option<usize> {
