@@ -4,7 +4,7 @@
 //! ## When they run
 //! A measurement batch carries the wingbeat phase of each integration step it covers and the
 //! sensilla spikes of those steps ([`protocol::sensors_to_circuit`]). Before the circuit's
-//! update for a measurement with `sample_step = s`, [`Circuit::advance_spiking`] runs every
+//! update for a measurement with `sample_step = s`, [`crate::Circuit::advance_spiking`] runs every
 //! step not yet run up to and including `s`, so the update sees exactly what the spiking nodes
 //! did up to its own sample and nothing later; after the batch's last measurement the rest of
 //! the batch's steps are run. Every step of a run is run exactly once, in step order, whatever
@@ -32,8 +32,6 @@
 //! rings, the phase of the last spike, and the next step to run: all in
 //! [`crate::Snapshot::spiking`], so a snapshot restores the spiking circuit exactly.
 
-use crate::engine::Circuit;
-use protocol::sensors_to_circuit::MeasurementBatch;
 use std::collections::BTreeMap;
 
 /// A synapse onto a lif node.
@@ -112,7 +110,7 @@ pub(crate) struct Spiking {
 /// The last-spike phase of a neuron that has not fired (finite, so snapshots stay JSON).
 pub(crate) const NO_SPIKE: f64 = -1e300;
 /// The last cycle of a neuron that has not fired.
-const NO_CYCLE: i64 = i64::MIN;
+pub(crate) const NO_CYCLE: i64 = i64::MIN;
 
 /// `x` wrapped into [-0.5, 0.5).
 #[inline]
@@ -135,7 +133,7 @@ impl Spiking {
 
     /// Runs one step `step` at wingbeat phase `phase`, time step `dt`, with `spikes` the
     /// sensilla spikes emitted in it; `values` holds every node's activity (constants read).
-    fn run_step(
+    pub(crate) fn run_step(
         &mut self,
         step: u64,
         phase: f64,
@@ -261,159 +259,6 @@ impl Spiking {
             m.insert(names[c.node as usize].clone(), vec![c.value]);
         }
         m
-    }
-}
-
-impl Circuit {
-    /// Whether the circuit has spiking nodes.
-    pub fn is_spiking(&self) -> bool {
-        self.spiking.is_some()
-    }
-
-    /// The next integration step the spiking nodes will run (`None` before the first, or for a
-    /// circuit without spiking nodes).
-    pub fn next_spiking_step(&self) -> Option<u64> {
-        self.spiking.as_ref().and_then(|s| s.next_step)
-    }
-
-    /// Runs the spiking nodes through every step of `batch` up to and including `through`
-    /// that they have not run yet (module docs). Does not allocate.
-    pub fn advance_spiking(&mut self, batch: &MeasurementBatch, through: u64) {
-        let Some(sp) = self.spiking.as_deref_mut() else {
-            return;
-        };
-        let phases = batch.phases();
-        if phases.is_empty() || batch.dt_s.is_nan() || batch.dt_s <= 0.0 {
-            return;
-        }
-        let first = batch.first_step;
-        let start = match sp.next_step {
-            Some(n) if n > first => n,
-            _ => first,
-        };
-        let end = through.min(first + phases.len() as u64 - 1);
-        if start > end {
-            return;
-        }
-        let spikes = batch.spikes();
-        let mut k = spikes.partition_point(|s| s.step < start);
-        for step in start..=end {
-            let from = k;
-            while k < spikes.len() && spikes[k].step == step {
-                k += 1;
-            }
-            sp.run_step(
-                step,
-                phases[(step - first) as usize],
-                batch.dt_s,
-                &spikes[from..k],
-                &mut self.values,
-            );
-        }
-    }
-
-    /// The wingbeat phase of the last spike of lif node `node` (cycles since time zero), if it
-    /// has fired.
-    pub fn last_spike_phase(&self, node: &str) -> Option<f64> {
-        let i = self.node_index(node)? as u32;
-        let l = self.spiking.as_ref()?.lifs.iter().find(|l| l.node == i)?;
-        (l.last_spike_phase > NO_SPIKE).then_some(l.last_spike_phase)
-    }
-
-    /// The membrane potential of lif node `node`.
-    pub fn membrane(&self, node: &str) -> Option<f64> {
-        let i = self.node_index(node)? as u32;
-        let l = self.spiking.as_ref()?.lifs.iter().find(|l| l.node == i)?;
-        Some(l.v)
-    }
-
-    /// (state by node name, next step, phase of the last step run).
-    pub(crate) fn spiking_state(&self) -> (BTreeMap<String, Vec<f64>>, Option<u64>, Option<f64>) {
-        match &self.spiking {
-            None => (BTreeMap::new(), None, None),
-            Some(s) => {
-                let names: Vec<String> = self.nodes.iter().map(|n| n.name.clone()).collect();
-                let phase = s.phase_now.is_finite().then_some(s.phase_now);
-                (s.state(&names), s.next_step, phase)
-            }
-        }
-    }
-
-    /// Restores the spiking state by node name; returns (restored, unmapped, missing, resized).
-    pub(crate) fn restore_spiking(
-        &mut self,
-        state: &BTreeMap<String, Vec<f64>>,
-        next_step: Option<u64>,
-        phase_now: Option<f64>,
-    ) -> (usize, Vec<String>, Vec<String>, Vec<String>) {
-        let mut restored = 0;
-        let mut unmapped = Vec::new();
-        let mut missing = Vec::new();
-        let mut resized = Vec::new();
-        let Some(sp) = self.spiking.as_deref_mut() else {
-            unmapped.extend(state.keys().map(|k| format!("spiking state {k}")));
-            return (0, unmapped, missing, resized);
-        };
-        if next_step.is_some() {
-            sp.next_step = next_step;
-        }
-        if let Some(p) = phase_now {
-            sp.phase_now = p;
-        }
-        let next = sp.next_step.unwrap_or(0);
-        let name_of = |i: u32| self.nodes[i as usize].name.clone();
-        for (name, v) in state {
-            let Some(&idx) = self.node_by_name.get(name) else {
-                unmapped.push(format!("spiking state {name}"));
-                continue;
-            };
-            if let Some(l) = sp.lifs.iter_mut().find(|l| l.node == idx) {
-                if v.len() < 5 {
-                    unmapped.push(format!("spiking state {name} (too short)"));
-                    continue;
-                }
-                l.v = v[0];
-                l.refractory = v[1] as u32;
-                l.last_cycle = if v[2] <= NO_CYCLE as f64 {
-                    NO_CYCLE
-                } else {
-                    v[2] as i64
-                };
-                l.last_spike_phase = v[3];
-                l.count = v[4] as u32;
-                let len = l.ring.len();
-                let given = &v[5..];
-                if given.len() != len {
-                    resized.push(format!("synaptic ring {name} ({} -> {len})", given.len()));
-                }
-                for k in 0..len {
-                    l.ring[((next + k as u64) % len as u64) as usize] =
-                        given.get(k).copied().unwrap_or(0.0);
-                }
-                restored += 1;
-            } else if let Some(s) = sp.sensilla.iter_mut().find(|s| s.node == idx) {
-                s.count = v.first().copied().unwrap_or(0.0) as u32;
-                restored += 1;
-            } else if let Some(c) = sp.clocks.iter_mut().find(|c| c.node == idx) {
-                c.value = v.first().copied().unwrap_or(0.0);
-                restored += 1;
-            } else {
-                unmapped.push(format!("spiking state {name}"));
-            }
-        }
-        for l in &sp.lifs {
-            let n = name_of(l.node);
-            if !state.contains_key(&n) {
-                missing.push(format!("spiking state {n}"));
-            }
-        }
-        for s in &sp.sensilla {
-            let n = name_of(s.node);
-            if !state.contains_key(&n) {
-                missing.push(format!("spiking state {n}"));
-            }
-        }
-        (restored, unmapped, missing, resized)
     }
 }
 
