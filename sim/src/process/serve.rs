@@ -63,27 +63,13 @@ wall clock, which does not stop; use `hold` or `open-loop` in wall mode, or `wai
 
 /// Runs the sim process to the end of the run.
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
-    let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
-    let settings = SimSettings::from_table(&table, &base)
-        .with_context(|| format!("{}", args.scenario.display()))?;
-    let fallback: FallbackConfig = section(&table, "fallback")?;
-    if settings.clock.mode == protocol::scenario::ClockMode::Wall
-        && fallback.policy == FallbackPolicy::Wait
-    {
-        bail!("{}: {WAIT_IN_WALL_MODE}", args.scenario.display());
-    }
+    let (settings, fallback) = read_settings(args)?;
     let run_id = parse_run_id(&args.run_id)?;
     let fault = protocol::fault::from_env("sim", args.instance)
         .map_err(|e| anyhow::anyhow!("FLYLOOP_FAULT: {e}"))?;
     let ns = RunNamespace::new(run_id);
     let node = ns.node("sim")?;
-    let records = Outbox::<IntervalRecord>::open(&node, &ns, Topic::Records)?;
-    let measurements = Inbox::<MeasurementBatch>::open(&node, &ns, Topic::Measurements)?;
-    let commands = Inbox::<CommandBatch>::open(&node, &ns, Topic::Commands)?;
-    let control = Inbox::<Control>::open(&node, &ns, Topic::Control)?;
-    let status = Inbox::<Status>::open(&node, &ns, Topic::Status)?;
-    // For `wait`: a replacement circuit is handed the measurements it missed.
-    let replay = Outbox::<MeasurementBatch>::open(&node, &ns, Topic::Measurements)?;
+    let ports = Ports::open(&node, &ns)?;
     let mut stage = SimStage::new(settings, &args.run_dir, run_id, args.instance)?;
 
     let waitset = WaitSetBuilder::new()
@@ -91,10 +77,10 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
     let mut guards = Vec::new();
     for l in [
-        measurements.listener(),
-        commands.listener(),
-        control.listener(),
-        status.listener(),
+        ports.measurements.listener(),
+        ports.commands.listener(),
+        ports.control.listener(),
+        ports.status.listener(),
     ] {
         guards.push(
             waitset
@@ -107,111 +93,20 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     wait_until(
         "the sensor process to subscribe to the records",
         startup,
-        || records.subscriber_count() >= 1,
+        || ports.records.subscriber_count() >= 1,
     )?;
-    let silent_after = Duration::from_secs_f64(fallback.silent_after_s);
-    // Why the loop is without its circuit, if it is.
-    let mut lost: Option<String> = None;
-    let mut known_circuits: Vec<u64> = Vec::new();
+    let mut watch = Watch {
+        run_id,
+        instance: args.instance,
+        policy: fallback.policy,
+        silent_after: Duration::from_secs_f64(fallback.silent_after_s),
+        lost: None,
+        known_circuits: Vec::new(),
+    };
 
     let result = (|| -> anyhow::Result<()> {
         while !stage.finished() {
-            let mut last_heard = Instant::now();
-            loop {
-                let got_m = measurements.receive_each(|b| stage.accept_measurements(b))?;
-                let got_c = commands.receive_each(|b| stage.accept_commands(b))?;
-                if got_m + got_c > 0 {
-                    last_heard = Instant::now();
-                }
-                for c in control.take_all()? {
-                    if c.header.check(run_id).is_ok()
-                        && ControlKind::from_u32(c.kind) == Some(ControlKind::PeerLost)
-                        && lost.is_none()
-                    {
-                        let why = format!(
-                            "process instance {} is gone (seen by the launcher)",
-                            c.target_instance
-                        );
-                        stage.event("peer_lost", serde_json::json!({"instance": c.target_instance, "policy": format!("{:?}", fallback.policy), "detected_by": "launcher"}));
-                        eprintln!("flyloop-sim: {why}; fallback {:?}", fallback.policy);
-                        lost = Some(why);
-                    }
-                }
-                for s in status.take_all()? {
-                    if s.header.check(run_id).is_ok()
-                        && StatusKind::from_u32(s.kind) == Some(StatusKind::Ready)
-                        && !known_circuits.contains(&s.instance)
-                    {
-                        known_circuits.push(s.instance);
-                        if lost.is_some() {
-                            // A replacement: hand it what the old circuit left unanswered.
-                            let pending = stage.unanswered_measurements();
-                            for (k, ms) in &pending {
-                                replay.send_with(|b| {
-                                    b.header = Header::new(run_id, args.instance, *k, 0, 0);
-                                    b.n = ms.len() as u32;
-                                    b.items[..ms.len()].copy_from_slice(ms);
-                                })?;
-                            }
-                            stage.event("replacement_ready", serde_json::json!({"instance": s.instance, "replayed_intervals": pending.len()}));
-                        }
-                    }
-                }
-                if lost.is_some()
-                    && matches!(stage.current_source(), Some(super::Source::Circuit(_)))
-                    && got_c > 0
-                {
-                    stage.event("circuit_recovered", serde_json::json!({"source": stage.current_source().map(|s| format!("{s:?}"))}));
-                    eprintln!("flyloop-sim: a circuit answers again");
-                    lost = None;
-                }
-                if stage.ready() {
-                    // Paced by the wall clock the sim never waits: a lost circuit's commands
-                    // come from the fallback, one per measurement, as in lockstep.
-                    if lost.is_some()
-                        && stage.is_wall_clock()
-                        && fallback.policy != FallbackPolicy::Wait
-                    {
-                        stage.fill_from_fallback(fallback.policy)?;
-                    }
-                    break;
-                }
-                if lost.is_some() && fallback.policy != FallbackPolicy::Wait {
-                    stage.fill_from_fallback(fallback.policy)?;
-                    break;
-                }
-                let w = wait_once(&waitset, silent_after, || {
-                    measurements.drain_wakeups();
-                    commands.drain_wakeups();
-                    control.drain_wakeups();
-                    status.drain_wakeups();
-                })
-                .with_context(|| {
-                    format!(
-                        "waiting for the commands of interval {}",
-                        stage.next_interval()
-                    )
-                })?;
-                let woke = w.notified;
-                if w.terminate {
-                    bail!(
-                        "terminated by a signal at interval {}",
-                        stage.next_interval()
-                    );
-                }
-                if !woke && last_heard.elapsed() >= silent_after && lost.is_none() {
-                    let why = format!(
-                        "no command for {:.1} s wall time at interval {} (holding {} of {} commands due): the circuit (or the sensors) are silent or dead",
-                        last_heard.elapsed().as_secs_f64(),
-                        stage.next_interval(),
-                        stage.commands_received(),
-                        stage.commands_needed()
-                    );
-                    stage.event("peer_silent", serde_json::json!({"silent_s": last_heard.elapsed().as_secs_f64(), "policy": format!("{:?}", fallback.policy), "detected_by": "sim deadline"}));
-                    eprintln!("flyloop-sim: {why}; fallback {:?}", fallback.policy);
-                    lost = Some(why);
-                }
-            }
+            watch.await_interval(&ports, &mut stage, &waitset)?;
             protocol::fault::act(fault, stage.next_interval());
             // A pipelined sim may never sleep: look for SIGTERM/SIGINT once per interval.
             if node.wait(Duration::ZERO).is_err() {
@@ -220,23 +115,12 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                     stage.next_interval()
                 );
             }
-            let mut err = None;
-            records.send_with(|rec| {
-                let mut take = |st: &mut SimStage| -> anyhow::Result<()> {
-                    measurements.receive_each(|b| st.accept_measurements(b))?;
-                    commands.receive_each(|b| st.accept_commands(b))?;
-                    Ok(())
-                };
-                if let Err(e) = stage.run_interval_with(rec, &mut take) {
-                    err = Some(e);
-                }
-            })?;
-            if let Some(e) = err {
-                return Err(e);
-            }
+            run_interval(&ports, &mut stage)?;
         }
         // Log the last interval's exchanges that arrive in time; nothing waits on them.
-        measurements.receive_each(|b| stage.accept_measurements(b))?;
+        ports
+            .measurements
+            .receive_each(|b| stage.accept_measurements(b))?;
         Ok(())
     })();
     match result {
@@ -249,5 +133,205 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             let _ = stage.flush();
             Err(e)
         }
+    }
+}
+
+/// Reads the resolved scenario's sim settings and fallback, refusing `wait` in wall mode.
+fn read_settings(args: &ServeArgs) -> anyhow::Result<(SimSettings, FallbackConfig)> {
+    let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
+    let settings = SimSettings::from_table(&table, &base)
+        .with_context(|| format!("{}", args.scenario.display()))?;
+    let fallback: FallbackConfig = section(&table, "fallback")?;
+    if settings.clock.mode == protocol::scenario::ClockMode::Wall
+        && fallback.policy == FallbackPolicy::Wait
+    {
+        bail!("{}: {WAIT_IN_WALL_MODE}", args.scenario.display());
+    }
+    Ok((settings, fallback))
+}
+
+/// The sim's publishers and subscribers.
+struct Ports {
+    records: Outbox<IntervalRecord>,
+    measurements: Inbox<MeasurementBatch>,
+    commands: Inbox<CommandBatch>,
+    control: Inbox<Control>,
+    status: Inbox<Status>,
+    /// For `wait`: a replacement circuit is handed the measurements it missed.
+    replay: Outbox<MeasurementBatch>,
+}
+
+impl Ports {
+    fn open(node: &Node<Ipc>, ns: &RunNamespace) -> anyhow::Result<Ports> {
+        Ok(Ports {
+            records: Outbox::open(node, ns, Topic::Records)?,
+            measurements: Inbox::open(node, ns, Topic::Measurements)?,
+            commands: Inbox::open(node, ns, Topic::Commands)?,
+            control: Inbox::open(node, ns, Topic::Control)?,
+            status: Inbox::open(node, ns, Topic::Status)?,
+            replay: Outbox::open(node, ns, Topic::Measurements)?,
+        })
+    }
+}
+
+/// Runs the next interval, taking the exchanges that arrive meanwhile, and publishes its record.
+fn run_interval(ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
+    let mut err = None;
+    ports.records.send_with(|rec| {
+        let mut take = |st: &mut SimStage| -> anyhow::Result<()> {
+            ports
+                .measurements
+                .receive_each(|b| st.accept_measurements(b))?;
+            ports.commands.receive_each(|b| st.accept_commands(b))?;
+            Ok(())
+        };
+        if let Err(e) = stage.run_interval_with(rec, &mut take) {
+            err = Some(e);
+        }
+    })?;
+    match err {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// What the sim knows of its circuit: whether it is lost, and which circuits said they are ready.
+struct Watch {
+    run_id: u64,
+    instance: u64,
+    policy: FallbackPolicy,
+    silent_after: Duration,
+    /// Why the loop is without its circuit, if it is.
+    lost: Option<String>,
+    known_circuits: Vec<u64>,
+}
+
+impl Watch {
+    /// Takes exchanges until the stage can run its next interval (or a lost circuit's commands
+    /// come from the fallback).
+    fn await_interval(
+        &mut self,
+        ports: &Ports,
+        stage: &mut SimStage,
+        waitset: &WaitSet<Ipc>,
+    ) -> anyhow::Result<()> {
+        let mut last_heard = Instant::now();
+        loop {
+            let got_m = ports
+                .measurements
+                .receive_each(|b| stage.accept_measurements(b))?;
+            let got_c = ports.commands.receive_each(|b| stage.accept_commands(b))?;
+            if got_m + got_c > 0 {
+                last_heard = Instant::now();
+            }
+            self.heed_control(ports, stage)?;
+            self.heed_status(ports, stage)?;
+            if self.lost.is_some()
+                && matches!(stage.current_source(), Some(super::Source::Circuit(_)))
+                && got_c > 0
+            {
+                stage.event(
+                    "circuit_recovered",
+                    serde_json::json!({"source": stage.current_source().map(|s| format!("{s:?}"))}),
+                );
+                eprintln!("flyloop-sim: a circuit answers again");
+                self.lost = None;
+            }
+            if stage.ready() {
+                // Paced by the wall clock the sim never waits: a lost circuit's commands
+                // come from the fallback, one per measurement, as in lockstep.
+                if self.lost.is_some()
+                    && stage.is_wall_clock()
+                    && self.policy != FallbackPolicy::Wait
+                {
+                    stage.fill_from_fallback(self.policy)?;
+                }
+                return Ok(());
+            }
+            if self.lost.is_some() && self.policy != FallbackPolicy::Wait {
+                stage.fill_from_fallback(self.policy)?;
+                return Ok(());
+            }
+            let w = wait_once(waitset, self.silent_after, || {
+                ports.measurements.drain_wakeups();
+                ports.commands.drain_wakeups();
+                ports.control.drain_wakeups();
+                ports.status.drain_wakeups();
+            })
+            .with_context(|| {
+                format!(
+                    "waiting for the commands of interval {}",
+                    stage.next_interval()
+                )
+            })?;
+            let woke = w.notified;
+            if w.terminate {
+                bail!(
+                    "terminated by a signal at interval {}",
+                    stage.next_interval()
+                );
+            }
+            if !woke && last_heard.elapsed() >= self.silent_after && self.lost.is_none() {
+                self.note_silence(stage, last_heard);
+            }
+        }
+    }
+
+    /// The launcher's word that a peer is gone.
+    fn heed_control(&mut self, ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
+        for c in ports.control.take_all()? {
+            if c.header.check(self.run_id).is_ok()
+                && ControlKind::from_u32(c.kind) == Some(ControlKind::PeerLost)
+                && self.lost.is_none()
+            {
+                let why = format!(
+                    "process instance {} is gone (seen by the launcher)",
+                    c.target_instance
+                );
+                stage.event("peer_lost", serde_json::json!({"instance": c.target_instance, "policy": format!("{:?}", self.policy), "detected_by": "launcher"}));
+                eprintln!("flyloop-sim: {why}; fallback {:?}", self.policy);
+                self.lost = Some(why);
+            }
+        }
+        Ok(())
+    }
+
+    /// Circuits that say they are ready; a replacement is handed what the old circuit left
+    /// unanswered.
+    fn heed_status(&mut self, ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
+        for s in ports.status.take_all()? {
+            if s.header.check(self.run_id).is_ok()
+                && StatusKind::from_u32(s.kind) == Some(StatusKind::Ready)
+                && !self.known_circuits.contains(&s.instance)
+            {
+                self.known_circuits.push(s.instance);
+                if self.lost.is_some() {
+                    let pending = stage.unanswered_measurements();
+                    for (k, ms) in &pending {
+                        ports.replay.send_with(|b| {
+                            b.header = Header::new(self.run_id, self.instance, *k, 0, 0);
+                            b.n = ms.len() as u32;
+                            b.items[..ms.len()].copy_from_slice(ms);
+                        })?;
+                    }
+                    stage.event("replacement_ready", serde_json::json!({"instance": s.instance, "replayed_intervals": pending.len()}));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// No command for `silent_after`: the circuit (or the sensors) count as lost.
+    fn note_silence(&mut self, stage: &mut SimStage, last_heard: Instant) {
+        let why = format!(
+            "no command for {:.1} s wall time at interval {} (holding {} of {} commands due): the circuit (or the sensors) are silent or dead",
+            last_heard.elapsed().as_secs_f64(),
+            stage.next_interval(),
+            stage.commands_received(),
+            stage.commands_needed()
+        );
+        stage.event("peer_silent", serde_json::json!({"silent_s": last_heard.elapsed().as_secs_f64(), "policy": format!("{:?}", self.policy), "detected_by": "sim deadline"}));
+        eprintln!("flyloop-sim: {why}; fallback {:?}", self.policy);
+        self.lost = Some(why);
     }
 }
