@@ -295,22 +295,67 @@ fn label_width(s: &str) -> f64 {
 /// at the first place along it where it overlaps no node and no other label. Dotted grey
 /// arrows show the learning factors of a plastic edge that are not its own ends.
 pub fn to_svg(c: &Circuit) -> String {
-    // Room kept between an edge and a node it passes.
-    const CLEAR: f64 = 10.0;
     let layer = layers(c);
     let row = rows(c, &layer);
     let pos = positions(c, &layer, &row);
     let n_layers = layer.iter().copied().max().map_or(1, |m| m + 1);
     let width = MARGIN * 2.0 + (n_layers - 1) as f64 * COL;
-    let kind = |i: u32| c.nodes()[i as usize].kind;
-    let node_rect = |i: usize, pad: f64| -> Rect {
-        let (hw, hh, _) = half_size(c.nodes()[i].kind);
-        let (x, y) = pos[i];
-        (x - hw - pad, y - hh - pad, x + hw + pad, y + hh + pad)
+    let mut d = Drawing {
+        c,
+        layer,
+        pos,
+        body: String::new(),
+        top: f64::INFINITY,
+        bottom: f64::NEG_INFINITY,
     };
+    let arrows = arrows(c);
+    let node_rects: Vec<Rect> = (0..c.nodes().len()).map(|i| d.node_rect(i, 2.0)).collect();
+    for i in 0..c.nodes().len() {
+        let r = d.node_rect(i, 0.0);
+        d.top = d.top.min(r.1);
+        d.bottom = d.bottom.max(r.3);
+    }
+    let mut labels: Vec<Placement> = Vec::new();
+    for (k, arrow) in arrows.iter().enumerate() {
+        let parallel = arrows[..k]
+            .iter()
+            .filter(|a| a.0 == arrow.0 && a.1 == arrow.1)
+            .count() as f64;
+        labels.push(d.arrow(arrow, parallel));
+    }
+    let texts = d.labels(&labels, &node_rects);
+    d.nodes();
+    // The picture's height and origin from what was drawn.
+    let y0 = (d.top - 16.0).floor();
+    let height = (d.bottom + 16.0).ceil() - y0;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 {y0} {width} {height}" font-family="Helvetica, Arial, sans-serif">"#
+    );
+    let _ = writeln!(s, "<title>{}</title>", xml_escape(c.name()));
+    let _ = writeln!(
+        s,
+        r##"<defs><marker id="arrow" viewBox="0 0 10 10" refX="10" refY="5" markerWidth="7" markerHeight="7" orient="auto-start-reverse"><path d="M 0 0 L 10 5 L 0 10 z" fill="#444"/></marker></defs>
+<rect x="0" y="{y0}" width="100%" height="100%" fill="white"/>"##
+    );
+    // Edges, then nodes over their ends, then labels over everything.
+    s.push_str(&d.body);
+    s.push_str(&texts);
+    s.push_str("</svg>\n");
+    s
+}
 
-    // (from, to, label, style) of everything drawn as an arrow.
-    let mut arrows: Vec<(u32, u32, String, &str)> = c
+/// (from, to, label, style) of something drawn as an arrow.
+type Arrow = (u32, u32, String, &'static str);
+
+/// (label, curve points to choose from, above the curve or below)
+type Placement = (String, Vec<(f64, f64)>, bool);
+
+/// Everything drawn as an arrow: the edges, then the learning factors of plastic edges that
+/// are not the edge's own ends.
+fn arrows(c: &Circuit) -> Vec<Arrow> {
+    let mut arrows: Vec<Arrow> = c
         .edges()
         .iter()
         .enumerate()
@@ -336,185 +381,212 @@ pub fn to_svg(c: &Circuit) -> String {
             }
         }
     }
+    arrows
+}
 
-    let mut body = String::new();
-    let mut placed: Vec<Rect> = Vec::new();
-    let node_rects: Vec<Rect> = (0..c.nodes().len()).map(|i| node_rect(i, 2.0)).collect();
-    let (mut top, mut bottom) = (f64::INFINITY, f64::NEG_INFINITY);
-    for i in 0..c.nodes().len() {
-        let r = node_rect(i, 0.0);
-        top = top.min(r.1);
-        bottom = bottom.max(r.3);
+/// An SVG drawing in progress: the node places, the edges and nodes drawn so far and the
+/// vertical extent of all of it.
+struct Drawing<'a> {
+    c: &'a Circuit,
+    layer: Vec<usize>,
+    pos: Vec<(f64, f64)>,
+    body: String,
+    top: f64,
+    bottom: f64,
+}
+
+impl Drawing<'_> {
+    /// Room kept between an edge and a node it passes.
+    const CLEAR: f64 = 10.0;
+
+    fn kind(&self, i: u32) -> NodeKind {
+        self.c.nodes()[i as usize].kind
     }
-    // (label, curve points to choose from, above the curve or below)
-    type Placement = (String, Vec<(f64, f64)>, bool);
-    let mut labels: Vec<Placement> = Vec::new();
-    for (k, (from, to, label, style)) in arrows.iter().enumerate() {
+
+    fn node_rect(&self, i: usize, pad: f64) -> Rect {
+        let (hw, hh, _) = half_size(self.c.nodes()[i].kind);
+        let (x, y) = self.pos[i];
+        (x - hw - pad, y - hh - pad, x + hw + pad, y + hh + pad)
+    }
+
+    /// Draws one arrow (the `parallel`-th between its two nodes) and says where its label may go.
+    fn arrow(&mut self, (from, to, label, style): &Arrow, parallel: f64) -> Placement {
         let (f, t) = (*from as usize, *to as usize);
-        let (p1, p2) = (pos[f], pos[t]);
-        let parallel = arrows[..k]
-            .iter()
-            .filter(|a| a.0 == *from && a.1 == *to)
-            .count() as f64;
-        if layer[t] > layer[f] {
-            // Out of the source's right side, into the target's left side, as in a block
-            // diagram: so an edge never runs through its own column.
-            let a = (p1.0 + half_size(kind(*from)).0, p1.1);
-            let b = (p2.0 - half_size(kind(*to)).0, p2.1);
-            let mid = ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
-            let others: Vec<Rect> = (0..c.nodes().len())
-                .filter(|&i| i != f && i != t)
-                .map(|i| node_rect(i, CLEAR))
-                .collect();
-            // Samples of the curve inside other nodes.
-            let hits = |bow: f64| {
-                let ctrl = (mid.0, mid.1 + bow);
-                (0..=40)
-                    .filter(|&s| {
-                        let q = bezier(a, ctrl, b, s as f64 / 40.0);
-                        others.iter().any(|r| inside(q, *r))
-                    })
-                    .count()
-            };
-            // The smallest bow that clears every node, upward first on a tie (where none
-            // does, in a crowded drawing, the one that passes under the least).
-            let candidates = (0..=40).flat_map(|s| [-(s as f64) * 10.0, s as f64 * 10.0]);
-            let mut bow = candidates
-                .clone()
-                .find(|&b| hits(b) == 0)
-                .unwrap_or_else(|| {
-                    candidates
-                        .min_by_key(|&b| hits(b))
-                        .expect("candidates are not empty")
-                });
-            // Arrows between the same two nodes bow apart, on the side already taken.
-            let side = if bow > 0.0 { 1.0 } else { -1.0 };
-            bow += side * 44.0 * parallel;
+        if self.layer[t] > self.layer[f] {
+            self.forward(f, t, label, style, parallel)
+        } else {
+            self.backward(f, t, label, style, parallel)
+        }
+    }
+
+    /// Out of the source's right side, into the target's left side, as in a block diagram: so
+    /// an edge never runs through its own column.
+    fn forward(
+        &mut self,
+        f: usize,
+        t: usize,
+        label: &str,
+        style: &str,
+        parallel: f64,
+    ) -> Placement {
+        let (p1, p2) = (self.pos[f], self.pos[t]);
+        let a = (p1.0 + half_size(self.kind(f as u32)).0, p1.1);
+        let b = (p2.0 - half_size(self.kind(t as u32)).0, p2.1);
+        let mid = ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
+        let others: Vec<Rect> = (0..self.c.nodes().len())
+            .filter(|&i| i != f && i != t)
+            .map(|i| self.node_rect(i, Self::CLEAR))
+            .collect();
+        // Samples of the curve inside other nodes.
+        let hits = |bow: f64| {
             let ctrl = (mid.0, mid.1 + bow);
-            let _ = writeln!(
-                body,
-                r##"<path d="M {:.1} {:.1} Q {:.1} {:.1} {:.1} {:.1}" fill="none" {style} marker-end="url(#arrow)"/>"##,
-                a.0, a.1, ctrl.0, ctrl.1, b.0, b.1
-            );
-            let apex = bezier(a, ctrl, b, 0.5);
-            top = top.min(apex.1);
-            bottom = bottom.max(apex.1);
-            let choices = [0.5, 0.4, 0.6, 0.3, 0.7, 0.25, 0.75, 0.2, 0.8]
-                .iter()
-                .map(|&u| bezier(a, ctrl, b, u))
-                .collect();
-            labels.push((label.clone(), choices, bow <= 0.0));
-        } else {
-            // Backwards or within a layer: an arc below both nodes.
-            let (_, hh1, _) = half_size(kind(*from));
-            let (_, hh2, _) = half_size(kind(*to));
-            let low = p1.1.max(p2.1) + ROW * (0.75 + 0.3 * parallel);
-            let (ax, ay, bx, by) = (p1.0 + 8.0, p1.1 + hh1, p2.0 - 8.0, p2.1 + hh2);
-            let _ = writeln!(
-                body,
-                r##"<path d="M {ax:.1} {ay:.1} C {ax:.1} {low:.1}, {bx:.1} {low:.1}, {bx:.1} {by:.1}" fill="none" {style} marker-end="url(#arrow)"/>"##
-            );
-            // The cubic's lowest point is 3/4 of the way to its control height.
-            let bottom_y = ay.max(by) + 0.75 * (low - ay.max(by));
-            bottom = bottom.max(bottom_y);
-            labels.push((label.clone(), vec![((ax + bx) / 2.0, bottom_y)], false));
-        }
-    }
-    // Labels after every edge is known: each on its own edge, clear of nodes and of the
-    // labels placed before it; if nowhere along the edge is clear, stepped further out.
-    let mut texts = String::new();
-    for (label, choices, above) in &labels {
-        let w = label_width(label);
-        let rect_at = |(x, y): (f64, f64), lift: f64| -> Rect {
-            let base = if *above {
-                y - 4.0 - lift
-            } else {
-                y + 13.0 + lift
-            };
-            (x - w / 2.0, base - 10.0, x + w / 2.0, base + 2.0)
+            (0..=40)
+                .filter(|&s| {
+                    let q = bezier(a, ctrl, b, s as f64 / 40.0);
+                    others.iter().any(|r| inside(q, *r))
+                })
+                .count()
         };
-        let free = |r: Rect| {
-            placed.iter().all(|p| !overlaps(*p, r)) && node_rects.iter().all(|n| !overlaps(*n, r))
-        };
-        let spot = choices
-            .iter()
-            .map(|&p| rect_at(p, 0.0))
-            .find(|r| free(*r))
+        // The smallest bow that clears every node, upward first on a tie (where none
+        // does, in a crowded drawing, the one that passes under the least).
+        let candidates = (0..=40).flat_map(|s| [-(s as f64) * 10.0, s as f64 * 10.0]);
+        let mut bow = candidates
+            .clone()
+            .find(|&b| hits(b) == 0)
             .unwrap_or_else(|| {
-                (1..30)
-                    .map(|k| rect_at(choices[0], 12.0 * k as f64))
-                    .find(|r| free(*r))
-                    .unwrap_or_else(|| rect_at(choices[0], 0.0))
+                candidates
+                    .min_by_key(|&b| hits(b))
+                    .expect("candidates are not empty")
             });
-        placed.push(spot);
-        top = top.min(spot.1);
-        bottom = bottom.max(spot.3);
+        // Arrows between the same two nodes bow apart, on the side already taken.
+        let side = if bow > 0.0 { 1.0 } else { -1.0 };
+        bow += side * 44.0 * parallel;
+        let ctrl = (mid.0, mid.1 + bow);
         let _ = writeln!(
-            texts,
-            r##"<text x="{:.1}" y="{:.1}" font-size="10" text-anchor="middle" fill="#225" stroke="white" stroke-width="3" paint-order="stroke">{}</text>"##,
-            (spot.0 + spot.2) / 2.0,
-            spot.3 - 2.0,
-            xml_escape(label)
+            self.body,
+            r##"<path d="M {:.1} {:.1} Q {:.1} {:.1} {:.1} {:.1}" fill="none" {style} marker-end="url(#arrow)"/>"##,
+            a.0, a.1, ctrl.0, ctrl.1, b.0, b.1
         );
+        let apex = bezier(a, ctrl, b, 0.5);
+        self.top = self.top.min(apex.1);
+        self.bottom = self.bottom.max(apex.1);
+        let choices = [0.5, 0.4, 0.6, 0.3, 0.7, 0.25, 0.75, 0.2, 0.8]
+            .iter()
+            .map(|&u| bezier(a, ctrl, b, u))
+            .collect();
+        (label.to_string(), choices, bow <= 0.0)
     }
-    for (i, n) in c.nodes().iter().enumerate() {
-        let (x, y) = pos[i];
-        let fill = match n.kind {
-            NodeKind::Input(_) => "#dff3df",
-            NodeKind::Constant(_) => "#eeeeee",
-            NodeKind::Neuron => "#dde8f8",
-            NodeKind::Delay(_) => "#fff1cc",
-            NodeKind::Output(_) => "#f8dede",
-            NodeKind::Sensilla { .. } => "#dff3df",
-            NodeKind::Clock(_) => "#eeeeee",
-            NodeKind::Lif => "#e9ddf8",
-            NodeKind::SpikePhase { .. } => "#fff1cc",
-        };
-        let (hw, hh, round) = half_size(n.kind);
-        if round {
+
+    /// Backwards or within a layer: an arc below both nodes.
+    fn backward(
+        &mut self,
+        f: usize,
+        t: usize,
+        label: &str,
+        style: &str,
+        parallel: f64,
+    ) -> Placement {
+        let (p1, p2) = (self.pos[f], self.pos[t]);
+        let (_, hh1, _) = half_size(self.kind(f as u32));
+        let (_, hh2, _) = half_size(self.kind(t as u32));
+        let low = p1.1.max(p2.1) + ROW * (0.75 + 0.3 * parallel);
+        let (ax, ay, bx, by) = (p1.0 + 8.0, p1.1 + hh1, p2.0 - 8.0, p2.1 + hh2);
+        let _ = writeln!(
+            self.body,
+            r##"<path d="M {ax:.1} {ay:.1} C {ax:.1} {low:.1}, {bx:.1} {low:.1}, {bx:.1} {by:.1}" fill="none" {style} marker-end="url(#arrow)"/>"##
+        );
+        // The cubic's lowest point is 3/4 of the way to its control height.
+        let bottom_y = ay.max(by) + 0.75 * (low - ay.max(by));
+        self.bottom = self.bottom.max(bottom_y);
+        (label.to_string(), vec![((ax + bx) / 2.0, bottom_y)], false)
+    }
+
+    /// Labels after every edge is known: each on its own edge, clear of nodes and of the
+    /// labels placed before it; if nowhere along the edge is clear, stepped further out.
+    fn labels(&mut self, labels: &[Placement], node_rects: &[Rect]) -> String {
+        let mut placed: Vec<Rect> = Vec::new();
+        let mut texts = String::new();
+        for (label, choices, above) in labels {
+            let w = label_width(label);
+            let rect_at = |(x, y): (f64, f64), lift: f64| -> Rect {
+                let base = if *above {
+                    y - 4.0 - lift
+                } else {
+                    y + 13.0 + lift
+                };
+                (x - w / 2.0, base - 10.0, x + w / 2.0, base + 2.0)
+            };
+            let free = |r: Rect| {
+                placed.iter().all(|p| !overlaps(*p, r))
+                    && node_rects.iter().all(|n| !overlaps(*n, r))
+            };
+            let spot = choices
+                .iter()
+                .map(|&p| rect_at(p, 0.0))
+                .find(|r| free(*r))
+                .unwrap_or_else(|| {
+                    (1..30)
+                        .map(|k| rect_at(choices[0], 12.0 * k as f64))
+                        .find(|r| free(*r))
+                        .unwrap_or_else(|| rect_at(choices[0], 0.0))
+                });
+            placed.push(spot);
+            self.top = self.top.min(spot.1);
+            self.bottom = self.bottom.max(spot.3);
             let _ = writeln!(
-                body,
-                r##"<circle cx="{x:.1}" cy="{y:.1}" r="{hw}" fill="{fill}" stroke="#333"/>"##
-            );
-        } else {
-            let _ = writeln!(
-                body,
-                r##"<rect x="{:.1}" y="{:.1}" width="{}" height="{}" rx="6" fill="{fill}" stroke="#333"/>"##,
-                x - hw,
-                y - hh,
-                2.0 * hw,
-                2.0 * hh
+                texts,
+                r##"<text x="{:.1}" y="{:.1}" font-size="10" text-anchor="middle" fill="#225" stroke="white" stroke-width="3" paint-order="stroke">{}</text>"##,
+                (spot.0 + spot.2) / 2.0,
+                spot.3 - 2.0,
+                xml_escape(label)
             );
         }
-        for (k, line) in node_label(c, i).lines().enumerate() {
-            let _ = writeln!(
-                body,
-                r#"<text x="{x:.1}" y="{:.1}" font-size="{}" text-anchor="middle">{}</text>"#,
-                y - 2.0 + k as f64 * 13.0,
-                if k == 0 { 11 } else { 9 },
-                xml_escape(line)
-            );
+        texts
+    }
+
+    /// The nodes: a shape coloured by kind, the name and the details below it.
+    fn nodes(&mut self) {
+        let c = self.c;
+        for (i, n) in c.nodes().iter().enumerate() {
+            let (x, y) = self.pos[i];
+            let fill = match n.kind {
+                NodeKind::Input(_) => "#dff3df",
+                NodeKind::Constant(_) => "#eeeeee",
+                NodeKind::Neuron => "#dde8f8",
+                NodeKind::Delay(_) => "#fff1cc",
+                NodeKind::Output(_) => "#f8dede",
+                NodeKind::Sensilla { .. } => "#dff3df",
+                NodeKind::Clock(_) => "#eeeeee",
+                NodeKind::Lif => "#e9ddf8",
+                NodeKind::SpikePhase { .. } => "#fff1cc",
+            };
+            let (hw, hh, round) = half_size(n.kind);
+            if round {
+                let _ = writeln!(
+                    self.body,
+                    r##"<circle cx="{x:.1}" cy="{y:.1}" r="{hw}" fill="{fill}" stroke="#333"/>"##
+                );
+            } else {
+                let _ = writeln!(
+                    self.body,
+                    r##"<rect x="{:.1}" y="{:.1}" width="{}" height="{}" rx="6" fill="{fill}" stroke="#333"/>"##,
+                    x - hw,
+                    y - hh,
+                    2.0 * hw,
+                    2.0 * hh
+                );
+            }
+            for (k, line) in node_label(c, i).lines().enumerate() {
+                let _ = writeln!(
+                    self.body,
+                    r#"<text x="{x:.1}" y="{:.1}" font-size="{}" text-anchor="middle">{}</text>"#,
+                    y - 2.0 + k as f64 * 13.0,
+                    if k == 0 { 11 } else { 9 },
+                    xml_escape(line)
+                );
+            }
         }
     }
-    // The picture's height and origin from what was drawn.
-    let y0 = (top - 16.0).floor();
-    let height = (bottom + 16.0).ceil() - y0;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 {y0} {width} {height}" font-family="Helvetica, Arial, sans-serif">"#
-    );
-    let _ = writeln!(s, "<title>{}</title>", xml_escape(c.name()));
-    let _ = writeln!(
-        s,
-        r##"<defs><marker id="arrow" viewBox="0 0 10 10" refX="10" refY="5" markerWidth="7" markerHeight="7" orient="auto-start-reverse"><path d="M 0 0 L 10 5 L 0 10 z" fill="#444"/></marker></defs>
-<rect x="0" y="{y0}" width="100%" height="100%" fill="white"/>"##
-    );
-    // Edges, then nodes over their ends, then labels over everything.
-    s.push_str(&body);
-    s.push_str(&texts);
-    s.push_str("</svg>\n");
-    s
 }
 
 /// A drawn edge for the tests: whether it is a learning-factor annotation, and its samples.
