@@ -108,38 +108,7 @@ fn label(q: &Located<Quantity>) -> String {
 /// declared units that do not match, bad delay lengths and non-finite numbers. An override
 /// naming no parameter of the file is refused too.
 pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, CircuitError> {
-    let file = spec.source.as_str();
-    let mut values: HashMap<&str, f64> = spec
-        .params
-        .iter()
-        .map(|p| (p.name.as_str(), p.value))
-        .collect();
-    let known = if spec.params.is_empty() {
-        "none".to_string()
-    } else {
-        spec.params
-            .iter()
-            .map(|p| p.name.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    for (name, &v) in overrides {
-        match values.get_mut(name.as_str()) {
-            Some(slot) => *slot = v,
-            None => {
-                return Err(CircuitError::UnknownOverride {
-                    file: file.to_string(),
-                    name: name.clone(),
-                    known,
-                })
-            }
-        }
-    }
-    let params = Params {
-        file,
-        values,
-        known,
-    };
+    let params = params_with_overrides(spec, overrides)?;
     let err = |line: usize, problem: Problem| params.err(line, problem);
 
     // Nodes.
@@ -431,13 +400,6 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
     }
 
     // Edges, in file order.
-    struct Edge {
-        from: usize,
-        to: usize,
-        weight: f64,
-        line: usize,
-        plastic: Option<(usize, usize, f64, f64, f64)>,
-    }
     let mut edges = Vec::with_capacity(spec.edges.len());
     // (from, to, weight, delay, spike source) of every edge into a lif node, in file order.
     let mut synapse_specs: Vec<(usize, usize, f64, u32, bool)> = Vec::new();
@@ -583,134 +545,18 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
         });
     }
 
-    // Delays must hear something.
-    let mut heard = vec![false; nodes.len()];
-    for e in &edges {
-        heard[e.to] = true;
-    }
-    for (i, n) in nodes.iter().enumerate() {
-        if matches!(n.kind, NodeKind::Delay(_)) && !heard[i] {
-            return Err(err(
-                spec.nodes[i].line,
-                Problem::DelayWithoutInput {
-                    node: n.name.clone(),
-                },
-            ));
-        }
-    }
-
-    // Evaluation order: Kahn's algorithm over neurons and outputs, smallest file index first
-    // among the ready ones. Inputs, constants and delays have their values at the start of an
-    // update, so edges from them are no dependency; edges into delays are read after phase 1.
-    let computed = |i: usize| matches!(nodes[i].kind, NodeKind::Neuron | NodeKind::Output(_));
+    check_delays_heard(spec, &params, &nodes, &edges)?;
+    let eval = evaluation_order(&params, &nodes, &edges)?;
     let n = nodes.len();
-    let mut indegree = vec![0usize; n];
-    let mut succ: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for e in &edges {
-        if computed(e.from) && computed(e.to) {
-            indegree[e.to] += 1;
-            succ[e.from].push(e.to);
-        }
-    }
-    let mut ready: BinaryHeap<Reverse<usize>> = (0..n)
-        .filter(|&i| computed(i) && indegree[i] == 0)
-        .map(Reverse)
-        .collect();
-    let mut eval = Vec::with_capacity(n);
-    while let Some(Reverse(i)) = ready.pop() {
-        eval.push(i as u32);
-        for &j in &succ[i] {
-            indegree[j] -= 1;
-            if indegree[j] == 0 {
-                ready.push(Reverse(j));
-            }
-        }
-    }
-    let n_computed = (0..n).filter(|&i| computed(i)).count();
-    if eval.len() < n_computed {
-        // Every node left has a predecessor that is also left: walk predecessors until a
-        // node repeats; the repeated stretch is a cycle.
-        let left = |i: usize| computed(i) && indegree[i] > 0;
-        let start = (0..n).find(|&i| left(i)).expect("a node is left");
-        let mut walk = vec![start];
-        let mut seen = HashMap::from([(start, 0usize)]);
-        let cycle_start = loop {
-            let cur = *walk.last().expect("walk is not empty");
-            let pred = edges
-                .iter()
-                .find(|e| e.to == cur && left(e.from))
-                .expect("a left node has a left predecessor")
-                .from;
-            if let Some(&at) = seen.get(&pred) {
-                break at;
-            }
-            seen.insert(pred, walk.len());
-            walk.push(pred);
-        };
-        // `walk` runs backwards along edges; turn the cycle to run forwards.
-        let mut cycle: Vec<usize> = walk[cycle_start..].to_vec();
-        cycle.reverse();
-        // Point at the edge of the cycle written last in the file: it is the one that closes it.
-        let line = cycle
-            .iter()
-            .enumerate()
-            .filter_map(|(k, &a)| {
-                let b = cycle[(k + 1) % cycle.len()];
-                edges
-                    .iter()
-                    .filter(|e| e.from == a && e.to == b)
-                    .map(|e| e.line)
-                    .max()
-            })
-            .max()
-            .unwrap_or(0);
-        let mut path: Vec<String> = cycle.iter().map(|&i| nodes[i].name.clone()).collect();
-        path.push(nodes[cycle[0]].name.clone());
-        return Err(err(line, Problem::Cycle { path }));
-    }
 
-    // Compressed sparse rows by target; within a target, edges keep their file order.
-    let mut in_offsets = vec![0u32; n + 1];
-    for e in &edges {
-        in_offsets[e.to + 1] += 1;
-    }
-    for i in 0..n {
-        in_offsets[i + 1] += in_offsets[i];
-    }
-    let mut fill: Vec<u32> = in_offsets[..n].to_vec();
-    let n_edges = edges.len();
-    let mut in_src = vec![0u32; n_edges];
-    let mut in_weight = vec![0.0; n_edges];
-    let mut infos: Vec<Option<EdgeInfo>> = vec![None; n_edges];
-    let mut plastic = Vec::new();
-    for (e, es) in edges.iter().zip(&spec.edges) {
-        let at = fill[e.to] as usize;
-        fill[e.to] += 1;
-        in_src[at] = e.from as u32;
-        in_weight[at] = e.weight;
-        let plastic_index = e.plastic.map(|(pre, post, eta, w_min, w_max)| {
-            plastic.push(Plastic {
-                edge: at as u32,
-                pre: pre as u32,
-                post: post as u32,
-                eta,
-                w_min,
-                w_max,
-            });
-            plastic.len() - 1
-        });
-        infos[at] = Some(EdgeInfo {
-            name: es.name.clone(),
-            from: e.from as u32,
-            to: e.to as u32,
-            label: es.weight.as_ref().map_or_else(|| "0".to_string(), label),
-            plastic: plastic_index,
-        });
-    }
-    let edges_info: Vec<EdgeInfo> = infos
-        .into_iter()
-        .map(|e| e.expect("every slot filled"))
-        .collect();
+    let rows = SparseRows::new(spec, &edges, n);
+    let (in_offsets, in_src, in_weight, edges_info, plastic) = (
+        rows.in_offsets,
+        rows.in_src,
+        rows.in_weight,
+        rows.edges,
+        rows.plastic,
+    );
 
     let mut inputs = Vec::new();
     let mut constants = Vec::new();
@@ -797,6 +643,219 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
         updates: 0,
         spiking,
     })
+}
+
+/// The file's parameters with `overrides` applied (each must name one of them).
+fn params_with_overrides<'a>(
+    spec: &'a Spec,
+    overrides: &BTreeMap<String, f64>,
+) -> Result<Params<'a>, CircuitError> {
+    let file = spec.source.as_str();
+    let mut values: HashMap<&str, f64> = spec
+        .params
+        .iter()
+        .map(|p| (p.name.as_str(), p.value))
+        .collect();
+    let known = if spec.params.is_empty() {
+        "none".to_string()
+    } else {
+        spec.params
+            .iter()
+            .map(|p| p.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    for (name, &v) in overrides {
+        match values.get_mut(name.as_str()) {
+            Some(slot) => *slot = v,
+            None => {
+                return Err(CircuitError::UnknownOverride {
+                    file: file.to_string(),
+                    name: name.clone(),
+                    known,
+                })
+            }
+        }
+    }
+    Ok(Params {
+        file,
+        values,
+        known,
+    })
+}
+
+/// A checked edge, in file order.
+struct Edge {
+    from: usize,
+    to: usize,
+    weight: f64,
+    line: usize,
+    plastic: Option<(usize, usize, f64, f64, f64)>,
+}
+
+/// Delays must hear something.
+fn check_delays_heard(
+    spec: &Spec,
+    params: &Params,
+    nodes: &[NodeInfo],
+    edges: &[Edge],
+) -> Result<(), CircuitError> {
+    let mut heard = vec![false; nodes.len()];
+    for e in edges {
+        heard[e.to] = true;
+    }
+    for (i, n) in nodes.iter().enumerate() {
+        if matches!(n.kind, NodeKind::Delay(_)) && !heard[i] {
+            return Err(params.err(
+                spec.nodes[i].line,
+                Problem::DelayWithoutInput {
+                    node: n.name.clone(),
+                },
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The order neurons and outputs are computed in; refuses a cycle without a delay.
+fn evaluation_order(
+    params: &Params,
+    nodes: &[NodeInfo],
+    edges: &[Edge],
+) -> Result<Vec<u32>, CircuitError> {
+    // Evaluation order: Kahn's algorithm over neurons and outputs, smallest file index first
+    // among the ready ones. Inputs, constants and delays have their values at the start of an
+    // update, so edges from them are no dependency; edges into delays are read after phase 1.
+    let computed = |i: usize| matches!(nodes[i].kind, NodeKind::Neuron | NodeKind::Output(_));
+    let n = nodes.len();
+    let mut indegree = vec![0usize; n];
+    let mut succ: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for e in edges {
+        if computed(e.from) && computed(e.to) {
+            indegree[e.to] += 1;
+            succ[e.from].push(e.to);
+        }
+    }
+    let mut ready: BinaryHeap<Reverse<usize>> = (0..n)
+        .filter(|&i| computed(i) && indegree[i] == 0)
+        .map(Reverse)
+        .collect();
+    let mut eval = Vec::with_capacity(n);
+    while let Some(Reverse(i)) = ready.pop() {
+        eval.push(i as u32);
+        for &j in &succ[i] {
+            indegree[j] -= 1;
+            if indegree[j] == 0 {
+                ready.push(Reverse(j));
+            }
+        }
+    }
+    let n_computed = (0..n).filter(|&i| computed(i)).count();
+    if eval.len() < n_computed {
+        // Every node left has a predecessor that is also left: walk predecessors until a
+        // node repeats; the repeated stretch is a cycle.
+        let left = |i: usize| computed(i) && indegree[i] > 0;
+        let start = (0..n).find(|&i| left(i)).expect("a node is left");
+        let mut walk = vec![start];
+        let mut seen = HashMap::from([(start, 0usize)]);
+        let cycle_start = loop {
+            let cur = *walk.last().expect("walk is not empty");
+            let pred = edges
+                .iter()
+                .find(|e| e.to == cur && left(e.from))
+                .expect("a left node has a left predecessor")
+                .from;
+            if let Some(&at) = seen.get(&pred) {
+                break at;
+            }
+            seen.insert(pred, walk.len());
+            walk.push(pred);
+        };
+        // `walk` runs backwards along edges; turn the cycle to run forwards.
+        let mut cycle: Vec<usize> = walk[cycle_start..].to_vec();
+        cycle.reverse();
+        // Point at the edge of the cycle written last in the file: it is the one that closes it.
+        let line = cycle
+            .iter()
+            .enumerate()
+            .filter_map(|(k, &a)| {
+                let b = cycle[(k + 1) % cycle.len()];
+                edges
+                    .iter()
+                    .filter(|e| e.from == a && e.to == b)
+                    .map(|e| e.line)
+                    .max()
+            })
+            .max()
+            .unwrap_or(0);
+        let mut path: Vec<String> = cycle.iter().map(|&i| nodes[i].name.clone()).collect();
+        path.push(nodes[cycle[0]].name.clone());
+        return Err(params.err(line, Problem::Cycle { path }));
+    }
+    Ok(eval)
+}
+
+/// Compressed sparse rows by target; within a target, edges keep their file order.
+struct SparseRows {
+    in_offsets: Vec<u32>,
+    in_src: Vec<u32>,
+    in_weight: Vec<f64>,
+    edges: Vec<EdgeInfo>,
+    plastic: Vec<Plastic>,
+}
+
+impl SparseRows {
+    fn new(spec: &Spec, edges: &[Edge], nodes_len: usize) -> SparseRows {
+        let n = nodes_len;
+        let mut in_offsets = vec![0u32; n + 1];
+        for e in edges {
+            in_offsets[e.to + 1] += 1;
+        }
+        for i in 0..n {
+            in_offsets[i + 1] += in_offsets[i];
+        }
+        let mut fill: Vec<u32> = in_offsets[..n].to_vec();
+        let n_edges = edges.len();
+        let mut in_src = vec![0u32; n_edges];
+        let mut in_weight = vec![0.0; n_edges];
+        let mut infos: Vec<Option<EdgeInfo>> = vec![None; n_edges];
+        let mut plastic = Vec::new();
+        for (e, es) in edges.iter().zip(&spec.edges) {
+            let at = fill[e.to] as usize;
+            fill[e.to] += 1;
+            in_src[at] = e.from as u32;
+            in_weight[at] = e.weight;
+            let plastic_index = e.plastic.map(|(pre, post, eta, w_min, w_max)| {
+                plastic.push(Plastic {
+                    edge: at as u32,
+                    pre: pre as u32,
+                    post: post as u32,
+                    eta,
+                    w_min,
+                    w_max,
+                });
+                plastic.len() - 1
+            });
+            infos[at] = Some(EdgeInfo {
+                name: es.name.clone(),
+                from: e.from as u32,
+                to: e.to as u32,
+                label: es.weight.as_ref().map_or_else(|| "0".to_string(), label),
+                plastic: plastic_index,
+            });
+        }
+        let edges_info: Vec<EdgeInfo> = infos
+            .into_iter()
+            .map(|e| e.expect("every slot filled"))
+            .collect();
+        SparseRows {
+            in_offsets,
+            in_src,
+            in_weight,
+            edges: edges_info,
+            plastic,
+        }
+    }
 }
 
 /// A phase in cycles, in [0, 1).
