@@ -349,7 +349,6 @@ pub fn measure(
     wingbeats: u64,
     scratch: &Path,
 ) -> anyhow::Result<StageGains> {
-    let field = DEFAULT_FIELD;
     let hover = with_sets(
         table,
         &[
@@ -362,140 +361,17 @@ pub fn measure(
             ("run.wingbeats", wingbeats.to_string()),
         ],
     )?;
-    let circ = |t: &toml::Table, c: &str| with_sets(t, &[("circuit.file", format!("{c:?}"))]);
-    // A nose-up rate q is -q about the body's y axis (y points to the left wing).
-    let rate = |t: &toml::Table, q: f64| {
-        with_sets(
-            t,
-            &[(
-                "perturbation.omega_body_deg_s",
-                format!("[0.0, {:?}, 0.0]", -q.to_degrees()),
-            )],
-        )
-    };
     std::fs::create_dir_all(scratch)?;
-    let run = |t: &toml::Table, inject: Option<(u64, f64)>, name: &str| {
-        probe(t, field, inject, None, None, &scratch.join(name))
+    let bench = Bench {
+        hover,
+        control,
+        silenced,
+        field: DEFAULT_FIELD,
+        scratch,
     };
-    // The operating point: which command answers the first spike, when it and the next act.
-    let reference = run(&circ(&hover, control)?, None, "reference")?;
-    // The first spike that follows a whole window pass of the field (one before it fires on
-    // the clock alone: no sensilla spike has reached it yet).
-    let command = *reference
-        .spike
-        .iter()
-        .find(|(_, s)| s.is_some_and(|p| reference.pass_before(p) >= 0))
-        .ok_or_else(|| {
-            anyhow!("MNb1 never fired after a window of the field in {wingbeats} wingbeats of steady hover")
-        })?
-        .0;
-    let acts_from_step = *reference
-        .applied_step
-        .get(&command)
-        .ok_or_else(|| anyhow!("command {command} never acted"))?;
-    let read_at_step = *reference
-        .applied_step
-        .get(&(command + 1))
-        .ok_or_else(|| anyhow!("command {} never acted: fly more wingbeats", command + 1))?;
-    let window_pass = reference.pass_before(reference.spike_of(command)?);
-
-    let phi_l = circuit_param(&hover, control, "PHI_TONIC_L")?;
-    let phi_r = circuit_param(&hover, control, "PHI_TONIC_R")?;
-
-    let at = |q: f64, tag: &str| -> anyhow::Result<(Vec<(f64, f64)>, f64)> {
-        let d = |name: &str| format!("{tag}-{name}");
-        // End to end, and stage 1 from the same silenced flights.
-        let mut e2e = [0.0; 2];
-        let mut strain = [0.0; 2];
-        let mut profile: [BTreeMap<u64, [f64; 2]>; 2] = Default::default();
-        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
-            let on = run(&rate(&circ(&hover, control)?, sgn * q)?, None, &d("on"))?;
-            let off = run(&rate(&circ(&hover, silenced)?, sgn * q)?, None, &d("off"))?;
-            e2e[i] = on.mean_rate(read_at_step)? - off.mean_rate(read_at_step)?;
-            strain[i] = off.peak_of(window_pass)?;
-            profile[i] = off.strain;
-        }
-        let m_e2e = (e2e[0] - e2e[1]) / (2.0 * q);
-        let m1 = (strain[0] - strain[1]) / (2.0 * q) * 1e9; // nN per rad/s
-                                                            // Stage 2: the strain signal the rate q causes (half the difference of the two
-                                                            // silenced flights, step by step, both halteres), scaled to a peak load change of s nN
-                                                            // and added to the strain the sensilla of a hovering fly feel.
-        let s = (m1 * q).abs();
-        let sample = reference
-            .sample_step
-            .get(&command)
-            .copied()
-            .ok_or_else(|| anyhow!("no sample step for command {command}"))?;
-        let shape: BTreeMap<u64, [f64; 2]> = profile[0]
-            .iter()
-            .filter(|(j, _)| **j <= sample)
-            .filter_map(|(j, a)| {
-                let b = profile[1].get(j)?;
-                Some((*j, [0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1])]))
-            })
-            .collect();
-        // shape is the signal of +q; its peak load change is m1 q nN = s sign(m1).
-        let mut phase = [0.0; 2];
-        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
-            let scale = sgn * s / (m1 * q);
-            let added: BTreeMap<u64, [f64; 2]> = shape
-                .iter()
-                .map(|(j, a)| (*j, [scale * a[0], scale * a[1]]))
-                .collect();
-            let t = circ(&hover, control)?;
-            phase[i] = probe(
-                &t,
-                field,
-                None,
-                Some(&added),
-                None,
-                &scratch.join(d("sensilla")),
-            )?
-            .spike_of(command)?;
-        }
-        let m2 = (phase[0] - phase[1]) / (2.0 * s);
-        // Stage 3: the spike read later by p cycles (the circuit's tonic phases lowered by p
-        // from the command that answers it on, with the state so far).
-        let p = (m2 * s).abs();
-        let mut off = [0.0; 2];
-        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
-            let plain = circ(&hover, control)?;
-            let t = with_sets(
-                &plain,
-                &[
-                    (
-                        "circuit.params.PHI_TONIC_L",
-                        format!("{:?}", (phi_l - sgn * p).rem_euclid(1.0)),
-                    ),
-                    (
-                        "circuit.params.PHI_TONIC_R",
-                        format!("{:?}", (phi_r - sgn * p).rem_euclid(1.0)),
-                    ),
-                ],
-            )?;
-            off[i] = probe(
-                &plain,
-                field,
-                None,
-                None,
-                Some((command, &t)),
-                &scratch.join(d("phase")),
-            )?
-            .offset_of(command)?;
-        }
-        let m3 = (off[0] - off[1]) / (2.0 * p);
-        // Stage 4: that command's stroke offsets raised by o rad.
-        let o = (m3 * p).abs();
-        let mut body = [0.0; 2];
-        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
-            let t = circ(&hover, control)?;
-            body[i] = run(&t, Some((command, sgn * o)), &d("stroke"))?.mean_rate(read_at_step)?;
-        }
-        let m4 = (body[0] - body[1]) / (2.0 * o);
-        Ok((vec![(q, m1), (s, m2), (p, m3), (o, m4)], m_e2e))
-    };
-    let (full, e2e) = at(q, "full")?;
-    let (half, e2e_half) = at(0.5 * q, "half")?;
+    let op = OperatingPoint::find(&bench, wingbeats)?;
+    let (full, e2e) = bench.gains_at(&op, q, "full")?;
+    let (half, e2e_half) = bench.gains_at(&op, 0.5 * q, "half")?;
     std::fs::remove_dir_all(scratch).ok();
     let names = [
         ("strain per body rate", "nN per rad/s", "rad/s", 1.0),
@@ -527,11 +403,237 @@ pub fn measure(
         mismatch: (product / e2e - 1.0).abs(),
         mismatch_at_half: (product_at_half / e2e_half - 1.0).abs(),
         stages,
-        command,
-        acts_from_step,
-        read_at_step,
-        window_pass,
+        command: op.command,
+        acts_from_step: op.acts_from_step,
+        read_at_step: op.read_at_step,
+        window_pass: op.window_pass,
     })
+}
+
+/// The steady hover the gains are measured about, the two circuits and where flights write.
+struct Bench<'a> {
+    hover: toml::Table,
+    control: &'a str,
+    silenced: &'a str,
+    field: usize,
+    scratch: &'a Path,
+}
+
+/// The operating point: which command answers the first spike, when it and the next act.
+struct OperatingPoint {
+    /// The steady hover with the control circuit.
+    reference: Probe,
+    command: u64,
+    acts_from_step: u64,
+    read_at_step: u64,
+    window_pass: i64,
+    /// The control circuit's tonic phases (left, right).
+    phi: [f64; 2],
+}
+
+impl OperatingPoint {
+    fn find(bench: &Bench, wingbeats: u64) -> anyhow::Result<OperatingPoint> {
+        let reference = bench.run(&bench.with_circuit(bench.control)?, None, "reference")?;
+        // The first spike that follows a whole window pass of the field (one before it fires on
+        // the clock alone: no sensilla spike has reached it yet).
+        let command = *reference
+            .spike
+            .iter()
+            .find(|(_, s)| s.is_some_and(|p| reference.pass_before(p) >= 0))
+            .ok_or_else(|| {
+                anyhow!("MNb1 never fired after a window of the field in {wingbeats} wingbeats of steady hover")
+            })?
+            .0;
+        let acts_from_step = *reference
+            .applied_step
+            .get(&command)
+            .ok_or_else(|| anyhow!("command {command} never acted"))?;
+        let read_at_step = *reference
+            .applied_step
+            .get(&(command + 1))
+            .ok_or_else(|| anyhow!("command {} never acted: fly more wingbeats", command + 1))?;
+        let window_pass = reference.pass_before(reference.spike_of(command)?);
+        let phi_l = circuit_param(&bench.hover, bench.control, "PHI_TONIC_L")?;
+        let phi_r = circuit_param(&bench.hover, bench.control, "PHI_TONIC_R")?;
+        Ok(OperatingPoint {
+            reference,
+            command,
+            acts_from_step,
+            read_at_step,
+            window_pass,
+            phi: [phi_l, phi_r],
+        })
+    }
+}
+
+impl Bench<'_> {
+    /// The hover with circuit file `c`.
+    fn with_circuit(&self, c: &str) -> anyhow::Result<toml::Table> {
+        with_sets(&self.hover, &[("circuit.file", format!("{c:?}"))])
+    }
+
+    /// One probing flight of `t` in the scratch directory `name`.
+    fn run(
+        &self,
+        t: &toml::Table,
+        inject: Option<(u64, f64)>,
+        name: &str,
+    ) -> anyhow::Result<Probe> {
+        probe(t, self.field, inject, None, None, &self.scratch.join(name))
+    }
+
+    /// The four stage gains at rate `q` as (input amplitude, gain), and the end-to-end gain.
+    fn gains_at(
+        &self,
+        op: &OperatingPoint,
+        q: f64,
+        tag: &str,
+    ) -> anyhow::Result<(Vec<(f64, f64)>, f64)> {
+        let (m1, m_e2e, profile) = self.strain_per_rate(op, q, tag)?;
+        let s = (m1 * q).abs();
+        let m2 = self.phase_per_strain(op, q, m1, &profile, tag)?;
+        let p = (m2 * s).abs();
+        let m3 = self.stroke_per_phase(op, p, tag)?;
+        let o = (m3 * p).abs();
+        let m4 = self.rate_per_stroke(op, o, tag)?;
+        Ok((vec![(q, m1), (s, m2), (p, m3), (o, m4)], m_e2e))
+    }
+
+    /// End to end, and stage 1 from the same silenced flights: (stage 1 gain, end-to-end gain,
+    /// the strain of the silenced flights at +q and -q).
+    fn strain_per_rate(
+        &self,
+        op: &OperatingPoint,
+        q: f64,
+        tag: &str,
+    ) -> anyhow::Result<(f64, f64, [BTreeMap<u64, [f64; 2]>; 2])> {
+        let mut e2e = [0.0; 2];
+        let mut strain = [0.0; 2];
+        let mut profile: [BTreeMap<u64, [f64; 2]>; 2] = Default::default();
+        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
+            let on = self.run(
+                &rate(&self.with_circuit(self.control)?, sgn * q)?,
+                None,
+                &format!("{tag}-on"),
+            )?;
+            let off = self.run(
+                &rate(&self.with_circuit(self.silenced)?, sgn * q)?,
+                None,
+                &format!("{tag}-off"),
+            )?;
+            e2e[i] = on.mean_rate(op.read_at_step)? - off.mean_rate(op.read_at_step)?;
+            strain[i] = off.peak_of(op.window_pass)?;
+            profile[i] = off.strain;
+        }
+        let m_e2e = (e2e[0] - e2e[1]) / (2.0 * q);
+        let m1 = (strain[0] - strain[1]) / (2.0 * q) * 1e9; // nN per rad/s
+        Ok((m1, m_e2e, profile))
+    }
+
+    /// Stage 2: the strain signal the rate q causes (half the difference of the two silenced
+    /// flights, step by step, both halteres), scaled to a peak load change of s nN and added to
+    /// the strain the sensilla of a hovering fly feel.
+    fn phase_per_strain(
+        &self,
+        op: &OperatingPoint,
+        q: f64,
+        m1: f64,
+        profile: &[BTreeMap<u64, [f64; 2]>; 2],
+        tag: &str,
+    ) -> anyhow::Result<f64> {
+        let command = op.command;
+        let s = (m1 * q).abs();
+        let sample = op
+            .reference
+            .sample_step
+            .get(&command)
+            .copied()
+            .ok_or_else(|| anyhow!("no sample step for command {command}"))?;
+        let shape: BTreeMap<u64, [f64; 2]> = profile[0]
+            .iter()
+            .filter(|(j, _)| **j <= sample)
+            .filter_map(|(j, a)| {
+                let b = profile[1].get(j)?;
+                Some((*j, [0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1])]))
+            })
+            .collect();
+        // shape is the signal of +q; its peak load change is m1 q nN = s sign(m1).
+        let mut phase = [0.0; 2];
+        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
+            let scale = sgn * s / (m1 * q);
+            let added: BTreeMap<u64, [f64; 2]> = shape
+                .iter()
+                .map(|(j, a)| (*j, [scale * a[0], scale * a[1]]))
+                .collect();
+            let t = self.with_circuit(self.control)?;
+            phase[i] = probe(
+                &t,
+                self.field,
+                None,
+                Some(&added),
+                None,
+                &self.scratch.join(format!("{tag}-sensilla")),
+            )?
+            .spike_of(command)?;
+        }
+        Ok((phase[0] - phase[1]) / (2.0 * s))
+    }
+
+    /// Stage 3: the spike read later by p cycles (the circuit's tonic phases lowered by p from
+    /// the command that answers it on, with the state so far).
+    fn stroke_per_phase(&self, op: &OperatingPoint, p: f64, tag: &str) -> anyhow::Result<f64> {
+        let [phi_l, phi_r] = op.phi;
+        let mut off = [0.0; 2];
+        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
+            let plain = self.with_circuit(self.control)?;
+            let t = with_sets(
+                &plain,
+                &[
+                    (
+                        "circuit.params.PHI_TONIC_L",
+                        format!("{:?}", (phi_l - sgn * p).rem_euclid(1.0)),
+                    ),
+                    (
+                        "circuit.params.PHI_TONIC_R",
+                        format!("{:?}", (phi_r - sgn * p).rem_euclid(1.0)),
+                    ),
+                ],
+            )?;
+            off[i] = probe(
+                &plain,
+                self.field,
+                None,
+                None,
+                Some((op.command, &t)),
+                &self.scratch.join(format!("{tag}-phase")),
+            )?
+            .offset_of(op.command)?;
+        }
+        Ok((off[0] - off[1]) / (2.0 * p))
+    }
+
+    /// Stage 4: that command's stroke offsets raised by o rad.
+    fn rate_per_stroke(&self, op: &OperatingPoint, o: f64, tag: &str) -> anyhow::Result<f64> {
+        let mut body = [0.0; 2];
+        for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
+            let t = self.with_circuit(self.control)?;
+            body[i] = self
+                .run(&t, Some((op.command, sgn * o)), &format!("{tag}-stroke"))?
+                .mean_rate(op.read_at_step)?;
+        }
+        Ok((body[0] - body[1]) / (2.0 * o))
+    }
+}
+
+/// `t` with a nose-up body rate `q`: -q about the body's y axis (y points to the left wing).
+fn rate(t: &toml::Table, q: f64) -> anyhow::Result<toml::Table> {
+    with_sets(
+        t,
+        &[(
+            "perturbation.omega_body_deg_s",
+            format!("[0.0, {:?}, 0.0]", -q.to_degrees()),
+        )],
+    )
 }
 
 /// Prints the gains (a table, or JSON).
