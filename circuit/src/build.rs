@@ -111,293 +111,11 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
     let params = params_with_overrides(spec, overrides)?;
     let err = |line: usize, problem: Problem| params.err(line, problem);
 
-    // Nodes.
-    let mut index: HashMap<&str, usize> = HashMap::with_capacity(spec.nodes.len());
-    let mut nodes = Vec::with_capacity(spec.nodes.len());
-    let mut mode_owner: HashMap<Mode, usize> = HashMap::new();
-    let mut lif_specs: HashMap<usize, LifSpec> = HashMap::new();
-    let mut readout_specs: Vec<(usize, Located<String>)> = Vec::new();
-    for (i, n) in spec.nodes.iter().enumerate() {
-        if let Some(&first) = index.get(n.name.as_str()) {
-            return Err(err(
-                n.line,
-                Problem::DuplicateNode {
-                    name: n.name.clone(),
-                    first_line: spec.nodes[first].line,
-                },
-            ));
-        }
-        index.insert(n.name.as_str(), i);
-        let activation = |a: &ActivationSpec| -> Result<Activation, CircuitError> {
-            Ok(match a {
-                ActivationSpec::Linear => Activation::Linear,
-                ActivationSpec::Tanh => Activation::Tanh,
-                ActivationSpec::Relu => Activation::Relu,
-                ActivationSpec::Sigmoid => Activation::Sigmoid,
-                ActivationSpec::Clamp { min, max } => {
-                    let lo = params.get(min)?;
-                    let hi = params.get(max)?;
-                    if lo.is_nan() || hi.is_nan() || lo > hi {
-                        return Err(err(
-                            min.line,
-                            Problem::BadValue {
-                                what: format!("clamp of node {:?}", n.name),
-                                reason: format!("min {lo} is not at most max {hi}"),
-                            },
-                        ));
-                    }
-                    Activation::Clamp { min: lo, max: hi }
-                }
-            })
-        };
-        let (kind, act) = match &n.kind {
-            KindSpec::Input { afferent, unit } => {
-                let a = Afferent::from_name(&afferent.value).ok_or_else(|| {
-                    err(
-                        afferent.line,
-                        Problem::UnknownAfferent {
-                            node: n.name.clone(),
-                            afferent: afferent.value.clone(),
-                            known: Afferent::names().join(", "),
-                        },
-                    )
-                })?;
-                if let Some(u) = unit {
-                    if u.value != afferent_unit(a) {
-                        return Err(err(
-                            u.line,
-                            Problem::UnitMismatch {
-                                node: n.name.clone(),
-                                declared: u.value.clone(),
-                                what: format!("afferent {}", a.name()),
-                                actual: afferent_unit(a).to_string(),
-                            },
-                        ));
-                    }
-                }
-                (NodeKind::Input(a), Activation::Linear)
-            }
-            KindSpec::Constant { value } => {
-                let v = params.finite(value, || format!("value of node {:?}", n.name))?;
-                (NodeKind::Constant(v), Activation::Linear)
-            }
-            KindSpec::Neuron { activation: a } => (NodeKind::Neuron, activation(a)?),
-            KindSpec::Delay { steps } => {
-                let k = params.get(steps)?;
-                if !(1.0..=MAX_DELAY_STEPS as f64).contains(&k) || k.fract() != 0.0 {
-                    return Err(err(
-                        steps.line,
-                        Problem::BadValue {
-                            what: format!("steps of delay node {:?}", n.name),
-                            reason: format!(
-                                "{k} is not a whole number of updates from 1 to {MAX_DELAY_STEPS}"
-                            ),
-                        },
-                    ));
-                }
-                (NodeKind::Delay(k as u32), Activation::Linear)
-            }
-            KindSpec::Output {
-                mode,
-                unit,
-                activation: a,
-            } => {
-                let m = Mode::from_name(&mode.value).ok_or_else(|| {
-                    err(
-                        mode.line,
-                        Problem::UnknownMode {
-                            node: n.name.clone(),
-                            mode: mode.value.clone(),
-                            known: Mode::names().join(", "),
-                        },
-                    )
-                })?;
-                if let Some(u) = unit {
-                    if u.value != m.unit() {
-                        return Err(err(
-                            u.line,
-                            Problem::UnitMismatch {
-                                node: n.name.clone(),
-                                declared: u.value.clone(),
-                                what: format!("mode {}", m.name()),
-                                actual: m.unit().to_string(),
-                            },
-                        ));
-                    }
-                }
-                if let Some(&other) = mode_owner.get(&m) {
-                    return Err(err(
-                        mode.line,
-                        Problem::DuplicateOutput {
-                            node: n.name.clone(),
-                            other: spec.nodes[other].name.clone(),
-                            mode: m.name().to_string(),
-                        },
-                    ));
-                }
-                mode_owner.insert(m, i);
-                (NodeKind::Output(m), activation(a)?)
-            }
-            KindSpec::Sensilla { haltere, field } => {
-                let h = match haltere.value.as_str() {
-                    "left" => 0u16,
-                    "right" => 1u16,
-                    other => {
-                        return Err(err(
-                            haltere.line,
-                            Problem::UnknownHaltere {
-                                node: n.name.clone(),
-                                haltere: other.to_string(),
-                            },
-                        ))
-                    }
-                };
-                let f = match field {
-                    None => None,
-                    Some(q) => {
-                        let v = params.get(q)?;
-                        if !(0.0..=255.0).contains(&v) || v.fract() != 0.0 {
-                            return Err(err(
-                                q.line,
-                                Problem::BadValue {
-                                    what: format!("field of node {:?}", n.name),
-                                    reason: format!(
-                                        "{v} is not a field index (a whole number from 0 to 255)"
-                                    ),
-                                },
-                            ));
-                        }
-                        Some(v as u16)
-                    }
-                };
-                (
-                    NodeKind::Sensilla {
-                        haltere: h,
-                        field: f,
-                    },
-                    Activation::Linear,
-                )
-            }
-            KindSpec::Clock { phase } => {
-                let p = match phase {
-                    None => 0.0,
-                    Some(q) => phase_value(&params, q, &n.name)?,
-                };
-                (NodeKind::Clock(p), Activation::Linear)
-            }
-            KindSpec::Lif {
-                tau_ms,
-                threshold,
-                rest,
-                reset,
-                refractory_steps,
-                once_per_wingbeat,
-                phase,
-            } => {
-                let tau = params.finite(tau_ms, || format!("tau_ms of node {:?}", n.name))?;
-                if !(tau > 0.0 && tau <= 1e6) {
-                    return Err(err(
-                        tau_ms.line,
-                        Problem::BadValue {
-                            what: format!("tau_ms of node {:?}", n.name),
-                            reason: format!("{tau} is not in (0, 1000000] ms"),
-                        },
-                    ));
-                }
-                let opt = |q: &Option<Located<Quantity>>, what: &str| match q {
-                    None => Ok(0.0),
-                    Some(q) => params.finite(q, || format!("{what} of node {:?}", n.name)),
-                };
-                let thr = params.finite(threshold, || format!("threshold of node {:?}", n.name))?;
-                let rest_v = opt(rest, "rest")?;
-                let reset_v = opt(reset, "reset")?;
-                if reset_v >= thr {
-                    return Err(err(
-                        reset.as_ref().map_or(threshold.line, |q| q.line),
-                        Problem::BadValue {
-                            what: format!("reset of node {:?}", n.name),
-                            reason: format!(
-                                "reset {reset_v} must be below the threshold {thr}, or the neuron fires at every step"
-                            ),
-                        },
-                    ));
-                }
-                let refr = opt(refractory_steps, "refractory_steps")?;
-                if !(0.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&refr) || refr.fract() != 0.0 {
-                    return Err(err(
-                        refractory_steps.as_ref().map_or(n.line, |q| q.line),
-                        Problem::BadValue {
-                            what: format!("refractory_steps of node {:?}", n.name),
-                            reason: format!(
-                                "{refr} is not a whole number of steps from 0 to {MAX_SYNAPTIC_DELAY_STEPS}"
-                            ),
-                        },
-                    ));
-                }
-                let ph = match phase {
-                    None => 0.0,
-                    Some(q) => phase_value(&params, q, &n.name)?,
-                };
-                lif_specs.insert(
-                    i,
-                    LifSpec {
-                        tau_s: tau * 1e-3,
-                        threshold: thr,
-                        rest: rest_v,
-                        reset: reset_v,
-                        refractory_steps: refr as u32,
-                        once_per_wingbeat: *once_per_wingbeat,
-                        phase: ph,
-                    },
-                );
-                (NodeKind::Lif, Activation::Linear)
-            }
-            KindSpec::SpikePhase { neuron, reference } => {
-                let r = match reference {
-                    None => 0.0,
-                    Some(q) => phase_value(&params, q, &n.name)?,
-                };
-                readout_specs.push((i, neuron.clone()));
-                (
-                    NodeKind::SpikePhase {
-                        neuron: u32::MAX,
-                        reference: r,
-                    },
-                    Activation::Linear,
-                )
-            }
-        };
-        nodes.push(NodeInfo {
-            name: n.name.clone(),
-            kind,
-            activation: act,
-        });
-    }
-
-    // Spike-phase readouts name a lif node.
-    for (i, neuron) in &readout_specs {
-        let what = match index.get(neuron.value.as_str()) {
-            Some(&j) if matches!(nodes[j].kind, NodeKind::Lif) => {
-                if let NodeKind::SpikePhase { reference, .. } = nodes[*i].kind {
-                    nodes[*i].kind = NodeKind::SpikePhase {
-                        neuron: j as u32,
-                        reference,
-                    };
-                }
-                continue;
-            }
-            Some(&j) => format!("a {} node", nodes[j].kind.name()),
-            None => "no node".to_string(),
-        };
-        return Err(err(
-            neuron.line,
-            Problem::NotALif {
-                node: nodes[*i].name.clone(),
-                neuron: neuron.value.clone(),
-                what,
-            },
-        ));
-    }
+    let Nodes {
+        index,
+        nodes,
+        mut lif_specs,
+    } = build_nodes(spec, &params)?;
 
     // Edges, in file order.
     let mut edges = Vec::with_capacity(spec.edges.len());
@@ -642,6 +360,309 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
         plastic,
         updates: 0,
         spiking,
+    })
+}
+
+/// The nodes of the file, checked kind by kind, with the lif parameters and the index by name.
+struct Nodes<'a> {
+    index: HashMap<&'a str, usize>,
+    nodes: Vec<NodeInfo>,
+    lif_specs: HashMap<usize, LifSpec>,
+}
+
+/// Checks and builds every node in file order, then the lif nodes the spike-phase readouts name.
+fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, CircuitError> {
+    let err = |line: usize, problem: Problem| params.err(line, problem);
+    let mut index: HashMap<&str, usize> = HashMap::with_capacity(spec.nodes.len());
+    let mut nodes = Vec::with_capacity(spec.nodes.len());
+    let mut mode_owner: HashMap<Mode, usize> = HashMap::new();
+    let mut lif_specs: HashMap<usize, LifSpec> = HashMap::new();
+    let mut readout_specs: Vec<(usize, Located<String>)> = Vec::new();
+    for (i, n) in spec.nodes.iter().enumerate() {
+        if let Some(&first) = index.get(n.name.as_str()) {
+            return Err(err(
+                n.line,
+                Problem::DuplicateNode {
+                    name: n.name.clone(),
+                    first_line: spec.nodes[first].line,
+                },
+            ));
+        }
+        index.insert(n.name.as_str(), i);
+        let activation = |a: &ActivationSpec| -> Result<Activation, CircuitError> {
+            Ok(match a {
+                ActivationSpec::Linear => Activation::Linear,
+                ActivationSpec::Tanh => Activation::Tanh,
+                ActivationSpec::Relu => Activation::Relu,
+                ActivationSpec::Sigmoid => Activation::Sigmoid,
+                ActivationSpec::Clamp { min, max } => {
+                    let lo = params.get(min)?;
+                    let hi = params.get(max)?;
+                    if lo.is_nan() || hi.is_nan() || lo > hi {
+                        return Err(err(
+                            min.line,
+                            Problem::BadValue {
+                                what: format!("clamp of node {:?}", n.name),
+                                reason: format!("min {lo} is not at most max {hi}"),
+                            },
+                        ));
+                    }
+                    Activation::Clamp { min: lo, max: hi }
+                }
+            })
+        };
+        let (kind, act) = match &n.kind {
+            KindSpec::Input { afferent, unit } => {
+                let a = Afferent::from_name(&afferent.value).ok_or_else(|| {
+                    err(
+                        afferent.line,
+                        Problem::UnknownAfferent {
+                            node: n.name.clone(),
+                            afferent: afferent.value.clone(),
+                            known: Afferent::names().join(", "),
+                        },
+                    )
+                })?;
+                if let Some(u) = unit {
+                    if u.value != afferent_unit(a) {
+                        return Err(err(
+                            u.line,
+                            Problem::UnitMismatch {
+                                node: n.name.clone(),
+                                declared: u.value.clone(),
+                                what: format!("afferent {}", a.name()),
+                                actual: afferent_unit(a).to_string(),
+                            },
+                        ));
+                    }
+                }
+                (NodeKind::Input(a), Activation::Linear)
+            }
+            KindSpec::Constant { value } => {
+                let v = params.finite(value, || format!("value of node {:?}", n.name))?;
+                (NodeKind::Constant(v), Activation::Linear)
+            }
+            KindSpec::Neuron { activation: a } => (NodeKind::Neuron, activation(a)?),
+            KindSpec::Delay { steps } => {
+                let k = params.get(steps)?;
+                if !(1.0..=MAX_DELAY_STEPS as f64).contains(&k) || k.fract() != 0.0 {
+                    return Err(err(
+                        steps.line,
+                        Problem::BadValue {
+                            what: format!("steps of delay node {:?}", n.name),
+                            reason: format!(
+                                "{k} is not a whole number of updates from 1 to {MAX_DELAY_STEPS}"
+                            ),
+                        },
+                    ));
+                }
+                (NodeKind::Delay(k as u32), Activation::Linear)
+            }
+            KindSpec::Output {
+                mode,
+                unit,
+                activation: a,
+            } => {
+                let m = Mode::from_name(&mode.value).ok_or_else(|| {
+                    err(
+                        mode.line,
+                        Problem::UnknownMode {
+                            node: n.name.clone(),
+                            mode: mode.value.clone(),
+                            known: Mode::names().join(", "),
+                        },
+                    )
+                })?;
+                if let Some(u) = unit {
+                    if u.value != m.unit() {
+                        return Err(err(
+                            u.line,
+                            Problem::UnitMismatch {
+                                node: n.name.clone(),
+                                declared: u.value.clone(),
+                                what: format!("mode {}", m.name()),
+                                actual: m.unit().to_string(),
+                            },
+                        ));
+                    }
+                }
+                if let Some(&other) = mode_owner.get(&m) {
+                    return Err(err(
+                        mode.line,
+                        Problem::DuplicateOutput {
+                            node: n.name.clone(),
+                            other: spec.nodes[other].name.clone(),
+                            mode: m.name().to_string(),
+                        },
+                    ));
+                }
+                mode_owner.insert(m, i);
+                (NodeKind::Output(m), activation(a)?)
+            }
+            KindSpec::Sensilla { haltere, field } => {
+                let h = match haltere.value.as_str() {
+                    "left" => 0u16,
+                    "right" => 1u16,
+                    other => {
+                        return Err(err(
+                            haltere.line,
+                            Problem::UnknownHaltere {
+                                node: n.name.clone(),
+                                haltere: other.to_string(),
+                            },
+                        ))
+                    }
+                };
+                let f = match field {
+                    None => None,
+                    Some(q) => {
+                        let v = params.get(q)?;
+                        if !(0.0..=255.0).contains(&v) || v.fract() != 0.0 {
+                            return Err(err(
+                                q.line,
+                                Problem::BadValue {
+                                    what: format!("field of node {:?}", n.name),
+                                    reason: format!(
+                                        "{v} is not a field index (a whole number from 0 to 255)"
+                                    ),
+                                },
+                            ));
+                        }
+                        Some(v as u16)
+                    }
+                };
+                (
+                    NodeKind::Sensilla {
+                        haltere: h,
+                        field: f,
+                    },
+                    Activation::Linear,
+                )
+            }
+            KindSpec::Clock { phase } => {
+                let p = match phase {
+                    None => 0.0,
+                    Some(q) => phase_value(params, q, &n.name)?,
+                };
+                (NodeKind::Clock(p), Activation::Linear)
+            }
+            KindSpec::Lif {
+                tau_ms,
+                threshold,
+                rest,
+                reset,
+                refractory_steps,
+                once_per_wingbeat,
+                phase,
+            } => {
+                let tau = params.finite(tau_ms, || format!("tau_ms of node {:?}", n.name))?;
+                if !(tau > 0.0 && tau <= 1e6) {
+                    return Err(err(
+                        tau_ms.line,
+                        Problem::BadValue {
+                            what: format!("tau_ms of node {:?}", n.name),
+                            reason: format!("{tau} is not in (0, 1000000] ms"),
+                        },
+                    ));
+                }
+                let opt = |q: &Option<Located<Quantity>>, what: &str| match q {
+                    None => Ok(0.0),
+                    Some(q) => params.finite(q, || format!("{what} of node {:?}", n.name)),
+                };
+                let thr = params.finite(threshold, || format!("threshold of node {:?}", n.name))?;
+                let rest_v = opt(rest, "rest")?;
+                let reset_v = opt(reset, "reset")?;
+                if reset_v >= thr {
+                    return Err(err(
+                        reset.as_ref().map_or(threshold.line, |q| q.line),
+                        Problem::BadValue {
+                            what: format!("reset of node {:?}", n.name),
+                            reason: format!(
+                                "reset {reset_v} must be below the threshold {thr}, or the neuron fires at every step"
+                            ),
+                        },
+                    ));
+                }
+                let refr = opt(refractory_steps, "refractory_steps")?;
+                if !(0.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&refr) || refr.fract() != 0.0 {
+                    return Err(err(
+                        refractory_steps.as_ref().map_or(n.line, |q| q.line),
+                        Problem::BadValue {
+                            what: format!("refractory_steps of node {:?}", n.name),
+                            reason: format!(
+                                "{refr} is not a whole number of steps from 0 to {MAX_SYNAPTIC_DELAY_STEPS}"
+                            ),
+                        },
+                    ));
+                }
+                let ph = match phase {
+                    None => 0.0,
+                    Some(q) => phase_value(params, q, &n.name)?,
+                };
+                lif_specs.insert(
+                    i,
+                    LifSpec {
+                        tau_s: tau * 1e-3,
+                        threshold: thr,
+                        rest: rest_v,
+                        reset: reset_v,
+                        refractory_steps: refr as u32,
+                        once_per_wingbeat: *once_per_wingbeat,
+                        phase: ph,
+                    },
+                );
+                (NodeKind::Lif, Activation::Linear)
+            }
+            KindSpec::SpikePhase { neuron, reference } => {
+                let r = match reference {
+                    None => 0.0,
+                    Some(q) => phase_value(params, q, &n.name)?,
+                };
+                readout_specs.push((i, neuron.clone()));
+                (
+                    NodeKind::SpikePhase {
+                        neuron: u32::MAX,
+                        reference: r,
+                    },
+                    Activation::Linear,
+                )
+            }
+        };
+        nodes.push(NodeInfo {
+            name: n.name.clone(),
+            kind,
+            activation: act,
+        });
+    }
+
+    // Spike-phase readouts name a lif node.
+    for (i, neuron) in &readout_specs {
+        let what = match index.get(neuron.value.as_str()) {
+            Some(&j) if matches!(nodes[j].kind, NodeKind::Lif) => {
+                if let NodeKind::SpikePhase { reference, .. } = nodes[*i].kind {
+                    nodes[*i].kind = NodeKind::SpikePhase {
+                        neuron: j as u32,
+                        reference,
+                    };
+                }
+                continue;
+            }
+            Some(&j) => format!("a {} node", nodes[j].kind.name()),
+            None => "no node".to_string(),
+        };
+        return Err(err(
+            neuron.line,
+            Problem::NotALif {
+                node: nodes[*i].name.clone(),
+                neuron: neuron.value.clone(),
+                what,
+            },
+        ));
+    }
+    Ok(Nodes {
+        index,
+        nodes,
+        lif_specs,
     })
 }
 
