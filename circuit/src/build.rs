@@ -117,151 +117,7 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
         mut lif_specs,
     } = build_nodes(spec, &params)?;
 
-    // Edges, in file order.
-    let mut edges = Vec::with_capacity(spec.edges.len());
-    // (from, to, weight, delay, spike source) of every edge into a lif node, in file order.
-    let mut synapse_specs: Vec<(usize, usize, f64, u32, bool)> = Vec::new();
-    for e in &spec.edges {
-        let end = |which: &'static str, at: &Located<String>| {
-            index.get(at.value.as_str()).copied().ok_or_else(|| {
-                err(
-                    at.line,
-                    Problem::DanglingEdge {
-                        edge: e.name.clone(),
-                        end: which,
-                        name: at.value.clone(),
-                    },
-                )
-            })
-        };
-        let from = end("from", &e.from)?;
-        let to = end("to", &e.to)?;
-        if let NodeKind::Input(_)
-        | NodeKind::Constant(_)
-        | NodeKind::Sensilla { .. }
-        | NodeKind::Clock(_)
-        | NodeKind::SpikePhase { .. } = nodes[to].kind
-        {
-            return Err(err(
-                e.to.line,
-                Problem::EdgeIntoSource {
-                    edge: e.name.clone(),
-                    kind: nodes[to].kind.name(),
-                    node: nodes[to].name.clone(),
-                },
-            ));
-        }
-        let weight = match &e.weight {
-            Some(w) => params.finite(w, || format!("weight of edge {:?}", e.name))?,
-            None => 0.0,
-        };
-        let spiking_err = |reason: String| {
-            err(
-                e.line,
-                Problem::BadSpikingEdge {
-                    edge: e.name.clone(),
-                    reason,
-                },
-            )
-        };
-        let into_lif = matches!(nodes[to].kind, NodeKind::Lif);
-        let spike_source = matches!(nodes[from].kind, NodeKind::Lif | NodeKind::Sensilla { .. });
-        if into_lif {
-            let current_source =
-                matches!(nodes[from].kind, NodeKind::Clock(_) | NodeKind::Constant(_));
-            if !spike_source && !current_source {
-                return Err(spiking_err(format!(
-                    "a lif node hears spikes (from sensilla and lif nodes) and currents (from clock and constant nodes), not a {} node",
-                    nodes[from].kind.name()
-                )));
-            }
-            if e.learn.is_some() {
-                return Err(spiking_err(
-                    "edges into lif nodes do not learn (remove `learn`)".into(),
-                ));
-            }
-            if current_source && e.delay_steps.is_some() {
-                return Err(spiking_err(
-                    "`delay_steps` belongs to synapses (edges from sensilla and lif nodes)".into(),
-                ));
-            }
-        } else if let Some(d) = &e.delay_steps {
-            return Err(err(
-                d.line,
-                Problem::BadSpikingEdge {
-                    edge: e.name.clone(),
-                    reason: "`delay_steps` belongs to synapses into lif nodes".into(),
-                },
-            ));
-        }
-        let delay = match &e.delay_steps {
-            None => 1,
-            Some(q) => {
-                let d = params.get(q)?;
-                if !(1.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&d) || d.fract() != 0.0 {
-                    return Err(err(
-                        q.line,
-                        Problem::BadValue {
-                            what: format!("delay_steps of edge {:?}", e.name),
-                            reason: format!(
-                                "{d} is not a whole number of steps from 1 to {MAX_SYNAPTIC_DELAY_STEPS}"
-                            ),
-                        },
-                    ));
-                }
-                d as u32
-            }
-        };
-        if into_lif {
-            synapse_specs.push((from, to, weight, delay, spike_source));
-        }
-        let plastic = match &e.learn {
-            None => None,
-            Some(l) => {
-                let factor =
-                    |role: &'static str, at: &Option<Located<String>>, default: usize| match at {
-                        None => Ok(default),
-                        Some(at) => index.get(at.value.as_str()).copied().ok_or_else(|| {
-                            err(
-                                at.line,
-                                Problem::UnknownNode {
-                                    edge: e.name.clone(),
-                                    role,
-                                    name: at.value.clone(),
-                                },
-                            )
-                        }),
-                    };
-                let pre = factor("pre", &l.pre, from)?;
-                let post = factor("post", &l.post, to)?;
-                let eta =
-                    params.finite(&l.eta, || format!("learning rate of edge {:?}", e.name))?;
-                let bound = |q: &Option<Located<Quantity>>, default: f64| match q {
-                    None => Ok(default),
-                    Some(q) => params.get(q),
-                };
-                let w_min = bound(&l.w_min, f64::NEG_INFINITY)?;
-                let w_max = bound(&l.w_max, f64::INFINITY)?;
-                if w_min.is_nan() || w_max.is_nan() || w_min > w_max {
-                    return Err(err(
-                        l.line,
-                        Problem::BadValue {
-                            what: format!("weight bounds of edge {:?}", e.name),
-                            reason: format!("w_min {w_min} is not at most w_max {w_max}"),
-                        },
-                    ));
-                }
-                Some((pre, post, eta, w_min, w_max))
-            }
-        };
-        edges.push(Edge {
-            from,
-            to,
-            weight,
-            line: e.line,
-            plastic,
-        });
-    }
+    let (edges, synapse_specs) = build_edges(spec, &params, &index, &nodes)?;
 
     check_delays_heard(spec, &params, &nodes, &edges)?;
     let eval = evaluation_order(&params, &nodes, &edges)?;
@@ -664,6 +520,165 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
         nodes,
         lif_specs,
     })
+}
+
+/// (from, to, weight, delay, spike source) of an edge into a lif node.
+type SynapseSpec = (usize, usize, f64, u32, bool);
+
+/// Checks and builds every edge in file order: its ends, weight, learning rule and, into a
+/// lif node, its synapse.
+fn build_edges(
+    spec: &Spec,
+    params: &Params,
+    index: &HashMap<&str, usize>,
+    nodes: &[NodeInfo],
+) -> Result<(Vec<Edge>, Vec<SynapseSpec>), CircuitError> {
+    let err = |line: usize, problem: Problem| params.err(line, problem);
+    let mut edges = Vec::with_capacity(spec.edges.len());
+    // (from, to, weight, delay, spike source) of every edge into a lif node, in file order.
+    let mut synapse_specs: Vec<(usize, usize, f64, u32, bool)> = Vec::new();
+    for e in &spec.edges {
+        let end = |which: &'static str, at: &Located<String>| {
+            index.get(at.value.as_str()).copied().ok_or_else(|| {
+                err(
+                    at.line,
+                    Problem::DanglingEdge {
+                        edge: e.name.clone(),
+                        end: which,
+                        name: at.value.clone(),
+                    },
+                )
+            })
+        };
+        let from = end("from", &e.from)?;
+        let to = end("to", &e.to)?;
+        if let NodeKind::Input(_)
+        | NodeKind::Constant(_)
+        | NodeKind::Sensilla { .. }
+        | NodeKind::Clock(_)
+        | NodeKind::SpikePhase { .. } = nodes[to].kind
+        {
+            return Err(err(
+                e.to.line,
+                Problem::EdgeIntoSource {
+                    edge: e.name.clone(),
+                    kind: nodes[to].kind.name(),
+                    node: nodes[to].name.clone(),
+                },
+            ));
+        }
+        let weight = match &e.weight {
+            Some(w) => params.finite(w, || format!("weight of edge {:?}", e.name))?,
+            None => 0.0,
+        };
+        let spiking_err = |reason: String| {
+            err(
+                e.line,
+                Problem::BadSpikingEdge {
+                    edge: e.name.clone(),
+                    reason,
+                },
+            )
+        };
+        let into_lif = matches!(nodes[to].kind, NodeKind::Lif);
+        let spike_source = matches!(nodes[from].kind, NodeKind::Lif | NodeKind::Sensilla { .. });
+        if into_lif {
+            let current_source =
+                matches!(nodes[from].kind, NodeKind::Clock(_) | NodeKind::Constant(_));
+            if !spike_source && !current_source {
+                return Err(spiking_err(format!(
+                    "a lif node hears spikes (from sensilla and lif nodes) and currents (from clock and constant nodes), not a {} node",
+                    nodes[from].kind.name()
+                )));
+            }
+            if e.learn.is_some() {
+                return Err(spiking_err(
+                    "edges into lif nodes do not learn (remove `learn`)".into(),
+                ));
+            }
+            if current_source && e.delay_steps.is_some() {
+                return Err(spiking_err(
+                    "`delay_steps` belongs to synapses (edges from sensilla and lif nodes)".into(),
+                ));
+            }
+        } else if let Some(d) = &e.delay_steps {
+            return Err(err(
+                d.line,
+                Problem::BadSpikingEdge {
+                    edge: e.name.clone(),
+                    reason: "`delay_steps` belongs to synapses into lif nodes".into(),
+                },
+            ));
+        }
+        let delay = match &e.delay_steps {
+            None => 1,
+            Some(q) => {
+                let d = params.get(q)?;
+                if !(1.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&d) || d.fract() != 0.0 {
+                    return Err(err(
+                        q.line,
+                        Problem::BadValue {
+                            what: format!("delay_steps of edge {:?}", e.name),
+                            reason: format!(
+                                "{d} is not a whole number of steps from 1 to {MAX_SYNAPTIC_DELAY_STEPS}"
+                            ),
+                        },
+                    ));
+                }
+                d as u32
+            }
+        };
+        if into_lif {
+            synapse_specs.push((from, to, weight, delay, spike_source));
+        }
+        let plastic = match &e.learn {
+            None => None,
+            Some(l) => {
+                let factor =
+                    |role: &'static str, at: &Option<Located<String>>, default: usize| match at {
+                        None => Ok(default),
+                        Some(at) => index.get(at.value.as_str()).copied().ok_or_else(|| {
+                            err(
+                                at.line,
+                                Problem::UnknownNode {
+                                    edge: e.name.clone(),
+                                    role,
+                                    name: at.value.clone(),
+                                },
+                            )
+                        }),
+                    };
+                let pre = factor("pre", &l.pre, from)?;
+                let post = factor("post", &l.post, to)?;
+                let eta =
+                    params.finite(&l.eta, || format!("learning rate of edge {:?}", e.name))?;
+                let bound = |q: &Option<Located<Quantity>>, default: f64| match q {
+                    None => Ok(default),
+                    Some(q) => params.get(q),
+                };
+                let w_min = bound(&l.w_min, f64::NEG_INFINITY)?;
+                let w_max = bound(&l.w_max, f64::INFINITY)?;
+                if w_min.is_nan() || w_max.is_nan() || w_min > w_max {
+                    return Err(err(
+                        l.line,
+                        Problem::BadValue {
+                            what: format!("weight bounds of edge {:?}", e.name),
+                            reason: format!("w_min {w_min} is not at most w_max {w_max}"),
+                        },
+                    ));
+                }
+                Some((pre, post, eta, w_min, w_max))
+            }
+        };
+        edges.push(Edge {
+            from,
+            to,
+            weight,
+            line: e.line,
+            plastic,
+        });
+    }
+    Ok((edges, synapse_specs))
 }
 
 /// The file's parameters with `overrides` applied (each must name one of them).
