@@ -108,41 +108,127 @@ fn label(q: &Located<Quantity>) -> String {
 /// declared units that do not match, bad delay lengths and non-finite numbers. An override
 /// naming no parameter of the file is refused too.
 pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, CircuitError> {
-    let file = spec.source.as_str();
-    let mut values: HashMap<&str, f64> = spec
-        .params
-        .iter()
-        .map(|p| (p.name.as_str(), p.value))
-        .collect();
-    let known = if spec.params.is_empty() {
-        "none".to_string()
-    } else {
-        spec.params
-            .iter()
-            .map(|p| p.name.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    for (name, &v) in overrides {
-        match values.get_mut(name.as_str()) {
-            Some(slot) => *slot = v,
-            None => {
-                return Err(CircuitError::UnknownOverride {
-                    file: file.to_string(),
-                    name: name.clone(),
-                    known,
-                })
-            }
-        }
-    }
-    let params = Params {
-        file,
-        values,
-        known,
-    };
+    let params = params_with_overrides(spec, overrides)?;
     let err = |line: usize, problem: Problem| params.err(line, problem);
 
-    // Nodes.
+    let Nodes {
+        index,
+        nodes,
+        mut lif_specs,
+    } = build_nodes(spec, &params)?;
+
+    let (edges, synapse_specs) = build_edges(spec, &params, &index, &nodes)?;
+
+    check_delays_heard(spec, &params, &nodes, &edges)?;
+    let eval = evaluation_order(&params, &nodes, &edges)?;
+    let n = nodes.len();
+
+    let rows = SparseRows::new(spec, &edges, n);
+    let (in_offsets, in_src, in_weight, edges_info, plastic) = (
+        rows.in_offsets,
+        rows.in_src,
+        rows.in_weight,
+        rows.edges,
+        rows.plastic,
+    );
+
+    let mut inputs = Vec::new();
+    let mut constants = Vec::new();
+    let mut outputs = Vec::new();
+    let mut delays = Vec::new();
+    let mut delay_len = 0u32;
+    for (i, node) in nodes.iter().enumerate() {
+        match node.kind {
+            NodeKind::Input(a) => inputs.push((i as u32, a.slot() as u32)),
+            NodeKind::Constant(v) => constants.push((i as u32, v)),
+            NodeKind::Output(m) => outputs.push((i as u32, m)),
+            NodeKind::Delay(k) => {
+                if delay_len.checked_add(k).is_none() {
+                    return Err(err(
+                        spec.nodes[i].line,
+                        Problem::BadValue {
+                            what: format!("delay node {:?}", node.name),
+                            reason: "the delay lines together are too long".into(),
+                        },
+                    ));
+                }
+                delays.push(DelayLine {
+                    node: i as u32,
+                    steps: k,
+                    offset: delay_len,
+                    head: 0,
+                });
+                delay_len += k;
+            }
+            NodeKind::Neuron
+            | NodeKind::Sensilla { .. }
+            | NodeKind::Clock(_)
+            | NodeKind::Lif
+            | NodeKind::SpikePhase { .. } => {}
+        }
+    }
+    let spiking = build_spiking(&nodes, &mut lif_specs, &synapse_specs);
+    let mut values = vec![0.0; n];
+    for &(i, v) in &constants {
+        values[i as usize] = v;
+    }
+
+    let eval = eval
+        .iter()
+        .map(|&i| {
+            let i = i as usize;
+            (
+                i as u32,
+                in_offsets[i],
+                in_offsets[i + 1],
+                nodes[i].activation,
+            )
+        })
+        .collect();
+    let node_by_name = nodes
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.name.clone(), i as u32))
+        .collect();
+    let edge_by_name = edges_info
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (e.name.clone(), i as u32))
+        .collect();
+    Ok(Circuit {
+        name: spec.name.clone(),
+        description: spec.description.clone(),
+        source: spec.source.clone(),
+        nodes,
+        edges: edges_info,
+        node_by_name,
+        edge_by_name,
+        values,
+        in_offsets,
+        in_src,
+        in_weight,
+        eval,
+        inputs,
+        constants,
+        outputs,
+        delays,
+        delay_buf: vec![0.0; delay_len as usize],
+        plastic,
+        updates: 0,
+        spiking,
+    })
+}
+
+/// The nodes of the file, checked kind by kind, with the lif parameters and the index by name.
+struct Nodes<'a> {
+    index: HashMap<&'a str, usize>,
+    nodes: Vec<NodeInfo>,
+    lif_specs: HashMap<usize, LifSpec>,
+}
+
+/// Checks and builds every node in file order, then the lif nodes the spike-phase readouts name.
+fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, CircuitError> {
+    let err = |line: usize, problem: Problem| params.err(line, problem);
     let mut index: HashMap<&str, usize> = HashMap::with_capacity(spec.nodes.len());
     let mut nodes = Vec::with_capacity(spec.nodes.len());
     let mut mode_owner: HashMap<Mode, usize> = HashMap::new();
@@ -312,7 +398,7 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
             KindSpec::Clock { phase } => {
                 let p = match phase {
                     None => 0.0,
-                    Some(q) => phase_value(&params, q, &n.name)?,
+                    Some(q) => phase_value(params, q, &n.name)?,
                 };
                 (NodeKind::Clock(p), Activation::Linear)
             }
@@ -367,7 +453,7 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
                 }
                 let ph = match phase {
                     None => 0.0,
-                    Some(q) => phase_value(&params, q, &n.name)?,
+                    Some(q) => phase_value(params, q, &n.name)?,
                 };
                 lif_specs.insert(
                     i,
@@ -386,7 +472,7 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
             KindSpec::SpikePhase { neuron, reference } => {
                 let r = match reference {
                     None => 0.0,
-                    Some(q) => phase_value(&params, q, &n.name)?,
+                    Some(q) => phase_value(params, q, &n.name)?,
                 };
                 readout_specs.push((i, neuron.clone()));
                 (
@@ -429,15 +515,25 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
             },
         ));
     }
+    Ok(Nodes {
+        index,
+        nodes,
+        lif_specs,
+    })
+}
 
-    // Edges, in file order.
-    struct Edge {
-        from: usize,
-        to: usize,
-        weight: f64,
-        line: usize,
-        plastic: Option<(usize, usize, f64, f64, f64)>,
-    }
+/// (from, to, weight, delay, spike source) of an edge into a lif node.
+type SynapseSpec = (usize, usize, f64, u32, bool);
+
+/// Checks and builds every edge in file order: its ends, weight, learning rule and, into a
+/// lif node, its synapse.
+fn build_edges(
+    spec: &Spec,
+    params: &Params,
+    index: &HashMap<&str, usize>,
+    nodes: &[NodeInfo],
+) -> Result<(Vec<Edge>, Vec<SynapseSpec>), CircuitError> {
+    let err = |line: usize, problem: Problem| params.err(line, problem);
     let mut edges = Vec::with_capacity(spec.edges.len());
     // (from, to, weight, delay, spike source) of every edge into a lif node, in file order.
     let mut synapse_specs: Vec<(usize, usize, f64, u32, bool)> = Vec::new();
@@ -582,15 +678,71 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
             plastic,
         });
     }
+    Ok((edges, synapse_specs))
+}
 
-    // Delays must hear something.
+/// The file's parameters with `overrides` applied (each must name one of them).
+fn params_with_overrides<'a>(
+    spec: &'a Spec,
+    overrides: &BTreeMap<String, f64>,
+) -> Result<Params<'a>, CircuitError> {
+    let file = spec.source.as_str();
+    let mut values: HashMap<&str, f64> = spec
+        .params
+        .iter()
+        .map(|p| (p.name.as_str(), p.value))
+        .collect();
+    let known = if spec.params.is_empty() {
+        "none".to_string()
+    } else {
+        spec.params
+            .iter()
+            .map(|p| p.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    for (name, &v) in overrides {
+        match values.get_mut(name.as_str()) {
+            Some(slot) => *slot = v,
+            None => {
+                return Err(CircuitError::UnknownOverride {
+                    file: file.to_string(),
+                    name: name.clone(),
+                    known,
+                })
+            }
+        }
+    }
+    Ok(Params {
+        file,
+        values,
+        known,
+    })
+}
+
+/// A checked edge, in file order.
+struct Edge {
+    from: usize,
+    to: usize,
+    weight: f64,
+    line: usize,
+    plastic: Option<(usize, usize, f64, f64, f64)>,
+}
+
+/// Delays must hear something.
+fn check_delays_heard(
+    spec: &Spec,
+    params: &Params,
+    nodes: &[NodeInfo],
+    edges: &[Edge],
+) -> Result<(), CircuitError> {
     let mut heard = vec![false; nodes.len()];
-    for e in &edges {
+    for e in edges {
         heard[e.to] = true;
     }
     for (i, n) in nodes.iter().enumerate() {
         if matches!(n.kind, NodeKind::Delay(_)) && !heard[i] {
-            return Err(err(
+            return Err(params.err(
                 spec.nodes[i].line,
                 Problem::DelayWithoutInput {
                     node: n.name.clone(),
@@ -598,7 +750,15 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
             ));
         }
     }
+    Ok(())
+}
 
+/// The order neurons and outputs are computed in; refuses a cycle without a delay.
+fn evaluation_order(
+    params: &Params,
+    nodes: &[NodeInfo],
+    edges: &[Edge],
+) -> Result<Vec<u32>, CircuitError> {
     // Evaluation order: Kahn's algorithm over neurons and outputs, smallest file index first
     // among the ready ones. Inputs, constants and delays have their values at the start of an
     // update, so edges from them are no dependency; edges into delays are read after phase 1.
@@ -606,7 +766,7 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
     let n = nodes.len();
     let mut indegree = vec![0usize; n];
     let mut succ: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for e in &edges {
+    for e in edges {
         if computed(e.from) && computed(e.to) {
             indegree[e.to] += 1;
             succ[e.from].push(e.to);
@@ -666,137 +826,72 @@ pub fn build(spec: &Spec, overrides: &BTreeMap<String, f64>) -> Result<Circuit, 
             .unwrap_or(0);
         let mut path: Vec<String> = cycle.iter().map(|&i| nodes[i].name.clone()).collect();
         path.push(nodes[cycle[0]].name.clone());
-        return Err(err(line, Problem::Cycle { path }));
+        return Err(params.err(line, Problem::Cycle { path }));
     }
+    Ok(eval)
+}
 
-    // Compressed sparse rows by target; within a target, edges keep their file order.
-    let mut in_offsets = vec![0u32; n + 1];
-    for e in &edges {
-        in_offsets[e.to + 1] += 1;
-    }
-    for i in 0..n {
-        in_offsets[i + 1] += in_offsets[i];
-    }
-    let mut fill: Vec<u32> = in_offsets[..n].to_vec();
-    let n_edges = edges.len();
-    let mut in_src = vec![0u32; n_edges];
-    let mut in_weight = vec![0.0; n_edges];
-    let mut infos: Vec<Option<EdgeInfo>> = vec![None; n_edges];
-    let mut plastic = Vec::new();
-    for (e, es) in edges.iter().zip(&spec.edges) {
-        let at = fill[e.to] as usize;
-        fill[e.to] += 1;
-        in_src[at] = e.from as u32;
-        in_weight[at] = e.weight;
-        let plastic_index = e.plastic.map(|(pre, post, eta, w_min, w_max)| {
-            plastic.push(Plastic {
-                edge: at as u32,
-                pre: pre as u32,
-                post: post as u32,
-                eta,
-                w_min,
-                w_max,
-            });
-            plastic.len() - 1
-        });
-        infos[at] = Some(EdgeInfo {
-            name: es.name.clone(),
-            from: e.from as u32,
-            to: e.to as u32,
-            label: es.weight.as_ref().map_or_else(|| "0".to_string(), label),
-            plastic: plastic_index,
-        });
-    }
-    let edges_info: Vec<EdgeInfo> = infos
-        .into_iter()
-        .map(|e| e.expect("every slot filled"))
-        .collect();
+/// Compressed sparse rows by target; within a target, edges keep their file order.
+struct SparseRows {
+    in_offsets: Vec<u32>,
+    in_src: Vec<u32>,
+    in_weight: Vec<f64>,
+    edges: Vec<EdgeInfo>,
+    plastic: Vec<Plastic>,
+}
 
-    let mut inputs = Vec::new();
-    let mut constants = Vec::new();
-    let mut outputs = Vec::new();
-    let mut delays = Vec::new();
-    let mut delay_len = 0u32;
-    for (i, node) in nodes.iter().enumerate() {
-        match node.kind {
-            NodeKind::Input(a) => inputs.push((i as u32, a.slot() as u32)),
-            NodeKind::Constant(v) => constants.push((i as u32, v)),
-            NodeKind::Output(m) => outputs.push((i as u32, m)),
-            NodeKind::Delay(k) => {
-                if delay_len.checked_add(k).is_none() {
-                    return Err(err(
-                        spec.nodes[i].line,
-                        Problem::BadValue {
-                            what: format!("delay node {:?}", node.name),
-                            reason: "the delay lines together are too long".into(),
-                        },
-                    ));
-                }
-                delays.push(DelayLine {
-                    node: i as u32,
-                    steps: k,
-                    offset: delay_len,
-                    head: 0,
+impl SparseRows {
+    fn new(spec: &Spec, edges: &[Edge], nodes_len: usize) -> SparseRows {
+        let n = nodes_len;
+        let mut in_offsets = vec![0u32; n + 1];
+        for e in edges {
+            in_offsets[e.to + 1] += 1;
+        }
+        for i in 0..n {
+            in_offsets[i + 1] += in_offsets[i];
+        }
+        let mut fill: Vec<u32> = in_offsets[..n].to_vec();
+        let n_edges = edges.len();
+        let mut in_src = vec![0u32; n_edges];
+        let mut in_weight = vec![0.0; n_edges];
+        let mut infos: Vec<Option<EdgeInfo>> = vec![None; n_edges];
+        let mut plastic = Vec::new();
+        for (e, es) in edges.iter().zip(&spec.edges) {
+            let at = fill[e.to] as usize;
+            fill[e.to] += 1;
+            in_src[at] = e.from as u32;
+            in_weight[at] = e.weight;
+            let plastic_index = e.plastic.map(|(pre, post, eta, w_min, w_max)| {
+                plastic.push(Plastic {
+                    edge: at as u32,
+                    pre: pre as u32,
+                    post: post as u32,
+                    eta,
+                    w_min,
+                    w_max,
                 });
-                delay_len += k;
-            }
-            NodeKind::Neuron
-            | NodeKind::Sensilla { .. }
-            | NodeKind::Clock(_)
-            | NodeKind::Lif
-            | NodeKind::SpikePhase { .. } => {}
+                plastic.len() - 1
+            });
+            infos[at] = Some(EdgeInfo {
+                name: es.name.clone(),
+                from: e.from as u32,
+                to: e.to as u32,
+                label: es.weight.as_ref().map_or_else(|| "0".to_string(), label),
+                plastic: plastic_index,
+            });
+        }
+        let edges_info: Vec<EdgeInfo> = infos
+            .into_iter()
+            .map(|e| e.expect("every slot filled"))
+            .collect();
+        SparseRows {
+            in_offsets,
+            in_src,
+            in_weight,
+            edges: edges_info,
+            plastic,
         }
     }
-    let spiking = build_spiking(&nodes, &mut lif_specs, &synapse_specs);
-    let mut values = vec![0.0; n];
-    for &(i, v) in &constants {
-        values[i as usize] = v;
-    }
-
-    let eval = eval
-        .iter()
-        .map(|&i| {
-            let i = i as usize;
-            (
-                i as u32,
-                in_offsets[i],
-                in_offsets[i + 1],
-                nodes[i].activation,
-            )
-        })
-        .collect();
-    let node_by_name = nodes
-        .iter()
-        .enumerate()
-        .map(|(i, n)| (n.name.clone(), i as u32))
-        .collect();
-    let edge_by_name = edges_info
-        .iter()
-        .enumerate()
-        .map(|(i, e)| (e.name.clone(), i as u32))
-        .collect();
-    Ok(Circuit {
-        name: spec.name.clone(),
-        description: spec.description.clone(),
-        source: spec.source.clone(),
-        nodes,
-        edges: edges_info,
-        node_by_name,
-        edge_by_name,
-        values,
-        in_offsets,
-        in_src,
-        in_weight,
-        eval,
-        inputs,
-        constants,
-        outputs,
-        delays,
-        delay_buf: vec![0.0; delay_len as usize],
-        plastic,
-        updates: 0,
-        spiking,
-    })
 }
 
 /// A phase in cycles, in [0, 1).
