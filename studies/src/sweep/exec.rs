@@ -109,9 +109,14 @@ fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Execution) -> Fate {
     let start = Instant::now();
     let dir = point_dir(out, p);
     let fail = |error: String| {
-        // Best effort: the error is also in results.csv.
-        let _ = std::fs::create_dir_all(&dir);
-        let _ = std::fs::write(dir.join(rundir::ERROR), format!("{error}\n"));
+        // The error is also in results.csv; a point folder that cannot take error.txt is said
+        // on stderr, not passed over in silence.
+        let path = dir.join(rundir::ERROR);
+        if let Err(e) =
+            std::fs::create_dir_all(&dir).and_then(|()| std::fs::write(&path, format!("{error}\n")))
+        {
+            eprintln!("sweep: cannot write {}: {e}", path.display());
+        }
         Fate::Failed {
             error,
             wall_s: start.elapsed().as_secs_f64(),
