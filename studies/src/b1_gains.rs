@@ -466,6 +466,9 @@ impl OperatingPoint {
     }
 }
 
+/// The silenced flights' strain samples at +q and at -q, keyed by step.
+type StrainProfiles = [BTreeMap<u64, [f64; 2]>; 2];
+
 impl Bench<'_> {
     /// The hover with circuit file `c`.
     fn with_circuit(&self, c: &str) -> anyhow::Result<toml::Table> {
@@ -506,10 +509,10 @@ impl Bench<'_> {
         op: &OperatingPoint,
         q: f64,
         tag: &str,
-    ) -> anyhow::Result<(f64, f64, [BTreeMap<u64, [f64; 2]>; 2])> {
+    ) -> anyhow::Result<(f64, f64, StrainProfiles)> {
         let mut e2e = [0.0; 2];
         let mut strain = [0.0; 2];
-        let mut profile: [BTreeMap<u64, [f64; 2]>; 2] = Default::default();
+        let mut profile: StrainProfiles = Default::default();
         for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
             let on = self.run(
                 &rate(&self.with_circuit(self.control)?, sgn * q)?,
@@ -538,7 +541,7 @@ impl Bench<'_> {
         op: &OperatingPoint,
         q: f64,
         m1: f64,
-        profile: &[BTreeMap<u64, [f64; 2]>; 2],
+        profile: &StrainProfiles,
         tag: &str,
     ) -> anyhow::Result<f64> {
         let command = op.command;
