@@ -2,7 +2,7 @@
 
 use crate::engine::{Activation, Circuit, DelayLine, EdgeInfo, NodeInfo, NodeKind, Plastic};
 use crate::error::{CircuitError, Problem};
-use crate::spec::{ActivationSpec, KindSpec, Located, Quantity, Spec};
+use crate::spec::{ActivationSpec, KindSpec, Located, NodeSpec, Quantity, Spec};
 use crate::spiking::{ClockNode, Lif, PhaseReadout, SensillaNode, Spiking, Synapse};
 use protocol::modes::Mode;
 use protocol::sensors_to_circuit::Afferent;
@@ -228,7 +228,6 @@ struct Nodes<'a> {
 
 /// Checks and builds every node in file order, then the lif nodes the spike-phase readouts name.
 fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, CircuitError> {
-    let err = |line: usize, problem: Problem| params.err(line, problem);
     let mut index: HashMap<&str, usize> = HashMap::with_capacity(spec.nodes.len());
     let mut nodes = Vec::with_capacity(spec.nodes.len());
     let mut mode_owner: HashMap<Mode, usize> = HashMap::new();
@@ -236,7 +235,7 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
     let mut readout_specs: Vec<(usize, Located<String>)> = Vec::new();
     for (i, n) in spec.nodes.iter().enumerate() {
         if let Some(&first) = index.get(n.name.as_str()) {
-            return Err(err(
+            return Err(params.err(
                 n.line,
                 Problem::DuplicateNode {
                     name: n.name.clone(),
@@ -245,105 +244,24 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
             ));
         }
         index.insert(n.name.as_str(), i);
-        let activation = |a: &ActivationSpec| -> Result<Activation, CircuitError> {
-            Ok(match a {
-                ActivationSpec::Linear => Activation::Linear,
-                ActivationSpec::Tanh => Activation::Tanh,
-                ActivationSpec::Relu => Activation::Relu,
-                ActivationSpec::Sigmoid => Activation::Sigmoid,
-                ActivationSpec::Clamp { min, max } => {
-                    let lo = params.get(min)?;
-                    let hi = params.get(max)?;
-                    if lo.is_nan() || hi.is_nan() || lo > hi {
-                        return Err(err(
-                            min.line,
-                            Problem::BadValue {
-                                what: format!("clamp of node {:?}", n.name),
-                                reason: format!("min {lo} is not at most max {hi}"),
-                            },
-                        ));
-                    }
-                    Activation::Clamp { min: lo, max: hi }
-                }
-            })
-        };
         let (kind, act) = match &n.kind {
             KindSpec::Input { afferent, unit } => {
-                let a = Afferent::from_name(&afferent.value).ok_or_else(|| {
-                    err(
-                        afferent.line,
-                        Problem::UnknownAfferent {
-                            node: n.name.clone(),
-                            afferent: afferent.value.clone(),
-                            known: Afferent::names().join(", "),
-                        },
-                    )
-                })?;
-                if let Some(u) = unit {
-                    if u.value != afferent_unit(a) {
-                        return Err(err(
-                            u.line,
-                            Problem::UnitMismatch {
-                                node: n.name.clone(),
-                                declared: u.value.clone(),
-                                what: format!("afferent {}", a.name()),
-                                actual: afferent_unit(a).to_string(),
-                            },
-                        ));
-                    }
-                }
-                (NodeKind::Input(a), Activation::Linear)
+                (input_node(params, n, afferent, unit)?, Activation::Linear)
             }
             KindSpec::Constant { value } => {
                 let v = params.finite(value, || format!("value of node {:?}", n.name))?;
                 (NodeKind::Constant(v), Activation::Linear)
             }
-            KindSpec::Neuron { activation: a } => (NodeKind::Neuron, activation(a)?),
-            KindSpec::Delay { steps } => {
-                let k = params.get(steps)?;
-                if !(1.0..=MAX_DELAY_STEPS as f64).contains(&k) || k.fract() != 0.0 {
-                    return Err(err(
-                        steps.line,
-                        Problem::BadValue {
-                            what: format!("steps of delay node {:?}", n.name),
-                            reason: format!(
-                                "{k} is not a whole number of updates from 1 to {MAX_DELAY_STEPS}"
-                            ),
-                        },
-                    ));
-                }
-                (NodeKind::Delay(k as u32), Activation::Linear)
-            }
+            KindSpec::Neuron { activation: a } => (NodeKind::Neuron, activation(params, n, a)?),
+            KindSpec::Delay { steps } => (delay_node(params, n, steps)?, Activation::Linear),
             KindSpec::Output {
                 mode,
                 unit,
                 activation: a,
             } => {
-                let m = Mode::from_name(&mode.value).ok_or_else(|| {
-                    err(
-                        mode.line,
-                        Problem::UnknownMode {
-                            node: n.name.clone(),
-                            mode: mode.value.clone(),
-                            known: Mode::names().join(", "),
-                        },
-                    )
-                })?;
-                if let Some(u) = unit {
-                    if u.value != m.unit() {
-                        return Err(err(
-                            u.line,
-                            Problem::UnitMismatch {
-                                node: n.name.clone(),
-                                declared: u.value.clone(),
-                                what: format!("mode {}", m.name()),
-                                actual: m.unit().to_string(),
-                            },
-                        ));
-                    }
-                }
+                let m = output_mode(params, n, mode, unit)?;
                 if let Some(&other) = mode_owner.get(&m) {
-                    return Err(err(
+                    return Err(params.err(
                         mode.line,
                         Problem::DuplicateOutput {
                             node: n.name.clone(),
@@ -353,55 +271,16 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
                     ));
                 }
                 mode_owner.insert(m, i);
-                (NodeKind::Output(m), activation(a)?)
+                (NodeKind::Output(m), activation(params, n, a)?)
             }
-            KindSpec::Sensilla { haltere, field } => {
-                let h = match haltere.value.as_str() {
-                    "left" => 0u16,
-                    "right" => 1u16,
-                    other => {
-                        return Err(err(
-                            haltere.line,
-                            Problem::UnknownHaltere {
-                                node: n.name.clone(),
-                                haltere: other.to_string(),
-                            },
-                        ))
-                    }
-                };
-                let f = match field {
-                    None => None,
-                    Some(q) => {
-                        let v = params.get(q)?;
-                        if !(0.0..=255.0).contains(&v) || v.fract() != 0.0 {
-                            return Err(err(
-                                q.line,
-                                Problem::BadValue {
-                                    what: format!("field of node {:?}", n.name),
-                                    reason: format!(
-                                        "{v} is not a field index (a whole number from 0 to 255)"
-                                    ),
-                                },
-                            ));
-                        }
-                        Some(v as u16)
-                    }
-                };
-                (
-                    NodeKind::Sensilla {
-                        haltere: h,
-                        field: f,
-                    },
-                    Activation::Linear,
-                )
-            }
-            KindSpec::Clock { phase } => {
-                let p = match phase {
-                    None => 0.0,
-                    Some(q) => phase_value(params, q, &n.name)?,
-                };
-                (NodeKind::Clock(p), Activation::Linear)
-            }
+            KindSpec::Sensilla { haltere, field } => (
+                sensilla_node(params, n, haltere, field)?,
+                Activation::Linear,
+            ),
+            KindSpec::Clock { phase } => (
+                NodeKind::Clock(optional_phase(params, phase, &n.name)?),
+                Activation::Linear,
+            ),
             KindSpec::Lif {
                 tau_ms,
                 threshold,
@@ -411,69 +290,26 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
                 once_per_wingbeat,
                 phase,
             } => {
-                let tau = params.finite(tau_ms, || format!("tau_ms of node {:?}", n.name))?;
-                if !(tau > 0.0 && tau <= 1e6) {
-                    return Err(err(
-                        tau_ms.line,
-                        Problem::BadValue {
-                            what: format!("tau_ms of node {:?}", n.name),
-                            reason: format!("{tau} is not in (0, 1000000] ms"),
-                        },
-                    ));
-                }
-                let opt = |q: &Option<Located<Quantity>>, what: &str| match q {
-                    None => Ok(0.0),
-                    Some(q) => params.finite(q, || format!("{what} of node {:?}", n.name)),
-                };
-                let thr = params.finite(threshold, || format!("threshold of node {:?}", n.name))?;
-                let rest_v = opt(rest, "rest")?;
-                let reset_v = opt(reset, "reset")?;
-                if reset_v >= thr {
-                    return Err(err(
-                        reset.as_ref().map_or(threshold.line, |q| q.line),
-                        Problem::BadValue {
-                            what: format!("reset of node {:?}", n.name),
-                            reason: format!(
-                                "reset {reset_v} must be below the threshold {thr}, or the neuron fires at every step"
-                            ),
-                        },
-                    ));
-                }
-                let refr = opt(refractory_steps, "refractory_steps")?;
-                if !(0.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&refr) || refr.fract() != 0.0 {
-                    return Err(err(
-                        refractory_steps.as_ref().map_or(n.line, |q| q.line),
-                        Problem::BadValue {
-                            what: format!("refractory_steps of node {:?}", n.name),
-                            reason: format!(
-                                "{refr} is not a whole number of steps from 0 to {MAX_SYNAPTIC_DELAY_STEPS}"
-                            ),
-                        },
-                    ));
-                }
-                let ph = match phase {
-                    None => 0.0,
-                    Some(q) => phase_value(params, q, &n.name)?,
-                };
+                let (tau_s, threshold, rest, reset) =
+                    lif_membrane(params, n, tau_ms, threshold, rest, reset)?;
+                let refractory_steps = lif_refractory(params, n, refractory_steps)?;
+                let phase = optional_phase(params, phase, &n.name)?;
                 lif_specs.insert(
                     i,
                     LifSpec {
-                        tau_s: tau * 1e-3,
-                        threshold: thr,
-                        rest: rest_v,
-                        reset: reset_v,
-                        refractory_steps: refr as u32,
+                        tau_s,
+                        threshold,
+                        rest,
+                        reset,
+                        refractory_steps,
                         once_per_wingbeat: *once_per_wingbeat,
-                        phase: ph,
+                        phase,
                     },
                 );
                 (NodeKind::Lif, Activation::Linear)
             }
             KindSpec::SpikePhase { neuron, reference } => {
-                let r = match reference {
-                    None => 0.0,
-                    Some(q) => phase_value(params, q, &n.name)?,
-                };
+                let r = optional_phase(params, reference, &n.name)?;
                 readout_specs.push((i, neuron.clone()));
                 (
                     NodeKind::SpikePhase {
@@ -490,9 +326,262 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
             activation: act,
         });
     }
+    resolve_readouts(params, &index, &mut nodes, &readout_specs)?;
+    Ok(Nodes {
+        index,
+        nodes,
+        lif_specs,
+    })
+}
 
-    // Spike-phase readouts name a lif node.
-    for (i, neuron) in &readout_specs {
+/// The activation of a neuron or output node (a clamp's min must be at most its max).
+fn activation(
+    params: &Params,
+    n: &NodeSpec,
+    a: &ActivationSpec,
+) -> Result<Activation, CircuitError> {
+    Ok(match a {
+        ActivationSpec::Linear => Activation::Linear,
+        ActivationSpec::Tanh => Activation::Tanh,
+        ActivationSpec::Relu => Activation::Relu,
+        ActivationSpec::Sigmoid => Activation::Sigmoid,
+        ActivationSpec::Clamp { min, max } => {
+            let lo = params.get(min)?;
+            let hi = params.get(max)?;
+            if lo.is_nan() || hi.is_nan() || lo > hi {
+                return Err(params.err(
+                    min.line,
+                    Problem::BadValue {
+                        what: format!("clamp of node {:?}", n.name),
+                        reason: format!("min {lo} is not at most max {hi}"),
+                    },
+                ));
+            }
+            Activation::Clamp { min: lo, max: hi }
+        }
+    })
+}
+
+/// An input node: a known afferent, and the afferent's unit if the file declares one.
+fn input_node(
+    params: &Params,
+    n: &NodeSpec,
+    afferent: &Located<String>,
+    unit: &Option<Located<String>>,
+) -> Result<NodeKind, CircuitError> {
+    let a = Afferent::from_name(&afferent.value).ok_or_else(|| {
+        params.err(
+            afferent.line,
+            Problem::UnknownAfferent {
+                node: n.name.clone(),
+                afferent: afferent.value.clone(),
+                known: Afferent::names().join(", "),
+            },
+        )
+    })?;
+    if let Some(u) = unit {
+        if u.value != afferent_unit(a) {
+            return Err(params.err(
+                u.line,
+                Problem::UnitMismatch {
+                    node: n.name.clone(),
+                    declared: u.value.clone(),
+                    what: format!("afferent {}", a.name()),
+                    actual: afferent_unit(a).to_string(),
+                },
+            ));
+        }
+    }
+    Ok(NodeKind::Input(a))
+}
+
+/// A delay node: a whole number of updates from 1 to [`MAX_DELAY_STEPS`].
+fn delay_node(
+    params: &Params,
+    n: &NodeSpec,
+    steps: &Located<Quantity>,
+) -> Result<NodeKind, CircuitError> {
+    let k = params.get(steps)?;
+    if !(1.0..=MAX_DELAY_STEPS as f64).contains(&k) || k.fract() != 0.0 {
+        return Err(params.err(
+            steps.line,
+            Problem::BadValue {
+                what: format!("steps of delay node {:?}", n.name),
+                reason: format!("{k} is not a whole number of updates from 1 to {MAX_DELAY_STEPS}"),
+            },
+        ));
+    }
+    Ok(NodeKind::Delay(k as u32))
+}
+
+/// The mode of an output node: a known mode, and the mode's unit if the file declares one.
+/// (That no other output drives the same mode is the caller's check.)
+fn output_mode(
+    params: &Params,
+    n: &NodeSpec,
+    mode: &Located<String>,
+    unit: &Option<Located<String>>,
+) -> Result<Mode, CircuitError> {
+    let m = Mode::from_name(&mode.value).ok_or_else(|| {
+        params.err(
+            mode.line,
+            Problem::UnknownMode {
+                node: n.name.clone(),
+                mode: mode.value.clone(),
+                known: Mode::names().join(", "),
+            },
+        )
+    })?;
+    if let Some(u) = unit {
+        if u.value != m.unit() {
+            return Err(params.err(
+                u.line,
+                Problem::UnitMismatch {
+                    node: n.name.clone(),
+                    declared: u.value.clone(),
+                    what: format!("mode {}", m.name()),
+                    actual: m.unit().to_string(),
+                },
+            ));
+        }
+    }
+    Ok(m)
+}
+
+/// A sensilla node: the left or right haltere, and optionally one field (0 to 255).
+fn sensilla_node(
+    params: &Params,
+    n: &NodeSpec,
+    haltere: &Located<String>,
+    field: &Option<Located<Quantity>>,
+) -> Result<NodeKind, CircuitError> {
+    let h = match haltere.value.as_str() {
+        "left" => 0u16,
+        "right" => 1u16,
+        other => {
+            return Err(params.err(
+                haltere.line,
+                Problem::UnknownHaltere {
+                    node: n.name.clone(),
+                    haltere: other.to_string(),
+                },
+            ))
+        }
+    };
+    let f = match field {
+        None => None,
+        Some(q) => {
+            let v = params.get(q)?;
+            if !(0.0..=255.0).contains(&v) || v.fract() != 0.0 {
+                return Err(params.err(
+                    q.line,
+                    Problem::BadValue {
+                        what: format!("field of node {:?}", n.name),
+                        reason: format!("{v} is not a field index (a whole number from 0 to 255)"),
+                    },
+                ));
+            }
+            Some(v as u16)
+        }
+    };
+    Ok(NodeKind::Sensilla {
+        haltere: h,
+        field: f,
+    })
+}
+
+/// A phase the file may leave out (0 then).
+fn optional_phase(
+    params: &Params,
+    q: &Option<Located<Quantity>>,
+    node: &str,
+) -> Result<f64, CircuitError> {
+    match q {
+        None => Ok(0.0),
+        Some(q) => phase_value(params, q, node),
+    }
+}
+
+/// (tau in s, threshold, rest, reset) of a lif node: tau in (0, 1e6] ms, reset below the
+/// threshold; rest and reset default to 0.
+fn lif_membrane(
+    params: &Params,
+    n: &NodeSpec,
+    tau_ms: &Located<Quantity>,
+    threshold: &Located<Quantity>,
+    rest: &Option<Located<Quantity>>,
+    reset: &Option<Located<Quantity>>,
+) -> Result<(f64, f64, f64, f64), CircuitError> {
+    let tau = params.finite(tau_ms, || format!("tau_ms of node {:?}", n.name))?;
+    if !(tau > 0.0 && tau <= 1e6) {
+        return Err(params.err(
+            tau_ms.line,
+            Problem::BadValue {
+                what: format!("tau_ms of node {:?}", n.name),
+                reason: format!("{tau} is not in (0, 1000000] ms"),
+            },
+        ));
+    }
+    let thr = params.finite(threshold, || format!("threshold of node {:?}", n.name))?;
+    let rest_v = optional_finite(params, n, rest, "rest")?;
+    let reset_v = optional_finite(params, n, reset, "reset")?;
+    if reset_v >= thr {
+        return Err(params.err(
+            reset.as_ref().map_or(threshold.line, |q| q.line),
+            Problem::BadValue {
+                what: format!("reset of node {:?}", n.name),
+                reason: format!(
+                    "reset {reset_v} must be below the threshold {thr}, or the neuron fires at every step"
+                ),
+            },
+        ));
+    }
+    Ok((tau * 1e-3, thr, rest_v, reset_v))
+}
+
+/// The refractory steps of a lif node: a whole number from 0 (the default) to
+/// [`MAX_SYNAPTIC_DELAY_STEPS`].
+fn lif_refractory(
+    params: &Params,
+    n: &NodeSpec,
+    refractory_steps: &Option<Located<Quantity>>,
+) -> Result<u32, CircuitError> {
+    let refr = optional_finite(params, n, refractory_steps, "refractory_steps")?;
+    if !(0.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&refr) || refr.fract() != 0.0 {
+        return Err(params.err(
+            refractory_steps.as_ref().map_or(n.line, |q| q.line),
+            Problem::BadValue {
+                what: format!("refractory_steps of node {:?}", n.name),
+                reason: format!(
+                    "{refr} is not a whole number of steps from 0 to {MAX_SYNAPTIC_DELAY_STEPS}"
+                ),
+            },
+        ));
+    }
+    Ok(refr as u32)
+}
+
+/// A finite field of node `n` the file may leave out (0 then).
+fn optional_finite(
+    params: &Params,
+    n: &NodeSpec,
+    q: &Option<Located<Quantity>>,
+    what: &str,
+) -> Result<f64, CircuitError> {
+    match q {
+        None => Ok(0.0),
+        Some(q) => params.finite(q, || format!("{what} of node {:?}", n.name)),
+    }
+}
+
+/// Points each spike-phase readout at the lif node it names (any other node is refused).
+fn resolve_readouts(
+    params: &Params,
+    index: &HashMap<&str, usize>,
+    nodes: &mut [NodeInfo],
+    readout_specs: &[(usize, Located<String>)],
+) -> Result<(), CircuitError> {
+    for (i, neuron) in readout_specs {
         let what = match index.get(neuron.value.as_str()) {
             Some(&j) if matches!(nodes[j].kind, NodeKind::Lif) => {
                 if let NodeKind::SpikePhase { reference, .. } = nodes[*i].kind {
@@ -506,7 +595,7 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
             Some(&j) => format!("a {} node", nodes[j].kind.name()),
             None => "no node".to_string(),
         };
-        return Err(err(
+        return Err(params.err(
             neuron.line,
             Problem::NotALif {
                 node: nodes[*i].name.clone(),
@@ -515,11 +604,7 @@ fn build_nodes<'a>(spec: &'a Spec, params: &Params) -> Result<Nodes<'a>, Circuit
             },
         ));
     }
-    Ok(Nodes {
-        index,
-        nodes,
-        lif_specs,
-    })
+    Ok(())
 }
 
 /// (from, to, weight, delay, spike source) of an edge into a lif node.
