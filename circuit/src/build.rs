@@ -2,7 +2,9 @@
 
 use crate::engine::{Activation, Circuit, DelayLine, EdgeInfo, NodeInfo, NodeKind, Plastic};
 use crate::error::{CircuitError, Problem};
-use crate::spec::{ActivationSpec, KindSpec, Located, NodeSpec, Quantity, Spec};
+use crate::spec::{
+    ActivationSpec, EdgeSpec, KindSpec, LearnSpec, Located, NodeSpec, Quantity, Spec,
+};
 use crate::spiking::{ClockNode, Lif, PhaseReadout, SensillaNode, Spiking, Synapse};
 use protocol::modes::Mode;
 use protocol::sensors_to_circuit::Afferent;
@@ -618,142 +620,25 @@ fn build_edges(
     index: &HashMap<&str, usize>,
     nodes: &[NodeInfo],
 ) -> Result<(Vec<Edge>, Vec<SynapseSpec>), CircuitError> {
-    let err = |line: usize, problem: Problem| params.err(line, problem);
     let mut edges = Vec::with_capacity(spec.edges.len());
     // (from, to, weight, delay, spike source) of every edge into a lif node, in file order.
-    let mut synapse_specs: Vec<(usize, usize, f64, u32, bool)> = Vec::new();
+    let mut synapse_specs: Vec<SynapseSpec> = Vec::new();
     for e in &spec.edges {
-        let end = |which: &'static str, at: &Located<String>| {
-            index.get(at.value.as_str()).copied().ok_or_else(|| {
-                err(
-                    at.line,
-                    Problem::DanglingEdge {
-                        edge: e.name.clone(),
-                        end: which,
-                        name: at.value.clone(),
-                    },
-                )
-            })
-        };
-        let from = end("from", &e.from)?;
-        let to = end("to", &e.to)?;
-        if let NodeKind::Input(_)
-        | NodeKind::Constant(_)
-        | NodeKind::Sensilla { .. }
-        | NodeKind::Clock(_)
-        | NodeKind::SpikePhase { .. } = nodes[to].kind
-        {
-            return Err(err(
-                e.to.line,
-                Problem::EdgeIntoSource {
-                    edge: e.name.clone(),
-                    kind: nodes[to].kind.name(),
-                    node: nodes[to].name.clone(),
-                },
-            ));
-        }
+        let (from, to) = edge_ends(params, index, nodes, e)?;
         let weight = match &e.weight {
             Some(w) => params.finite(w, || format!("weight of edge {:?}", e.name))?,
             None => 0.0,
         };
-        let spiking_err = |reason: String| {
-            err(
-                e.line,
-                Problem::BadSpikingEdge {
-                    edge: e.name.clone(),
-                    reason,
-                },
-            )
-        };
-        let into_lif = matches!(nodes[to].kind, NodeKind::Lif);
-        let spike_source = matches!(nodes[from].kind, NodeKind::Lif | NodeKind::Sensilla { .. });
-        if into_lif {
-            let current_source =
-                matches!(nodes[from].kind, NodeKind::Clock(_) | NodeKind::Constant(_));
-            if !spike_source && !current_source {
-                return Err(spiking_err(format!(
-                    "a lif node hears spikes (from sensilla and lif nodes) and currents (from clock and constant nodes), not a {} node",
-                    nodes[from].kind.name()
-                )));
-            }
-            if e.learn.is_some() {
-                return Err(spiking_err(
-                    "edges into lif nodes do not learn (remove `learn`)".into(),
-                ));
-            }
-            if current_source && e.delay_steps.is_some() {
-                return Err(spiking_err(
-                    "`delay_steps` belongs to synapses (edges from sensilla and lif nodes)".into(),
-                ));
-            }
-        } else if let Some(d) = &e.delay_steps {
-            return Err(err(
-                d.line,
-                Problem::BadSpikingEdge {
-                    edge: e.name.clone(),
-                    reason: "`delay_steps` belongs to synapses into lif nodes".into(),
-                },
-            ));
-        }
-        let delay = match &e.delay_steps {
-            None => 1,
-            Some(q) => {
-                let d = params.get(q)?;
-                if !(1.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&d) || d.fract() != 0.0 {
-                    return Err(err(
-                        q.line,
-                        Problem::BadValue {
-                            what: format!("delay_steps of edge {:?}", e.name),
-                            reason: format!(
-                                "{d} is not a whole number of steps from 1 to {MAX_SYNAPTIC_DELAY_STEPS}"
-                            ),
-                        },
-                    ));
-                }
-                d as u32
-            }
-        };
-        if into_lif {
+        check_spiking_edge(params, nodes, e, from, to)?;
+        let delay = synaptic_delay(params, e)?;
+        if matches!(nodes[to].kind, NodeKind::Lif) {
+            let spike_source =
+                matches!(nodes[from].kind, NodeKind::Lif | NodeKind::Sensilla { .. });
             synapse_specs.push((from, to, weight, delay, spike_source));
         }
         let plastic = match &e.learn {
             None => None,
-            Some(l) => {
-                let factor =
-                    |role: &'static str, at: &Option<Located<String>>, default: usize| match at {
-                        None => Ok(default),
-                        Some(at) => index.get(at.value.as_str()).copied().ok_or_else(|| {
-                            err(
-                                at.line,
-                                Problem::UnknownNode {
-                                    edge: e.name.clone(),
-                                    role,
-                                    name: at.value.clone(),
-                                },
-                            )
-                        }),
-                    };
-                let pre = factor("pre", &l.pre, from)?;
-                let post = factor("post", &l.post, to)?;
-                let eta =
-                    params.finite(&l.eta, || format!("learning rate of edge {:?}", e.name))?;
-                let bound = |q: &Option<Located<Quantity>>, default: f64| match q {
-                    None => Ok(default),
-                    Some(q) => params.get(q),
-                };
-                let w_min = bound(&l.w_min, f64::NEG_INFINITY)?;
-                let w_max = bound(&l.w_max, f64::INFINITY)?;
-                if w_min.is_nan() || w_max.is_nan() || w_min > w_max {
-                    return Err(err(
-                        l.line,
-                        Problem::BadValue {
-                            what: format!("weight bounds of edge {:?}", e.name),
-                            reason: format!("w_min {w_min} is not at most w_max {w_max}"),
-                        },
-                    ));
-                }
-                Some((pre, post, eta, w_min, w_max))
-            }
+            Some(l) => Some(learning_rule(params, index, e, l, from, to)?),
         };
         edges.push(Edge {
             from,
@@ -764,6 +649,162 @@ fn build_edges(
         });
     }
     Ok((edges, synapse_specs))
+}
+
+/// (from, to) of an edge: both ends name a node, and the target is not a source node.
+fn edge_ends(
+    params: &Params,
+    index: &HashMap<&str, usize>,
+    nodes: &[NodeInfo],
+    e: &EdgeSpec,
+) -> Result<(usize, usize), CircuitError> {
+    let end = |which: &'static str, at: &Located<String>| {
+        index.get(at.value.as_str()).copied().ok_or_else(|| {
+            params.err(
+                at.line,
+                Problem::DanglingEdge {
+                    edge: e.name.clone(),
+                    end: which,
+                    name: at.value.clone(),
+                },
+            )
+        })
+    };
+    let from = end("from", &e.from)?;
+    let to = end("to", &e.to)?;
+    if let NodeKind::Input(_)
+    | NodeKind::Constant(_)
+    | NodeKind::Sensilla { .. }
+    | NodeKind::Clock(_)
+    | NodeKind::SpikePhase { .. } = nodes[to].kind
+    {
+        return Err(params.err(
+            e.to.line,
+            Problem::EdgeIntoSource {
+                edge: e.name.clone(),
+                kind: nodes[to].kind.name(),
+                node: nodes[to].name.clone(),
+            },
+        ));
+    }
+    Ok((from, to))
+}
+
+/// An edge into a lif node carries spikes (from sensilla and lif nodes) or a current (from
+/// clock and constant nodes), does not learn, and has `delay_steps` only as a synapse; no
+/// other edge has `delay_steps`.
+fn check_spiking_edge(
+    params: &Params,
+    nodes: &[NodeInfo],
+    e: &EdgeSpec,
+    from: usize,
+    to: usize,
+) -> Result<(), CircuitError> {
+    let spiking_err = |reason: String| {
+        params.err(
+            e.line,
+            Problem::BadSpikingEdge {
+                edge: e.name.clone(),
+                reason,
+            },
+        )
+    };
+    if matches!(nodes[to].kind, NodeKind::Lif) {
+        let spike_source = matches!(nodes[from].kind, NodeKind::Lif | NodeKind::Sensilla { .. });
+        let current_source = matches!(nodes[from].kind, NodeKind::Clock(_) | NodeKind::Constant(_));
+        if !spike_source && !current_source {
+            return Err(spiking_err(format!(
+                "a lif node hears spikes (from sensilla and lif nodes) and currents (from clock and constant nodes), not a {} node",
+                nodes[from].kind.name()
+            )));
+        }
+        if e.learn.is_some() {
+            return Err(spiking_err(
+                "edges into lif nodes do not learn (remove `learn`)".into(),
+            ));
+        }
+        if current_source && e.delay_steps.is_some() {
+            return Err(spiking_err(
+                "`delay_steps` belongs to synapses (edges from sensilla and lif nodes)".into(),
+            ));
+        }
+    } else if let Some(d) = &e.delay_steps {
+        return Err(params.err(
+            d.line,
+            Problem::BadSpikingEdge {
+                edge: e.name.clone(),
+                reason: "`delay_steps` belongs to synapses into lif nodes".into(),
+            },
+        ));
+    }
+    Ok(())
+}
+
+/// The synaptic delay of an edge: a whole number of steps from 1 (the default) to
+/// [`MAX_SYNAPTIC_DELAY_STEPS`].
+fn synaptic_delay(params: &Params, e: &EdgeSpec) -> Result<u32, CircuitError> {
+    match &e.delay_steps {
+        None => Ok(1),
+        Some(q) => {
+            let d = params.get(q)?;
+            if !(1.0..=MAX_SYNAPTIC_DELAY_STEPS as f64).contains(&d) || d.fract() != 0.0 {
+                return Err(params.err(
+                    q.line,
+                    Problem::BadValue {
+                        what: format!("delay_steps of edge {:?}", e.name),
+                        reason: format!(
+                            "{d} is not a whole number of steps from 1 to {MAX_SYNAPTIC_DELAY_STEPS}"
+                        ),
+                    },
+                ));
+            }
+            Ok(d as u32)
+        }
+    }
+}
+
+/// (pre, post, eta, w_min, w_max) of a plastic edge: its factors name nodes (default: the
+/// edge's ends), eta is finite, w_min is at most w_max (default: unbounded).
+fn learning_rule(
+    params: &Params,
+    index: &HashMap<&str, usize>,
+    e: &EdgeSpec,
+    l: &LearnSpec,
+    from: usize,
+    to: usize,
+) -> Result<(usize, usize, f64, f64, f64), CircuitError> {
+    let factor = |role: &'static str, at: &Option<Located<String>>, default: usize| match at {
+        None => Ok(default),
+        Some(at) => index.get(at.value.as_str()).copied().ok_or_else(|| {
+            params.err(
+                at.line,
+                Problem::UnknownNode {
+                    edge: e.name.clone(),
+                    role,
+                    name: at.value.clone(),
+                },
+            )
+        }),
+    };
+    let pre = factor("pre", &l.pre, from)?;
+    let post = factor("post", &l.post, to)?;
+    let eta = params.finite(&l.eta, || format!("learning rate of edge {:?}", e.name))?;
+    let bound = |q: &Option<Located<Quantity>>, default: f64| match q {
+        None => Ok(default),
+        Some(q) => params.get(q),
+    };
+    let w_min = bound(&l.w_min, f64::NEG_INFINITY)?;
+    let w_max = bound(&l.w_max, f64::INFINITY)?;
+    if w_min.is_nan() || w_max.is_nan() || w_min > w_max {
+        return Err(params.err(
+            l.line,
+            Problem::BadValue {
+                what: format!("weight bounds of edge {:?}", e.name),
+                reason: format!("w_min {w_min} is not at most w_max {w_max}"),
+            },
+        ));
+    }
+    Ok((pre, post, eta, w_min, w_max))
 }
 
 /// The file's parameters with `overrides` applied (each must name one of them).
