@@ -1,11 +1,9 @@
-//! `flyloop circuit draw` and circuit-file validation: thin commands over the circuit library.
+//! `flyloop circuit draw` and `flyloop bench circuit`: the arguments and the printing; the work
+//! is [`studies::circuit_tools`] and the circuit library.
 
-use anyhow::Context;
 use clap::Args;
-use std::collections::BTreeMap;
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::path::PathBuf;
+use studies::circuit_tools::{self as tools, Drawing};
 
 /// Arguments of `flyloop circuit draw`.
 #[derive(Debug, Clone, Args)]
@@ -36,145 +34,14 @@ pub fn run_bench_circuit(args: &BenchCircuitArgs) -> anyhow::Result<()> {
     let report = circuit::bench::time_updates(args.neurons, args.fan_in, args.updates)?;
     eprintln!("{}", report.summary);
     println!("{report}");
-    // The budget: a circuit answers each measurement within its exchange interval, half a
-    // wingbeat of the default fly (250 Hz), while the physics takes about as long.
-    let budget_s = 0.5 / 250.0;
-    let t = report.seconds_per_update;
-    println!(
-        "against the budget of one update within half a wingbeat at 250 Hz ({:.0} us): {} ({:.0} us per update, {:.3} of the budget)",
-        budget_s * 1e6,
-        if t <= budget_s { "met" } else { "NOT met" },
-        t * 1e6,
-        t / budget_s
-    );
+    println!("{}", tools::budget_verdict(report.seconds_per_update));
     Ok(())
-}
-
-/// Renders dot text to SVG with Graphviz's `dot`, if it is installed.
-fn graphviz_svg(dot: &str) -> anyhow::Result<Option<String>> {
-    let child = Command::new("dot")
-        .arg("-Tsvg")
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn();
-    let mut child = match child {
-        Ok(c) => c,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(e).context("cannot start Graphviz dot"),
-    };
-    child
-        .stdin
-        .take()
-        .context("no stdin for Graphviz dot")?
-        .write_all(dot.as_bytes())
-        .context("cannot feed Graphviz dot")?;
-    let out = child.wait_with_output().context("Graphviz dot failed")?;
-    if !out.status.success() {
-        anyhow::bail!(
-            "Graphviz dot failed ({}): {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-    }
-    Ok(Some(
-        String::from_utf8(out.stdout).context("Graphviz dot wrote non-UTF-8 SVG")?,
-    ))
 }
 
 pub fn run_draw(args: &DrawArgs) -> anyhow::Result<()> {
-    let circuit = circuit::load(
-        &args.file.to_string_lossy(),
-        Path::new(""),
-        &BTreeMap::new(),
-    )?;
-    let dot = circuit::draw::to_dot(&circuit);
-    let Some(out) = &args.out else {
-        print!("{dot}");
-        return Ok(());
-    };
-    let ext = out
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    let (text, how) = match ext.as_deref() {
-        Some("dot") | Some("gv") => (dot, "Graphviz dot text"),
-        Some("svg") => match graphviz_svg(&dot)? {
-            Some(svg) => (svg, "SVG laid out by Graphviz dot"),
-            None => (
-                circuit::draw::to_svg(&circuit),
-                "SVG in flyloop's own layered layout (Graphviz dot is not installed)",
-            ),
-        },
-        _ => anyhow::bail!(
-            "cannot tell the format of {}: name it .dot or .svg",
-            out.display()
-        ),
-    };
-    std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))?;
-    eprintln!("wrote {} ({how})", out.display());
+    match tools::draw(&args.file, args.out.as_deref())? {
+        Drawing::Dot(dot) => print!("{dot}"),
+        Drawing::Written(line) => eprintln!("{line}"),
+    }
     Ok(())
-}
-
-/// Validates a circuit file; the error names the file, line and reason.
-pub fn validate_circuit_file(path: &Path) -> anyhow::Result<String> {
-    Ok(circuit::validate_file(path)?)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("flyloop-circuit-cmds-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
-    }
-
-    #[test]
-    fn validate_reports_a_summary_or_the_line() {
-        let ok = validate_circuit_file(Path::new("pid-pitch")).unwrap();
-        assert!(
-            ok.contains("OK") && ok.contains("outputs: stroke_offset"),
-            "{ok}"
-        );
-        let bad = scratch("bad.toml");
-        std::fs::write(
-            &bad,
-            "[[node]]\nname = \"u\"\nkind = \"output\"\nmode = \"warp\"\n",
-        )
-        .unwrap();
-        let e = format!("{:#}", validate_circuit_file(&bad).unwrap_err());
-        let _ = std::fs::remove_file(&bad);
-        assert!(e.contains(&format!("{}:4:", bad.display())), "{e}");
-    }
-
-    #[test]
-    fn draw_writes_dot_and_svg_and_refuses_other_names() {
-        let dot = scratch("p.dot");
-        run_draw(&DrawArgs {
-            file: "pid-3axis".into(),
-            out: Some(dot.clone()),
-        })
-        .unwrap();
-        let text = std::fs::read_to_string(&dot).unwrap();
-        assert!(text.starts_with("digraph \"pid-3axis\""), "{text}");
-        let svg = scratch("p.svg");
-        run_draw(&DrawArgs {
-            file: "pid-pitch".into(),
-            out: Some(svg.clone()),
-        })
-        .unwrap();
-        let text = std::fs::read_to_string(&svg).unwrap();
-        assert!(text.contains("<svg"), "{text}");
-        assert!(text.contains("err_delayed"));
-        for f in [&dot, &svg] {
-            let _ = std::fs::remove_file(f);
-        }
-        assert!(run_draw(&DrawArgs {
-            file: "pid-pitch".into(),
-            out: Some(scratch("p.png")),
-        })
-        .is_err());
-    }
 }

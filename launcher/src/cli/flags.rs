@@ -1,8 +1,7 @@
 //! Flag groups that several commands share, each defined once.
 
-use anyhow::Context;
 use clap::Args;
-use sim::{AeroOptions, CoefficientSet, Fly, FlySpec};
+use sim::AeroOptions;
 
 /// The air: `--aero` (translational coefficients) and `--terms` (aerodynamic terms).
 #[derive(Debug, Clone, Args)]
@@ -18,14 +17,7 @@ pub struct AirArgs {
 impl AirArgs {
     /// The aerodynamic options these flags name.
     pub fn options(&self) -> anyhow::Result<AeroOptions> {
-        let coefficients = CoefficientSet::parse(&self.aero)
-            .with_context(|| format!("--aero {}: allowed dickinson1999 or plate", self.aero))?;
-        AeroOptions {
-            coefficients,
-            ..Default::default()
-        }
-        .with_terms(&self.terms)
-        .map_err(|e| anyhow::anyhow!("--terms: {e}"))
+        studies::physics::air_options(&self.aero, &self.terms)
     }
 }
 
@@ -39,12 +31,7 @@ pub struct FlyAirArgs {
     pub air: AirArgs,
 }
 
-/// Loads a fly preset by name or file.
-pub fn load_fly(name: &str) -> anyhow::Result<Fly> {
-    let spec = FlySpec::parse(name);
-    spec.load()
-        .with_context(|| format!("loading fly {}", spec.label()))
-}
+pub use studies::physics::load_fly;
 
 #[cfg(test)]
 mod tests {

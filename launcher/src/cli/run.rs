@@ -212,7 +212,7 @@ fn looks_like_circuit(path: &Path) -> anyhow::Result<bool> {
 
 pub fn validate(a: &ValidateArgs) -> anyhow::Result<()> {
     if looks_like_circuit(&a.file)? {
-        let msg = super::circuit::validate_circuit_file(&a.file)?;
+        let msg = studies::circuit_tools::validate_circuit_file(&a.file)?;
         println!("{}: circuit OK: {msg}", a.file.display());
         return Ok(());
     }
