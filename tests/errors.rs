@@ -344,7 +344,19 @@ fn settings_list_every_shipped_path_and_each_is_accepted() {
                 leaves("", b, &mut shipped);
             }
             for a in t["axis"].as_array().unwrap() {
-                shipped.push(a["path"].as_str().unwrap().to_string());
+                let path = a["path"].as_str().unwrap();
+                if path == "swap" {
+                    // An axis on the scripted swaps: each value is a list of [[swap]] tables,
+                    // whose fields must be listed (as swap[].FIELD).
+                    let values = a["values"].as_array().unwrap();
+                    for entry in values.iter().flat_map(|v| v.as_array().unwrap()) {
+                        for k in entry.as_table().unwrap().keys() {
+                            shipped.push(format!("swap[].{k}"));
+                        }
+                    }
+                } else {
+                    shipped.push(path.to_string());
+                }
             }
         } else {
             leaves("", &t, &mut shipped);
