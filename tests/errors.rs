@@ -9,11 +9,23 @@ fn a_missing_executable_is_named() {
     let d = scratch("missing-exe");
     let lonely = d.join("flyloop");
     std::fs::copy(bin_dir().join("flyloop"), &lonely).unwrap();
-    let out = Command::new(&lonely)
-        .args(["run", "--set", "run.wingbeats=5", "--out"])
-        .arg(d.join("run"))
-        .output()
-        .unwrap();
+    // While the copy's file was open for writing, another test's thread may have forked: its
+    // child holds the descriptor until it execs, and exec of the copy then fails with "Text
+    // file busy" (ETXTBSY). That is this test's own race, not the launcher's: try again.
+    let mut tries = 0;
+    let out = loop {
+        match Command::new(&lonely)
+            .args(["run", "--set", "run.wingbeats=5", "--out"])
+            .arg(d.join("run"))
+            .output()
+        {
+            Err(e) if e.raw_os_error() == Some(26) && tries < 100 => {
+                tries += 1;
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            r => break r.unwrap(),
+        }
+    };
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("missing executable flyloop-sim"), "{e}");
