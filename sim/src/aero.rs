@@ -22,8 +22,11 @@
 //! hinge with the body held still (speed proportional to span) the sum over strips equals the
 //! integral over the span for any number of strips.
 
+mod lanes;
+
 use crate::fly::{PlateCoefficients, WingGeometry};
 use glam::DVec3;
+use lanes::{P, P3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -427,107 +430,133 @@ impl StripArrays {
                 *mi += v;
             }
         }
-        // Padded with weightless strips to a multiple of 4, so that vector lanes have no
-        // remainder; a weightless strip adds exact zeros.
-        let n = strips.len().div_ceil(4) * 4;
-        let last = strips.last().copied().unwrap_or(Strip {
-            r_m: 0.0,
-            chord_m: 0.0,
-            w_c_m2: 0.0,
-            w_c2_m3: 0.0,
-        });
-        let pad = Strip {
-            w_c_m2: 0.0,
-            w_c2_m3: 0.0,
-            ..last
-        };
-        let all: Vec<Strip> = strips
-            .iter()
-            .copied()
-            .chain(std::iter::repeat(pad))
-            .take(n)
-            .collect();
         Self {
-            r_m: all.iter().map(|s| s.r_m).collect(),
-            chord_m: all.iter().map(|s| s.chord_m).collect(),
-            w_c_m2: all.iter().map(|s| s.w_c_m2).collect(),
-            w_c2_m3: all.iter().map(|s| s.w_c2_m3).collect(),
+            r_m: strips.iter().map(|s| s.r_m).collect(),
+            chord_m: strips.iter().map(|s| s.chord_m).collect(),
+            w_c_m2: strips.iter().map(|s| s.w_c_m2).collect(),
+            w_c2_m3: strips.iter().map(|s| s.w_c2_m3).collect(),
             added_mass_moments: m,
         }
     }
 }
 
-/// Elements per pass of the element loop.
+/// Elements per pass of the element loop (twice as many lanes: both wings).
 const CHUNK: usize = 16;
 
-/// The per-element part of [`wing_force`], specialised at compile time on the coefficient set
-/// and the terms so that the loop body has no branches and vectorizes.
+/// Both wings' state for the aerodynamics, one lane per wing.
 #[derive(Debug, Clone, Copy)]
-struct Kernel {
-    ac: f64,
-    bc: f64,
-    an: f64,
-    bn: f64,
+struct WingLanes {
+    e_s: P3,
+    e_le: P3,
+    e_n: P3,
+    hinge: P3,
+    omega_rel: P3,
+    omega_rel_dot: P3,
+}
+
+impl WingLanes {
+    #[inline(always)]
+    fn new(w: [&WingAeroInput; 2]) -> Self {
+        let p = |f: fn(&WingAeroInput) -> DVec3| P3::pair(f(w[0]), f(w[1]));
+        WingLanes {
+            e_s: p(|w| w.e_s),
+            e_le: p(|w| w.e_le),
+            e_n: p(|w| w.e_n),
+            hinge: p(|w| w.hinge),
+            omega_rel: p(|w| w.omega_rel),
+            omega_rel_dot: p(|w| w.omega_rel_dot),
+        }
+    }
+}
+
+/// The per-element part of [`wing_pair_force`] at one instant: per wing, the flow's chordwise
+/// and normal components `u = a + r b` and the rotational force's factor; for both, the
+/// translational factor and the plate form's `C_L*`, `C_D0`, `C_D*`.
+#[derive(Debug, Clone, Copy)]
+struct Kernels {
+    ac: P,
+    bc: P,
+    an: P,
+    bn: P,
+    k_rot: P,
     k_tr: f64,
-    k_rot: f64,
-    /// The plate form's `C_L*`, `C_D0`, `C_D*`.
     plate: (f64, f64, f64),
 }
 
-impl Kernel {
+impl Kernels {
+    #[inline(always)]
     fn new(
-        w: &WingAeroInput,
+        w: &WingLanes,
         plate: &PlateCoefficients,
         x0: f64,
         rho: f64,
         v_b: DVec3,
         omega: DVec3,
     ) -> Self {
-        let big_omega = omega + w.omega_rel;
-        let v_hinge = v_b + omega.cross(w.hinge);
+        let o = P3::splat(omega);
+        let big_omega = o + w.omega_rel;
+        let v_hinge = P3::splat(v_b) + o.cross(w.hinge);
         let tip_rate = big_omega.cross(w.e_s);
-        Kernel {
+        Kernels {
             ac: v_hinge.dot(w.e_le),
             bc: tip_rate.dot(w.e_le),
             an: v_hinge.dot(w.e_n),
             bn: tip_rate.dot(w.e_n),
+            k_rot: P::splat(c_rot(x0) * rho) * big_omega.dot(w.e_s),
             k_tr: 0.5 * rho,
-            k_rot: c_rot(x0) * rho * big_omega.dot(w.e_s),
             plate: plate_terms(plate),
         }
     }
+}
 
-    /// Chordwise and normal force of one element.
-    #[inline(always)]
-    fn element<const DLS: bool, const TR: bool, const ROT: bool>(
-        &self,
-        r: f64,
-        wc: f64,
-        wc2: f64,
-    ) -> (f64, f64) {
-        let set = if DLS {
-            CoefficientSet::Dickinson1999
+/// The first half of an element's force (see [`element_force`]): the flow speed and, for the
+/// Dickinson set, the angle of attack less `pi/4` (zero for the plate form, which needs none).
+#[inline(always)]
+fn element_angle<const DLS: bool>(uc: f64, un: f64) -> (f64, f64) {
+    // No flow gives zero force through `speed`.
+    let speed = (uc * uc + un * un).sqrt();
+    let y = if DLS {
+        atan_first_quadrant(un.abs(), uc.abs()) - PI / 4.0
+    } else {
+        0.0
+    };
+    (speed, y)
+}
+
+/// Chordwise and normal force of one element, from its flow components `uc`, `un`, its speed
+/// and angle from [`element_angle`], its translational factor `kt` (`rho / 2` times the
+/// weight) and its rotational one `kr`. Together the two halves are the operations of
+/// [`CoefficientSet::coefficients_fast`] and the force in their order. Specialised at compile
+/// time on the coefficient set and the terms, so that the loop body has no branches and
+/// vectorizes.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn element_force<const DLS: bool, const TR: bool, const ROT: bool>(
+    uc: f64,
+    un: f64,
+    speed: f64,
+    y: f64,
+    kt: f64,
+    kr: f64,
+    plate: (f64, f64, f64),
+) -> (f64, f64) {
+    let (mut c, mut nn) = (0.0, 0.0);
+    if TR {
+        let (cl, cd) = if DLS {
+            (dls_cl_poly(y), dls_cd_poly(y))
         } else {
-            CoefficientSet::Plate
+            CoefficientSet::Plate.coefficients_fast(uc.abs(), un.abs(), speed, plate)
         };
-        let uc = self.ac + r * self.bc;
-        let un = self.an + r * self.bn;
-        // No flow gives zero force through `speed`.
-        let speed = (uc * uc + un * un).sqrt();
-        let (mut c, mut nn) = (0.0, 0.0);
-        if TR {
-            let (cl, cd) = set.coefficients_fast(uc.abs(), un.abs(), speed, self.plate);
-            let cls = if uc * un > 0.0 { -cl } else { cl };
-            let k = self.k_tr * wc * speed;
-            c = k * (-cls * un - cd * uc);
-            nn = k * (cls * uc - cd * un);
-        }
-        if ROT {
-            let kr = self.k_rot * wc2 * speed;
-            nn += if uc >= 0.0 { kr } else { -kr };
-        }
-        (c, nn)
+        let cls = if uc * un > 0.0 { -cl } else { cl };
+        let k = kt * speed;
+        c = k * (-cls * un - cd * uc);
+        nn = k * (cls * uc - cd * un);
     }
+    if ROT {
+        let kr = kr * speed;
+        nn += if uc >= 0.0 { kr } else { -kr };
+    }
+    (c, nn)
 }
 
 /// Sums of element forces of one wing: chordwise, normal, and their first span moments.
@@ -539,38 +568,12 @@ struct Sums {
     rfn: f64,
 }
 
-/// [`element_sums`] compiled for AVX2 when the processor has it (4 lanes instead of SSE2's 2).
-/// The arithmetic is the same IEEE operations in the same order either way (Rust never fuses
-/// a multiply and an add on its own), so both paths give the same bits.
-#[inline(always)]
-fn element_sums_best<const DLS: bool, const TR: bool, const ROT: bool>(
-    k: [Kernel; 2],
-    strips: &StripArrays,
-) -> [Sums; 2] {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the processor supports AVX2, checked just above.
-            return unsafe { element_sums_avx2::<DLS, TR, ROT>(k, strips) };
-        }
-    }
-    element_sums::<DLS, TR, ROT>(k, strips)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn element_sums_avx2<const DLS: bool, const TR: bool, const ROT: bool>(
-    k: [Kernel; 2],
-    strips: &StripArrays,
-) -> [Sums; 2] {
-    element_sums::<DLS, TR, ROT>(k, strips)
-}
-
-/// Element forces of both wings, the two wings interleaved in one branch-free loop (twice
-/// the independent work per iteration); each wing's sums keep element order.
+/// Element forces of both wings in one branch-free loop whose lanes alternate between the
+/// wings (lane `2 j + w` is element `j` of wing `w`: no lane idles whatever the strip count),
+/// then each wing's sums in element order.
 #[inline(always)]
 fn element_sums<const DLS: bool, const TR: bool, const ROT: bool>(
-    k: [Kernel; 2],
+    k: &Kernels,
     strips: &StripArrays,
 ) -> [Sums; 2] {
     let mut sums = [Sums::default(); 2];
@@ -578,30 +581,60 @@ fn element_sums<const DLS: bool, const TR: bool, const ROT: bool>(
     let mut start = 0;
     while start < n {
         let end = (start + CHUNK).min(n);
+        let lanes = 2 * (end - start);
         let r = &strips.r_m[start..end];
-        let wc = &strips.w_c_m2[start..end];
-        let wc2 = &strips.w_c2_m3[start..end];
-        let mut f = [[0.0; CHUNK]; 4];
+        let mut uc = [0.0; 2 * CHUNK];
+        let mut un = [0.0; 2 * CHUNK];
+        let mut kt = [0.0; 2 * CHUNK];
+        let mut kr = [0.0; 2 * CHUNK];
+        for ((((((uc, un), kt), kr), &r), &wc), &wc2) in uc
+            .chunks_exact_mut(2)
+            .zip(un.chunks_exact_mut(2))
+            .zip(kt.chunks_exact_mut(2))
+            .zip(kr.chunks_exact_mut(2))
+            .zip(r)
+            .zip(&strips.w_c_m2[start..end])
+            .zip(&strips.w_c2_m3[start..end])
         {
-            let [f0c, f0n, f1c, f1n] = &mut f;
-            for (((((o0c, o0n), (o1c, o1n)), &r), &wc), &wc2) in f0c
-                .iter_mut()
-                .zip(f0n.iter_mut())
-                .zip(f1c.iter_mut().zip(f1n.iter_mut()))
-                .zip(r)
-                .zip(wc)
-                .zip(wc2)
-            {
-                (*o0c, *o0n) = k[0].element::<DLS, TR, ROT>(r, wc, wc2);
-                (*o1c, *o1n) = k[1].element::<DLS, TR, ROT>(r, wc, wc2);
+            for w in 0..2 {
+                uc[w] = k.ac.0[w] + r * k.bc.0[w];
+                un[w] = k.an.0[w] + r * k.bn.0[w];
+                kt[w] = k.k_tr * wc;
+                kr[w] = k.k_rot.0[w] * wc2;
             }
         }
-        for (w, s) in sums.iter_mut().enumerate() {
-            for ((&c, &nn), &r) in f[2 * w].iter().zip(&f[2 * w + 1]).zip(r) {
-                s.fc += c;
-                s.fn_ += nn;
-                s.rfc += r * c;
-                s.rfn += r * nn;
+        // Two passes over the lanes, each short: the processor overlaps many lanes' long
+        // dependency chains (square root, division, polynomials) instead of waiting on one.
+        let mut speed = [0.0; 2 * CHUNK];
+        let mut y = [0.0; 2 * CHUNK];
+        for (((os, oy), &uc), &un) in speed[..lanes]
+            .iter_mut()
+            .zip(&mut y[..lanes])
+            .zip(&uc[..lanes])
+            .zip(&un[..lanes])
+        {
+            (*os, *oy) = element_angle::<DLS>(uc, un);
+        }
+        let mut fc = [0.0; 2 * CHUNK];
+        let mut fnn = [0.0; 2 * CHUNK];
+        for (((((((oc, on), &uc), &un), &speed), &y), &kt), &kr) in fc[..lanes]
+            .iter_mut()
+            .zip(&mut fnn[..lanes])
+            .zip(&uc[..lanes])
+            .zip(&un[..lanes])
+            .zip(&speed[..lanes])
+            .zip(&y[..lanes])
+            .zip(&kt[..lanes])
+            .zip(&kr[..lanes])
+        {
+            (*oc, *on) = element_force::<DLS, TR, ROT>(uc, un, speed, y, kt, kr, k.plate);
+        }
+        for ((c, nn), &r) in fc.chunks_exact(2).zip(fnn.chunks_exact(2)).zip(r) {
+            for (w, s) in sums.iter_mut().enumerate() {
+                s.fc += c[w];
+                s.fn_ += nn[w];
+                s.rfc += r * c[w];
+                s.rfn += r * nn[w];
             }
         }
         start = end;
@@ -609,18 +642,21 @@ fn element_sums<const DLS: bool, const TR: bool, const ROT: bool>(
     sums
 }
 
-/// Force and torque of one wing from its element sums, plus its added mass.
+/// Force and torque of both wings from their element sums, plus their added mass.
+#[inline(always)]
 fn finish(
     opts: &AeroOptions,
     strips: &StripArrays,
     rho: f64,
-    w: &WingAeroInput,
+    w: &WingLanes,
     v_b: DVec3,
     omega: DVec3,
-    s: Sums,
-) -> (DVec3, DVec3) {
-    let mut force = s.fc * w.e_le + s.fn_ * w.e_n;
-    let mut torque = w.hinge.cross(force) + s.rfc * w.e_n - s.rfn * w.e_le;
+    s: [Sums; 2],
+) -> [(DVec3, DVec3); 2] {
+    let of = |f: fn(&Sums) -> f64| P([f(&s[0]), f(&s[1])]);
+    let (fc, fn_, rfc, rfn) = (of(|s| s.fc), of(|s| s.fn_), of(|s| s.rfc), of(|s| s.rfn));
+    let mut force = w.e_le.scale(fc) + w.e_n.scale(fn_);
+    let mut torque = w.hinge.cross(force) + w.e_n.scale(rfc) - w.e_le.scale(rfn);
     if opts.added_mass {
         // Rate of change of the normal velocity of a wing-fixed point h + arm (body
         // acceleration left out): d(v.n)/dt = a.n + v.(W x n) = A0 + L(arm), L linear;
@@ -628,24 +664,26 @@ fn finish(
         // In wing components (span s, leading edge l, normal n; e_s x e_le = n) with the
         // vector identities worked out: body rotation o, relative rotation r and its rate d,
         // wing rotation g = o + r. For v in the wing plane, (w x (w x v)).n = (w.v)(w.n).
-        let (o, wr, wd) = (omega, w.omega_rel, w.omega_rel_dot);
+        let (o, wr, wd) = (P3::splat(omega), w.omega_rel, w.omega_rel_dot);
         let (os, ol, on) = (o.dot(w.e_s), o.dot(w.e_le), o.dot(w.e_n));
         let (rs, rl, rn) = (wr.dot(w.e_s), wr.dot(w.e_le), wr.dot(w.e_n));
         let (ds, dl) = (wd.dot(w.e_s), wd.dot(w.e_le));
         let (gs, gl, gn) = (os + rs, ol + rl, on + rn);
-        let v_hinge = v_b + o.cross(w.hinge);
+        let v_hinge = P3::splat(v_b) + o.cross(w.hinge);
         // dn/dt = g x n.
-        let n_dot = gl * w.e_s - gs * w.e_le;
+        let n_dot = w.e_s.scale(gl) - w.e_le.scale(gs);
         let a0 = o.dot(w.hinge) * on - o.dot(o) * w.hinge.dot(w.e_n) + v_hinge.dot(n_dot);
-        let a1 = os * on + 2.0 * rn * os - dl + rs * rn - gs * gn;
-        let a2 = ol * on + 2.0 * rn * ol + ds + rl * rn - gl * gn;
+        let two = P::splat(2.0);
+        let a1 = os * on + two * rn * os - dl + rs * rn - gs * gn;
+        let a2 = ol * on + two * rn * ol + ds + rl * rn - gl * gn;
         // Normal velocity v_n = B0 + arm.(n x g), also linear in arm.
         let (b0, b1, b2) = (v_hinge.dot(w.e_n), -gl, gs);
         // F = -d/dt(m_a v_n n) = -m_a (dv_n/dt n + v_n dn/dt), summed over the strips with
         // their added-mass moments (weights w, w r, w e, ...).
-        let m = &strips.added_mass_moments;
-        let k = -rho * PI / 4.0;
-        let sums = |c0: f64, c1: f64, c2: f64| {
+        let mm = &strips.added_mass_moments;
+        let m = [0, 1, 2, 3, 4, 5].map(|i| P::splat(mm[i]));
+        let k = P::splat(-rho * PI / 4.0);
+        let sums = |c0: P, c1: P, c2: P| {
             (
                 k * (c0 * m[0] + c1 * m[1] - c2 * m[2]),
                 k * (c0 * m[1] + c1 * m[3] - c2 * m[4]),
@@ -653,13 +691,16 @@ fn finish(
             )
         };
         let (sf, sfr, sfc) = sums(a0, a1, a2);
-        force += sf * w.e_n;
-        torque += sf * w.hinge.cross(w.e_n) - sfr * w.e_le - sfc * w.e_s;
+        force = force + w.e_n.scale(sf);
+        torque = torque + (w.hinge.cross(w.e_n).scale(sf) - w.e_le.scale(sfr) - w.e_s.scale(sfc));
         let (sv, svr, svc) = sums(b0, b1, b2);
-        force += sv * n_dot;
-        torque += sv * w.hinge.cross(n_dot) + (svc * gl - svr * gs) * w.e_n;
+        force = force + n_dot.scale(sv);
+        torque = torque + (w.hinge.cross(n_dot).scale(sv) + w.e_n.scale(svc * gl - svr * gs));
     }
-    (force, torque)
+    [
+        (force.lane(0), torque.lane(0)),
+        (force.lane(1), torque.lane(1)),
+    ]
 }
 
 /// Force and torque (about the body's centre of mass) on each of two wings, body frame, from
@@ -669,8 +710,14 @@ fn finish(
 /// force lies in the chord-normal plane, so the element loop works on scalars only and the
 /// torque follows from four sums (see [`wing_force_reference`] for the same in vectors). The
 /// element forces are computed branch-free into small arrays and summed afterwards in element
-/// order: the loop vectorizes, and the sums keep a fixed order (reproducible bits).
+/// order: the loop vectorizes, and the sums keep a fixed order (reproducible bits). The
+/// per-wing work around the loop runs with one lane per wing ([`lanes`]), each lane the
+/// operations of one wing alone.
 /// `plate` gives the plate form's constants (used when `opts` picks the plate set).
+///
+/// Compiled for AVX2 when the processor has it (4 lanes instead of SSE2's 2, three-operand
+/// instructions). The arithmetic is the same IEEE operations in the same order either way
+/// (Rust never fuses a multiply and an add on its own), so both paths give the same bits.
 #[allow(clippy::too_many_arguments)]
 pub fn wing_pair_force(
     opts: &AeroOptions,
@@ -682,26 +729,62 @@ pub fn wing_pair_force(
     v_b: DVec3,
     omega: DVec3,
 ) -> [(DVec3, DVec3); 2] {
-    let k = [
-        Kernel::new(wings[0], plate, x0, rho, v_b, omega),
-        Kernel::new(wings[1], plate, x0, rho, v_b, omega),
-    ];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2, checked just above.
+            return unsafe {
+                wing_pair_force_avx2(opts, plate, strips, x0, rho, wings, v_b, omega)
+            };
+        }
+    }
+    wing_pair_force_in(opts, plate, strips, x0, rho, wings, v_b, omega)
+}
+
+/// [`wing_pair_force`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn wing_pair_force_avx2(
+    opts: &AeroOptions,
+    plate: &PlateCoefficients,
+    strips: &StripArrays,
+    x0: f64,
+    rho: f64,
+    wings: [&WingAeroInput; 2],
+    v_b: DVec3,
+    omega: DVec3,
+) -> [(DVec3, DVec3); 2] {
+    wing_pair_force_in(opts, plate, strips, x0, rho, wings, v_b, omega)
+}
+
+/// [`wing_pair_force`] inlined into its caller, compiled for the caller's instruction set
+/// (see [`crate::model::Dynamics::aero_in`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn wing_pair_force_in(
+    opts: &AeroOptions,
+    plate: &PlateCoefficients,
+    strips: &StripArrays,
+    x0: f64,
+    rho: f64,
+    wings: [&WingAeroInput; 2],
+    v_b: DVec3,
+    omega: DVec3,
+) -> [(DVec3, DVec3); 2] {
+    let w = WingLanes::new(wings);
+    let k = Kernels::new(&w, plate, x0, rho, v_b, omega);
     let sums = match (opts.coefficients, opts.translational, opts.rotational) {
         (_, false, false) => [Sums::default(); 2],
-        (CoefficientSet::Dickinson1999, true, true) => {
-            element_sums_best::<true, true, true>(k, strips)
-        }
+        (CoefficientSet::Dickinson1999, true, true) => element_sums::<true, true, true>(&k, strips),
         (CoefficientSet::Dickinson1999, true, false) => {
-            element_sums_best::<true, true, false>(k, strips)
+            element_sums::<true, true, false>(&k, strips)
         }
-        (CoefficientSet::Plate, true, true) => element_sums_best::<false, true, true>(k, strips),
-        (CoefficientSet::Plate, true, false) => element_sums_best::<false, true, false>(k, strips),
-        (_, false, true) => element_sums_best::<false, false, true>(k, strips),
+        (CoefficientSet::Plate, true, true) => element_sums::<false, true, true>(&k, strips),
+        (CoefficientSet::Plate, true, false) => element_sums::<false, true, false>(&k, strips),
+        (_, false, true) => element_sums::<false, false, true>(&k, strips),
     };
-    [
-        finish(opts, strips, rho, wings[0], v_b, omega, sums[0]),
-        finish(opts, strips, rho, wings[1], v_b, omega, sums[1]),
-    ]
+    finish(opts, strips, rho, &w, v_b, omega, sums)
 }
 
 /// [`wing_pair_force`] for one wing.
@@ -827,7 +910,9 @@ mod tests {
         }
     }
 
-    /// The AVX2 and the SSE2 element loops give the same bits.
+    /// The AVX2 and the SSE2 builds of the whole pair force (set-up, element loop, finish)
+    /// give the same bits: every coefficient set and combination of terms, strip counts
+    /// below, at and above a chunk, odd and even, random wings and flows.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn avx2_and_baseline_loops_agree_bit_for_bit() {
@@ -835,36 +920,236 @@ mod tests {
             return;
         }
         let fly = crate::FlySpec::default().load().unwrap();
-        let st = StripArrays::with_pitch_axis(&strips(&fly.wing, 10), 0.25);
-        let k = |a: f64| Kernel {
-            ac: 0.3 * a,
-            bc: -700.0 + a,
-            an: -0.2,
-            bn: 350.0 * a,
-            k_tr: 0.6,
-            k_rot: 1.7 * a,
-            plate: (1.2, 0.4, 1.0),
+        let mut seed = 4242u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
-        let ks = [k(1.0), k(-0.7)];
-        let a = element_sums::<true, true, true>(ks, &st);
-        // SAFETY: AVX2 checked above.
-        let b = unsafe { element_sums_avx2::<true, true, true>(ks, &st) };
-        for w in 0..2 {
-            assert_eq!(
-                [
-                    a[w].fc.to_bits(),
-                    a[w].fn_.to_bits(),
-                    a[w].rfc.to_bits(),
-                    a[w].rfn.to_bits()
-                ],
-                [
-                    b[w].fc.to_bits(),
-                    b[w].fn_.to_bits(),
-                    b[w].rfc.to_bits(),
-                    b[w].rfn.to_bits()
-                ]
-            );
-            assert!(a[w].fc != 0.0);
+        let bits = |r: [(DVec3, DVec3); 2]| {
+            r.map(|(f, t)| [f.to_array(), t.to_array()].map(|v| v.map(f64::to_bits)))
+        };
+        let mut nonzero = 0;
+        for n in [1, 7, 10, 16, 17, 33] {
+            let st = StripArrays::with_pitch_axis(&strips(&fly.wing, n), fly.wing.x0);
+            for set in [CoefficientSet::Dickinson1999, CoefficientSet::Plate] {
+                for terms in 0..8 {
+                    let opts = AeroOptions {
+                        coefficients: set,
+                        translational: terms & 1 != 0,
+                        rotational: terms & 2 != 0,
+                        added_mass: terms & 4 != 0,
+                    };
+                    let mut v = || DVec3::new(rnd(), rnd(), rnd());
+                    let mut wing = || {
+                        let rot = glam::DMat3::from_quat(
+                            glam::DQuat::from_xyzw(v().x, v().y, v().z, 0.7).normalize(),
+                        );
+                        WingAeroInput {
+                            e_s: rot.x_axis,
+                            e_le: rot.y_axis,
+                            e_n: rot.z_axis,
+                            hinge: v() * 1e-3,
+                            omega_rel: v() * 2000.0,
+                            omega_rel_dot: v() * 3e6,
+                        }
+                    };
+                    let w = [wing(), wing()];
+                    let (vb, om) = (v() * 0.5, v() * 50.0);
+                    let args = (&opts, &fly.plate, &st, fly.wing.x0, 1.2);
+                    let a = wing_pair_force_in(
+                        args.0,
+                        args.1,
+                        args.2,
+                        args.3,
+                        args.4,
+                        [&w[0], &w[1]],
+                        vb,
+                        om,
+                    );
+                    // SAFETY: AVX2 checked above.
+                    let b = unsafe {
+                        wing_pair_force_avx2(
+                            args.0,
+                            args.1,
+                            args.2,
+                            args.3,
+                            args.4,
+                            [&w[0], &w[1]],
+                            vb,
+                            om,
+                        )
+                    };
+                    assert_eq!(bits(a), bits(b), "{n} strips, {opts:?}");
+                    nonzero += (a[0].0 != DVec3::ZERO) as usize;
+                }
+            }
+        }
+        // Every case but the vacuum ones has a force.
+        assert_eq!(nonzero, 6 * 2 * 7);
+    }
+
+    /// The loop of the previous version, one wing at a time with its elements in 4-lane
+    /// padded arrays, scalar per-wing set-up and finish: the fast path must keep its bits.
+    mod previous {
+        use super::super::*;
+
+        pub struct Kernel {
+            ac: f64,
+            bc: f64,
+            an: f64,
+            bn: f64,
+            k_tr: f64,
+            k_rot: f64,
+            plate: (f64, f64, f64),
+        }
+
+        impl Kernel {
+            pub fn new(
+                w: &WingAeroInput,
+                plate: &PlateCoefficients,
+                x0: f64,
+                rho: f64,
+                v_b: DVec3,
+                omega: DVec3,
+            ) -> Self {
+                let big_omega = omega + w.omega_rel;
+                let v_hinge = v_b + omega.cross(w.hinge);
+                let tip_rate = big_omega.cross(w.e_s);
+                Kernel {
+                    ac: v_hinge.dot(w.e_le),
+                    bc: tip_rate.dot(w.e_le),
+                    an: v_hinge.dot(w.e_n),
+                    bn: tip_rate.dot(w.e_n),
+                    k_tr: 0.5 * rho,
+                    k_rot: c_rot(x0) * rho * big_omega.dot(w.e_s),
+                    plate: plate_terms(plate),
+                }
+            }
+
+            fn element(&self, set: CoefficientSet, r: f64, wc: f64, wc2: f64) -> (f64, f64) {
+                let uc = self.ac + r * self.bc;
+                let un = self.an + r * self.bn;
+                let speed = (uc * uc + un * un).sqrt();
+                let (cl, cd) = set.coefficients_fast(uc.abs(), un.abs(), speed, self.plate);
+                let cls = if uc * un > 0.0 { -cl } else { cl };
+                let k = self.k_tr * wc * speed;
+                let c = k * (-cls * un - cd * uc);
+                let mut nn = k * (cls * uc - cd * un);
+                let kr = self.k_rot * wc2 * speed;
+                nn += if uc >= 0.0 { kr } else { -kr };
+                (c, nn)
+            }
+
+            /// Translational and rotational terms on, strips padded to a multiple of 4 with
+            /// weightless copies of the last.
+            pub fn sums(&self, set: CoefficientSet, st: &[Strip]) -> Sums {
+                let mut s = Sums::default();
+                let n = st.len().div_ceil(4) * 4;
+                for j in 0..n {
+                    let p = st[j.min(st.len() - 1)];
+                    let (wc, wc2) = if j < st.len() {
+                        (p.w_c_m2, p.w_c2_m3)
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    let (c, nn) = self.element(set, p.r_m, wc, wc2);
+                    s.fc += c;
+                    s.fn_ += nn;
+                    s.rfc += p.r_m * c;
+                    s.rfn += p.r_m * nn;
+                }
+                s
+            }
+        }
+
+        pub fn finish(
+            m: &[f64; 6],
+            rho: f64,
+            w: &WingAeroInput,
+            v_b: DVec3,
+            omega: DVec3,
+            s: Sums,
+        ) -> (DVec3, DVec3) {
+            let mut force = s.fc * w.e_le + s.fn_ * w.e_n;
+            let mut torque = w.hinge.cross(force) + s.rfc * w.e_n - s.rfn * w.e_le;
+            let (o, wr, wd) = (omega, w.omega_rel, w.omega_rel_dot);
+            let (os, ol, on) = (o.dot(w.e_s), o.dot(w.e_le), o.dot(w.e_n));
+            let (rs, rl, rn) = (wr.dot(w.e_s), wr.dot(w.e_le), wr.dot(w.e_n));
+            let (ds, dl) = (wd.dot(w.e_s), wd.dot(w.e_le));
+            let (gs, gl, gn) = (os + rs, ol + rl, on + rn);
+            let v_hinge = v_b + o.cross(w.hinge);
+            let n_dot = gl * w.e_s - gs * w.e_le;
+            let a0 = o.dot(w.hinge) * on - o.dot(o) * w.hinge.dot(w.e_n) + v_hinge.dot(n_dot);
+            let a1 = os * on + 2.0 * rn * os - dl + rs * rn - gs * gn;
+            let a2 = ol * on + 2.0 * rn * ol + ds + rl * rn - gl * gn;
+            let (b0, b1, b2) = (v_hinge.dot(w.e_n), -gl, gs);
+            let k = -rho * PI / 4.0;
+            let sums = |c0: f64, c1: f64, c2: f64| {
+                (
+                    k * (c0 * m[0] + c1 * m[1] - c2 * m[2]),
+                    k * (c0 * m[1] + c1 * m[3] - c2 * m[4]),
+                    k * (c0 * m[2] + c1 * m[4] - c2 * m[5]),
+                )
+            };
+            let (sf, sfr, sfc) = sums(a0, a1, a2);
+            force += sf * w.e_n;
+            torque += sf * w.hinge.cross(w.e_n) - sfr * w.e_le - sfc * w.e_s;
+            let (sv, svr, svc) = sums(b0, b1, b2);
+            force += sv * n_dot;
+            torque += sv * w.hinge.cross(n_dot) + (svc * gl - svr * gs) * w.e_n;
+            (force, torque)
+        }
+    }
+
+    /// Both wings as lanes give, wing by wing, the bits of the previous one-wing-at-a-time
+    /// loop (random wings, flows and strip counts; both coefficient sets, all terms).
+    #[test]
+    fn wing_pair_force_keeps_the_bits_of_one_wing_at_a_time() {
+        let fly = crate::FlySpec::default().load().unwrap();
+        let mut seed = 777u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let bits = |v: DVec3| v.to_array().map(f64::to_bits);
+        for set in [CoefficientSet::Dickinson1999, CoefficientSet::Plate] {
+            for case in 0..300 {
+                let n = [10, 7, 1, 17, 33][case % 5];
+                let st = strips(&fly.wing, n);
+                let sa = StripArrays::with_pitch_axis(&st, fly.wing.x0);
+                let mut v = || DVec3::new(rnd(), rnd(), rnd());
+                let mut wing = || {
+                    let rot = glam::DMat3::from_quat(
+                        glam::DQuat::from_xyzw(v().x, v().y, v().z, 0.7).normalize(),
+                    );
+                    WingAeroInput {
+                        e_s: rot.x_axis,
+                        e_le: rot.y_axis,
+                        e_n: rot.z_axis,
+                        hinge: v() * 1e-3,
+                        omega_rel: v() * 2000.0,
+                        omega_rel_dot: v() * 3e6,
+                    }
+                };
+                let w = [wing(), wing()];
+                let (vb, om) = (v() * 0.5, v() * 50.0);
+                let opts = AeroOptions {
+                    coefficients: set,
+                    ..Default::default()
+                };
+                let (x0, rho) = (fly.wing.x0, 1.2);
+                let got = wing_pair_force(&opts, &fly.plate, &sa, x0, rho, [&w[0], &w[1]], vb, om);
+                for (wi, g) in w.iter().zip(got) {
+                    let k = previous::Kernel::new(wi, &fly.plate, x0, rho, vb, om);
+                    let m = &sa.added_mass_moments;
+                    let want = previous::finish(m, rho, wi, vb, om, k.sums(set, &st));
+                    assert_eq!((bits(g.0), bits(g.1)), (bits(want.0), bits(want.1)));
+                }
+            }
         }
     }
 

@@ -254,7 +254,8 @@ struct Shared {
 /// What is known at the current step, from one evaluation.
 #[derive(Debug, Clone, Copy, Default)]
 struct Current {
-    pair: WingPair,
+    /// The wing pose: the baseline table's entry, or `None` for [`FlightSim::blended`].
+    pose: Option<usize>,
     v_b: DVec3,
     omega: DVec3,
     rates: Rates,
@@ -269,6 +270,8 @@ pub struct FlightSim {
     step: u64,
     schedule: AmplitudeSchedule,
     cur: Current,
+    /// The current wing pose when commands move it off the baseline table.
+    blended: WingPair,
     hover_start: HoverStartUsed,
 }
 
@@ -441,6 +444,7 @@ impl FlightSim {
             step: 0,
             schedule,
             cur: Current::default(),
+            blended: WingPair::default(),
             hover_start: HoverStartUsed::HeldBodyMean { reason: None },
         };
         sim.set_state(BodyState {
@@ -578,7 +582,7 @@ impl FlightSim {
     pub fn state(&self) -> BodyState {
         let s = &self.state;
         BodyState {
-            position_m: s.com_m - s.q * self.cur.pair.com,
+            position_m: s.com_m - s.q * self.pair().com,
             velocity_m_s: s.q * self.cur.v_b,
             attitude: s.q,
             omega_body_rad_s: self.cur.omega,
@@ -587,13 +591,14 @@ impl FlightSim {
 
     /// Replaces the body state (for shooting methods); the step index stays.
     pub fn set_state(&mut self, body: BodyState) {
-        let pair = self.wings_at(self.step, 0);
+        let blend = self.blended_at(self.step, 0);
+        let pair = self.pose(self.step, 0, &blend);
         let q = body.attitude.normalize();
         let v_b = q.inverse() * body.velocity_m_s;
         let (p, l) = self
             .shared
             .dynamics
-            .momenta_of(&pair, q, v_b, body.omega_body_rad_s);
+            .momenta_of(pair, q, v_b, body.omega_body_rad_s);
         self.state = MomentumState {
             com_m: body.position_m + q * pair.com,
             p,
@@ -618,7 +623,7 @@ impl FlightSim {
     pub fn momentum_world(&self) -> ([f64; 3], [f64; 3]) {
         let b = self.state();
         let (p, l) = self.shared.dynamics.momentum(
-            &self.cur.pair.wings,
+            &self.pair().wings,
             b.position_m,
             b.velocity_m_s,
             b.attitude,
@@ -631,7 +636,7 @@ impl FlightSim {
     pub fn sample(&self) -> BodySample {
         let b = self.state();
         let q = b.attitude;
-        let w = &self.cur.pair.wings;
+        let w = &self.pair().wings;
         let spw = self.shared.steps_per_wingbeat as u64;
         BodySample {
             step: self.step,
@@ -686,39 +691,74 @@ impl FlightSim {
         [e[0].to_degrees(), e[1].to_degrees(), e[2].to_degrees()]
     }
 
-    /// Wing poses at step `step` plus `half` half-steps (0, 1 or 2).
-    fn wings_at(&self, step: u64, half: u32) -> WingPair {
-        let sh = &*self.shared;
-        let spw = sh.steps_per_wingbeat as u64;
-        let idx = (2 * (step % spw) + half as u64) % (2 * spw);
+    /// The current wing pose.
+    fn pair(&self) -> &WingPair {
+        match self.cur.pose {
+            Some(i) => &self.shared.table[i],
+            None => &self.blended,
+        }
+    }
+
+    /// Index in the baseline table of step `step` plus `half` half-steps (0, 1 or 2).
+    fn table_index(&self, step: u64, half: u32) -> usize {
+        let spw = self.shared.steps_per_wingbeat as u64;
+        ((2 * (step % spw) + half as u64) % (2 * spw)) as usize
+    }
+
+    /// The wing pose at step `step` plus `half` half-steps: `blend` when commands move it off
+    /// the baseline ([`FlightSim::blended_at`] of the same instant), else the table's.
+    fn pose<'a>(&'a self, step: u64, half: u32, blend: &'a Option<WingPair>) -> &'a WingPair {
+        match blend {
+            Some(p) => p,
+            None => &self.shared.table[self.table_index(step, half)],
+        }
+    }
+
+    /// The wing pose at step `step` plus `half` half-steps when the commands move it off the
+    /// baseline table; `None` when it is the table's.
+    fn blended_at(&self, step: u64, half: u32) -> Option<WingPair> {
         if self.schedule.is_idle() {
-            return sh.table[idx as usize];
+            return None;
         }
         let amps = self.schedule.at(step, half as f64 * 0.5);
         if amps
             .iter()
             .all(|a| a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0)
         {
-            return sh.table[idx as usize];
+            return None;
         }
         // Baseline plus sum_m a_m(t) g_m(t), with the product rule for the derivatives; the
         // curves are tabulated at the half steps.
-        let mut angles = sh.angles[idx as usize];
+        let sh = &*self.shared;
+        let idx = self.table_index(step, half);
+        let mut angles = sh.angles[idx];
         for (slot, w, k, values) in &sh.mode_curves {
             let [a, a1, a2] = amps[*slot];
             if a == 0.0 && a1 == 0.0 && a2 == 0.0 {
                 continue;
             }
-            let [g, g1, g2] = values[idx as usize];
+            let [g, g1, g2] = values[idx];
             let out = &mut angles[*w][*k];
             out[0] += a * g;
             out[1] += a1 * g + a * g1;
             out[2] += a2 * g + 2.0 * a1 * g1 + a * g2;
         }
-        sh.dynamics.pair([
+        Some(sh.dynamics.pair([
             wing_frame(&sh.fly, RIGHT, &angles[RIGHT]),
             wing_frame(&sh.fly, LEFT, &angles[LEFT]),
-        ])
+        ]))
+    }
+
+    /// Makes the pose at step `step` (half step 0) current: its table index, or `blend`
+    /// kept in [`FlightSim::blended`].
+    fn take_pose(&mut self, step: u64, blend: Option<WingPair>) -> Option<usize> {
+        match blend {
+            Some(p) => {
+                self.blended = p;
+                None
+            }
+            None => Some(self.table_index(step, 0)),
+        }
     }
 
     /// The external torque and force (body frame) at half step `half` of step `step`: the
@@ -750,8 +790,40 @@ impl FlightSim {
 
     /// Time derivative of the momentum state. Returns also the body velocities and the
     /// aerodynamic force and torque (body frame, about the body's centre of mass).
-    #[inline]
+    ///
+    /// Compiled for AVX2 when the processor has it, the aerodynamics included: the same IEEE
+    /// operations in the same order either way (no fused multiply-add), so the same bits.
     fn deriv(
+        &self,
+        pair: &WingPair,
+        s: &MomentumState,
+        ext: (DVec3, DVec3),
+    ) -> (Deriv, DVec3, DVec3, DVec3, DVec3) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor supports AVX2, checked just above.
+                return unsafe { self.deriv_avx2(pair, s, ext) };
+            }
+        }
+        self.deriv_in(pair, s, ext)
+    }
+
+    /// [`FlightSim::deriv`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn deriv_avx2(
+        &self,
+        pair: &WingPair,
+        s: &MomentumState,
+        ext: (DVec3, DVec3),
+    ) -> (Deriv, DVec3, DVec3, DVec3, DVec3) {
+        self.deriv_in(pair, s, ext)
+    }
+
+    /// [`FlightSim::deriv`] inlined into its caller, for the caller's instruction set.
+    #[inline(always)]
+    fn deriv_in(
         &self,
         pair: &WingPair,
         s: &MomentumState,
@@ -759,7 +831,7 @@ impl FlightSim {
     ) -> (Deriv, DVec3, DVec3, DVec3, DVec3) {
         let dy = &self.shared.dynamics;
         let (v_b, omega) = dy.velocities(pair, s.q, s.p, s.l);
-        let (fa, ta) = dy.aero(&pair.wings, v_b, omega);
+        let (fa, ta) = dy.aero_in(&pair.wings, v_b, omega);
         // Gravity acts at every centre of mass: no torque about the system's centre of mass.
         let dp = s.q * (fa + force) + DVec3::new(0.0, 0.0, -dy.gravity_m_s2 * dy.total_mass_kg);
         let dl = s.q * (ta - pair.com.cross(fa) + torque);
@@ -780,18 +852,23 @@ impl FlightSim {
 
     /// Re-evaluates everything at the current step and state.
     fn refresh(&mut self) {
-        let pair = self.wings_at(self.step, 0);
+        let blend = self.blended_at(self.step, 0);
+        let pose = self.take_pose(self.step, blend);
         let ext = self.external(self.step, 0);
-        self.set_current(pair, ext);
+        self.set_current(pose, ext);
     }
 
-    fn set_current(&mut self, pair: WingPair, ext: (DVec3, DVec3)) {
-        let (d, v_b, omega, fa, ta) = self.deriv(&pair, &self.state, ext);
+    /// Evaluates everything at the current state with wing pose `pose` (see
+    /// [`Current::pose`]).
+    fn set_current(&mut self, pose: Option<usize>, ext: (DVec3, DVec3)) {
+        self.cur.pose = pose;
+        let pair = self.pair();
+        let (d, v_b, omega, fa, ta) = self.deriv(pair, &self.state, ext);
         let (torque, force) = ext;
         // A force at the whole fly's centre of mass turns the body about its own centre by
         // com x force; the rates' aerodynamic fields stay aerodynamic.
         let mut rates = self.shared.dynamics.rates_with_aero(
-            &pair,
+            pair,
             self.state.q,
             omega,
             torque + pair.com.cross(force),
@@ -800,7 +877,7 @@ impl FlightSim {
         );
         rates.aero_force_body = fa;
         self.cur = Current {
-            pair,
+            pose,
             v_b,
             omega,
             rates,
@@ -822,14 +899,16 @@ impl FlightSim {
         // The first stage is the derivative at the current state, kept from the last step.
         let k1 = match self.cur.deriv {
             Some(d) => d,
-            None => self.deriv(&self.cur.pair, &s0, self.external(j, 0)).0,
+            None => self.deriv(self.pair(), &s0, self.external(j, 0)).0,
         };
-        let w_half = self.wings_at(j, 1);
+        // Poses are borrowed from the table unless commands move them.
+        let (half_blend, end_blend) = (self.blended_at(j, 1), self.blended_at(j, 2));
+        let w_half = self.pose(j, 1, &half_blend);
         let t_half = self.external(j, 1);
-        let (k2, ..) = self.deriv(&w_half, &add(&s0, &k1, 0.5 * dt), t_half);
-        let (k3, ..) = self.deriv(&w_half, &add(&s0, &k2, 0.5 * dt), t_half);
-        let w_end = self.wings_at(j, 2);
-        let (k4, ..) = self.deriv(&w_end, &add(&s0, &k3, dt), self.external(j, 2));
+        let (k2, ..) = self.deriv(w_half, &add(&s0, &k1, 0.5 * dt), t_half);
+        let (k3, ..) = self.deriv(w_half, &add(&s0, &k2, 0.5 * dt), t_half);
+        let w_end = self.pose(j, 2, &end_blend);
+        let (k4, ..) = self.deriv(w_end, &add(&s0, &k3, dt), self.external(j, 2));
         let h6 = dt / 6.0;
         let comb = |a: DVec3, b: DVec3, c: DVec3, d: DVec3| (a + (b + c) * 2.0 + d) * h6;
         let dq = (k1.dq + (k2.dq + k3.dq) * 2.0 + k4.dq) * h6;
@@ -841,13 +920,15 @@ impl FlightSim {
         };
         self.step = j + 1;
         self.schedule.retire(self.step);
-        let pair = if self.schedule.is_idle() {
-            w_end
+        // Half step 2 of step j is the table's half step 0 of step j + 1.
+        let blend = if self.schedule.is_idle() {
+            end_blend
         } else {
-            self.wings_at(self.step, 0)
+            self.blended_at(self.step, 0)
         };
+        let pose = self.take_pose(self.step, blend);
         let ext = self.external(self.step, 0);
-        self.set_current(pair, ext);
+        self.set_current(pose, ext);
     }
 
     /// Runs `n` steps.
@@ -1015,6 +1096,86 @@ impl ReturnMap for FlightReturnMap {
         match self.space {
             StateSpace::Longitudinal => vec![1.0, 1.0, 1.0, f],
             StateSpace::Full => vec![1.0, 1.0, 1.0, 1.0, 1.0, f, f, f],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 builds of the derivative (velocities, both wings' aerodynamics, momentum
+    /// rates) and of the accelerations give the bits of the baseline builds: table poses and a commanded one, states
+    /// scattered around hover, with and without an external load.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_and_baseline_derivatives_agree_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let setup = FlightSetup {
+            hover_start: HoverStart::HeldBodyMean,
+            ..FlightSetup::default()
+        };
+        let mut sim = FlightSim::new(&setup).unwrap();
+        let mut amps = [0.0; MAX_MODES];
+        amps[0] = 0.3;
+        sim.schedule_command(0, &amps);
+        let blended = sim.blended_at(3, 1).expect("a command moves the wings");
+        let mut seed = 31u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let bits = |(d, a, b, c, e): (Deriv, DVec3, DVec3, DVec3, DVec3)| {
+            let q = d.dq.to_array();
+            [d.dr, d.dp, d.dl, a, b, c, e, DVec3::new(q[0], q[1], q[2])]
+                .map(|v| v.to_array().map(f64::to_bits))
+                .into_iter()
+                .chain(std::iter::once([q[3].to_bits(); 3]))
+                .collect::<Vec<_>>()
+        };
+        let base = sim.state;
+        for i in 0..400 {
+            let mut v = || DVec3::new(rnd(), rnd(), rnd());
+            let s = MomentumState {
+                com_m: base.com_m + v() * 1e-3,
+                p: base.p + v() * 1e-6,
+                q: (base.q * DQuat::from_scaled_axis(v() * 0.3)).normalize(),
+                l: base.l + v() * 1e-9,
+            };
+            let ext = if i % 2 == 0 {
+                (DVec3::ZERO, DVec3::ZERO)
+            } else {
+                (v() * 1e-8, v() * 1e-5)
+            };
+            let pair = if i % 5 == 0 {
+                &blended
+            } else {
+                &sim.shared.table[i % sim.shared.table.len()]
+            };
+            let a = sim.deriv_in(pair, &s, ext);
+            // SAFETY: AVX2 checked above.
+            let b = unsafe { sim.deriv_avx2(pair, &s, ext) };
+            assert_eq!(bits(a), bits(b), "case {i}");
+            assert!(a.0.dp != DVec3::ZERO);
+            let dy = &sim.shared.dynamics;
+            let (omega, fa, ta) = (a.2, a.3, a.4);
+            let ra = dy.rates_with_aero_in(pair, s.q, omega, ext.0, fa + ext.1, ta);
+            // SAFETY: AVX2 checked above.
+            let rb = unsafe { dy.rates_with_aero_avx2(pair, s.q, omega, ext.0, fa + ext.1, ta) };
+            let rbits = |r: Rates| {
+                [
+                    r.accel_body,
+                    r.omega_dot,
+                    r.aero_force_body,
+                    r.aero_torque_body,
+                ]
+                .map(|v| v.to_array().map(f64::to_bits))
+            };
+            assert_eq!(rbits(ra), rbits(rb), "rates, case {i}");
         }
     }
 }

@@ -20,7 +20,9 @@
 //! exactly through the Schur complement of the scalar-mass block: `(I~ + [s]x^2 / M) beta =
 //! T' - [s]x F' / M`, `A = (F' + [s]x beta) / M`.
 
-use crate::aero::{wing_pair_force, AeroOptions, Strip, StripArrays, WingAeroInput};
+use crate::aero::{
+    wing_pair_force, wing_pair_force_in, AeroOptions, Strip, StripArrays, WingAeroInput,
+};
 use crate::fly::{Fly, PlateCoefficients};
 use crate::kinematics::{AngleState, LEFT, RIGHT};
 use glam::{DMat3, DQuat, DVec3};
@@ -93,6 +95,7 @@ pub fn wing_frame(fly: &Fly, wing: usize, angles: &[AngleState; 3]) -> WingFrame
 }
 
 impl WingFrame {
+    #[inline(always)]
     pub fn aero_input(&self) -> WingAeroInput {
         WingAeroInput {
             e_s: self.rot.x_axis,
@@ -195,6 +198,32 @@ impl Dynamics {
         (f0 + f1, t0 + t1)
     }
 
+    /// [`Dynamics::aero`] inlined into its caller and compiled for the caller's instruction
+    /// set (the flight's AVX2 derivative); the same bits.
+    #[inline(always)]
+    pub(crate) fn aero_in(
+        &self,
+        wings: &[WingFrame; 2],
+        v_b: DVec3,
+        omega: DVec3,
+    ) -> (DVec3, DVec3) {
+        if !self.aero.any() {
+            return (DVec3::ZERO, DVec3::ZERO);
+        }
+        let inputs = [wings[0].aero_input(), wings[1].aero_input()];
+        let [(f0, t0), (f1, t1)] = wing_pair_force_in(
+            &self.aero,
+            &self.plate,
+            &self.strips,
+            self.x0,
+            self.density_kg_m3,
+            [&inputs[0], &inputs[1]],
+            v_b,
+            omega,
+        );
+        (f0 + f1, t0 + t1)
+    }
+
     /// The mass-distribution terms of a wing pose.
     pub fn pair(&self, wings: [WingFrame; 2]) -> WingPair {
         let m = self.wing_mass_kg;
@@ -223,7 +252,7 @@ impl Dynamics {
     }
 
     /// Solves `[M 1, -[s]x; [s]x, I~] [a; b] = [r1; r2]` exactly (Schur complement).
-    #[inline]
+    #[inline(always)]
     fn solve(&self, pair: &WingPair, r1: DVec3, r2: DVec3) -> (DVec3, DVec3) {
         let big_m = self.total_mass_kg;
         let beta = pair.k_inv * (r2 - pair.s.cross(r1) * (1.0 / big_m));
@@ -245,8 +274,46 @@ impl Dynamics {
         self.rates_with_aero(pair, q, omega, torque_ext, fa, ta)
     }
 
-    /// [`Dynamics::rates`] with the aerodynamic force and torque already known.
+    /// [`Dynamics::rates`] with the aerodynamic force and torque already known. Compiled for
+    /// AVX2 when the processor has it (the same bits, as [`crate::aero::wing_pair_force`]).
     pub fn rates_with_aero(
+        &self,
+        pair: &WingPair,
+        q: DQuat,
+        omega: DVec3,
+        torque_ext: DVec3,
+        fa: DVec3,
+        ta: DVec3,
+    ) -> Rates {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor supports AVX2, checked just above.
+                return unsafe { self.rates_with_aero_avx2(pair, q, omega, torque_ext, fa, ta) };
+            }
+        }
+        self.rates_with_aero_in(pair, q, omega, torque_ext, fa, ta)
+    }
+
+    /// [`Dynamics::rates_with_aero`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) unsafe fn rates_with_aero_avx2(
+        &self,
+        pair: &WingPair,
+        q: DQuat,
+        omega: DVec3,
+        torque_ext: DVec3,
+        fa: DVec3,
+        ta: DVec3,
+    ) -> Rates {
+        self.rates_with_aero_in(pair, q, omega, torque_ext, fa, ta)
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn rates_with_aero_in(
         &self,
         pair: &WingPair,
         q: DQuat,
@@ -294,7 +361,7 @@ impl Dynamics {
     /// Body-frame body velocity and angular velocity from the total linear momentum `p_w` and
     /// the angular momentum about the system's centre of mass `l_w` (both world frame):
     /// `w = K^-1 (R^T L - h_rel)`, `v_b = (R^T P + s x w - p_rel) / M`.
-    #[inline]
+    #[inline(always)]
     pub fn velocities(&self, pair: &WingPair, q: DQuat, p_w: DVec3, l_w: DVec3) -> (DVec3, DVec3) {
         let qi = q.inverse();
         let omega = pair.k_inv * (qi * l_w - pair.h_rel);
