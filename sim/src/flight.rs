@@ -24,9 +24,10 @@ use crate::fly::{Fly, FlySpec};
 use crate::kinematics::{
     AmplitudeSchedule, AngleState, Kinematics, KinematicsFile, ModeSet, ModeShape, LEFT, RIGHT,
 };
+use crate::memo::{key_of, Memo};
 use crate::model::{wing_frame, Dynamics, Rates, WingPair};
 use crate::orbit::{find_periodic_orbit, ReturnMap, ShootingOptions};
-use crate::trim::{hover_pitch_for, trim_hover, TrimOptions};
+use crate::trim::{hover_pitch_for, trim_hover, trim_kinematics_fresh, TrimOptions};
 use crate::SimError;
 use glam::{DMat3, DQuat, DVec3};
 use protocol::modes::MAX_MODES;
@@ -278,6 +279,16 @@ pub(crate) fn resolve_kinematics(
     kinematics: &Option<PathBuf>,
     aero: &AeroOptions,
 ) -> Result<(Kinematics, f64), SimError> {
+    resolve_kinematics_with(fly, kinematics, aero, false)
+}
+
+/// [`resolve_kinematics`], with the trim computed afresh when `fresh` (else kept per process).
+fn resolve_kinematics_with(
+    fly: &Fly,
+    kinematics: &Option<PathBuf>,
+    aero: &AeroOptions,
+    fresh: bool,
+) -> Result<(Kinematics, f64), SimError> {
     match kinematics {
         Some(path) => {
             let file = KinematicsFile::load(path)?;
@@ -294,10 +305,48 @@ pub(crate) fn resolve_kinematics(
             fly.file.body.stroke_plane_to_body_axis_deg.to_radians(),
         )),
         None => {
-            let t = trim_hover(fly, aero, &TrimOptions::default())?;
+            let opts = TrimOptions::default();
+            let t = if fresh {
+                trim_kinematics_fresh(fly, &fly.kinematics, aero, &opts)?
+            } else {
+                trim_hover(fly, aero, &opts)?
+            };
             Ok((t.kinematics, t.body_pitch_rad))
         }
     }
+}
+
+/// The unperturbed start of a flight (what [`FlightSim::with_kinematics`] keeps): the control
+/// modes, the body state at step 0 before the perturbation, and which start it is.
+#[derive(Debug, Clone)]
+struct Start {
+    modes: ModeSet,
+    body: BodyState,
+    hover_start: HoverStartUsed,
+}
+
+/// Everything [`FlightSim::find_start`] reads, for its key: the perturbations, the pulse and
+/// the gusts are applied after the start and are not part of it.
+fn start_inputs<'a>(
+    setup: &'a FlightSetup,
+    fly: &'a Fly,
+    kinematics: &'a Kinematics,
+    reference_pitch_rad: f64,
+) -> impl std::fmt::Debug + 'a {
+    (
+        fly,
+        kinematics,
+        reference_pitch_rad,
+        (
+            setup.aero,
+            setup.steps_per_wingbeat,
+            setup.blades_per_wing,
+            setup.blend_wingbeats,
+            setup.gravity,
+            &setup.extra_modes,
+            setup.hover_start,
+        ),
+    )
 }
 
 /// The setup's step count, blade count and blend duration, or the refusal naming the one out
@@ -365,20 +414,72 @@ impl FlightSim {
 
     /// Free flight with given fly, kinematics and reference (hover) pitch; the setup's `fly`
     /// and `kinematics` fields are not used.
+    ///
+    /// The unperturbed start (the control modes and the hover start on the periodic orbit, found
+    /// by Newton shooting) is kept per process ([`crate::memo`]), keyed by every input it reads:
+    /// a repeated set-up gets the bits the first computed. [`FlightSim::with_kinematics_fresh`]
+    /// finds it afresh.
     pub fn with_kinematics(
         setup: &FlightSetup,
         fly: Fly,
         kinematics: Kinematics,
         reference_pitch_rad: f64,
     ) -> Result<FlightSim, SimError> {
+        // A start is a few kilobytes (the modes' Legendre series).
+        static KEPT: Memo<Start> = Memo::new(256);
         check_steps_and_blades(setup)?;
+        let key = key_of(&start_inputs(setup, &fly, &kinematics, reference_pitch_rad));
+        let start = KEPT.get_or_compute(key, || {
+            Self::find_start(setup, &fly, &kinematics, reference_pitch_rad)
+        });
+        Ok(Self::perturbed(
+            setup,
+            fly,
+            kinematics,
+            reference_pitch_rad,
+            start,
+        ))
+    }
+
+    /// [`FlightSim::new`] with nothing kept or looked up: the trim and the start computed
+    /// afresh (the reference the kept set-up is tested against).
+    pub fn new_fresh(setup: &FlightSetup) -> Result<FlightSim, SimError> {
+        let fly = setup.fly.load()?;
+        let (kinematics, pitch) =
+            resolve_kinematics_with(&fly, &setup.kinematics, &setup.aero, true)?;
+        FlightSim::with_kinematics_fresh(setup, fly, kinematics, pitch)
+    }
+
+    /// [`FlightSim::with_kinematics`] with the start found afresh (not kept, nothing looked up).
+    pub fn with_kinematics_fresh(
+        setup: &FlightSetup,
+        fly: Fly,
+        kinematics: Kinematics,
+        reference_pitch_rad: f64,
+    ) -> Result<FlightSim, SimError> {
+        check_steps_and_blades(setup)?;
+        let start = Self::find_start(setup, &fly, &kinematics, reference_pitch_rad);
+        Ok(Self::perturbed(
+            setup,
+            fly,
+            kinematics,
+            reference_pitch_rad,
+            start,
+        ))
+    }
+
+    /// The flight's tables and the unperturbed body at step 0 in state `body` (no pulse, no
+    /// gusts yet).
+    fn assemble(
+        setup: &FlightSetup,
+        fly: Fly,
+        kinematics: Kinematics,
+        reference_pitch_rad: f64,
+        modes: ModeSet,
+    ) -> FlightSim {
         let spw = setup.steps_per_wingbeat;
         let f = kinematics.frequency_hz;
         let dt = 1.0 / (f * spw as f64);
-        let mut modes = ModeSet::hand_made(&kinematics);
-        for m in &setup.extra_modes {
-            modes.insert(m.clone());
-        }
         let dynamics = Dynamics::new(
             &fly,
             setup.aero,
@@ -419,18 +520,15 @@ impl FlightSim {
             table,
             angles,
             mode_curves,
-            // Set below, after the hover start is found: the orbit is the unperturbed one.
+            // Set by `perturbed`, after the hover start is found: the orbit is the unperturbed
+            // one.
             torque_pulse: None,
             gusts: Vec::new(),
             gust_duration_wingbeats: 0.0,
         });
         let level = DQuat::from_rotation_y(-reference_pitch_rad);
-        let pair0 = shared.table[0];
-        // Held-body mean start: total linear and angular momentum zero, then shifted so the
-        // held body's momentum history has zero wingbeat mean.
-        let (v_b, w_b) = shared.dynamics.zero_momentum_velocities(&pair0);
         let schedule = AmplitudeSchedule::new(setup.blend_wingbeats * dt * spw as f64, dt);
-        let mut sim = FlightSim {
+        FlightSim {
             shared,
             state: MomentumState {
                 com_m: DVec3::ZERO,
@@ -442,7 +540,33 @@ impl FlightSim {
             schedule,
             cur: Current::default(),
             hover_start: HoverStartUsed::HeldBodyMean { reason: None },
-        };
+        }
+    }
+
+    /// The unperturbed start of a setup: its modes, the held-body mean and, when asked for
+    /// and found, the periodic orbit.
+    fn find_start(
+        setup: &FlightSetup,
+        fly: &Fly,
+        kinematics: &Kinematics,
+        reference_pitch_rad: f64,
+    ) -> Start {
+        let mut modes = ModeSet::hand_made(kinematics);
+        for m in &setup.extra_modes {
+            modes.insert(m.clone());
+        }
+        let mut sim = Self::assemble(
+            setup,
+            fly.clone(),
+            kinematics.clone(),
+            reference_pitch_rad,
+            modes.clone(),
+        );
+        let level = DQuat::from_rotation_y(-reference_pitch_rad);
+        let pair0 = sim.shared.table[0];
+        // Held-body mean start: total linear and angular momentum zero, then shifted so the
+        // held body's momentum history has zero wingbeat mean.
+        let (v_b, w_b) = sim.shared.dynamics.zero_momentum_velocities(&pair0);
         sim.set_state(BodyState {
             position_m: DVec3::ZERO,
             velocity_m_s: level * v_b,
@@ -459,6 +583,24 @@ impl FlightSim {
         if flies && setup.hover_start == HoverStart::PeriodicOrbit {
             sim.start_on_periodic_orbit();
         }
+        Start {
+            modes,
+            body: sim.state(),
+            hover_start: sim.hover_start,
+        }
+    }
+
+    /// The flight of `setup` from its unperturbed `start`: the pulse and the gusts, and the
+    /// perturbation on top of the start.
+    fn perturbed(
+        setup: &FlightSetup,
+        fly: Fly,
+        kinematics: Kinematics,
+        reference_pitch_rad: f64,
+        start: Start,
+    ) -> FlightSim {
+        let mut sim = Self::assemble(setup, fly, kinematics, reference_pitch_rad, start.modes);
+        sim.hover_start = start.hover_start;
         let sh =
             Arc::get_mut(&mut sim.shared).expect("the flight's shared tables are not yet shared");
         sh.torque_pulse = setup.torque_pulse;
@@ -467,7 +609,7 @@ impl FlightSim {
             sh.gust_duration_wingbeats = g.duration_wingbeats;
         }
         // The perturbation on top: turn the attitude, keep the world velocity and body rates.
-        let start = sim.state();
+        let start = start.body;
         let pitch = euler_rad(start.attitude)[0] + setup.initial_pitch_offset_deg.to_radians();
         let attitude = DQuat::from_rotation_z(setup.initial_yaw_deg.to_radians())
             * DQuat::from_rotation_y(-pitch)
@@ -479,7 +621,7 @@ impl FlightSim {
             omega_body_rad_s: start.omega_body_rad_s
                 + DVec3::from_array(setup.initial_omega_body_rad_s),
         });
-        Ok(sim)
+        sim
     }
 
     /// Moves the start onto the periodic orbit of the one-wingbeat longitudinal return map

@@ -60,6 +60,7 @@ pub mod flight;
 pub mod fly;
 pub mod kinematics;
 pub mod legendre;
+pub mod memo;
 pub mod model;
 pub mod orbit;
 pub mod pitch;
@@ -76,4 +77,6 @@ pub use flight::{
 pub use fly::{Fly, FlySpec};
 pub use kinematics::{Kinematics, KinematicsFile, ModeSet, ModeShape};
 pub use tethered::{tethered_average, TetheredOptions, TetheredResult, TetheredSample};
-pub use trim::{hover_pitch_for, trim_hover, trim_kinematics, TrimOptions, TrimResult};
+pub use trim::{
+    hover_pitch_for, trim_hover, trim_kinematics, trim_kinematics_fresh, TrimOptions, TrimResult,
+};

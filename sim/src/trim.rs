@@ -11,6 +11,7 @@
 use crate::aero::AeroOptions;
 use crate::fly::Fly;
 use crate::kinematics::Kinematics;
+use crate::memo::{key_of, Memo};
 use crate::tethered::{tethered_average, TetheredOptions, TetheredResult};
 use crate::SimError;
 
@@ -100,12 +101,48 @@ pub fn trim_hover(
 }
 
 /// Trims `base` to hover by scaling its stroke amplitude and shifting its stroke offset.
+///
+/// Kept per process ([`crate::memo`]): a repeated call with the same fly, kinematics, aerodynamics
+/// and options (the same bits) returns what the first computed; [`trim_kinematics_fresh`]
+/// computes afresh.
 pub fn trim_kinematics(
     fly: &Fly,
     base: &Kinematics,
     aero: &AeroOptions,
     opts: &TrimOptions,
 ) -> Result<TrimResult, SimError> {
+    // A few hundred bytes of kinematics and a wingbeat of tethered samples per trim.
+    static KEPT: Memo<Result<TrimResult, [f64; 3]>> = Memo::new(256);
+    KEPT.get_or_compute(key_of(&(fly, base, aero, opts)), || {
+        newton(fly, base, aero, opts)
+    })
+    .map_err(|residuals| failed(opts, residuals))
+}
+
+/// [`trim_kinematics`] computed afresh (not kept, nothing looked up).
+pub fn trim_kinematics_fresh(
+    fly: &Fly,
+    base: &Kinematics,
+    aero: &AeroOptions,
+    opts: &TrimOptions,
+) -> Result<TrimResult, SimError> {
+    newton(fly, base, aero, opts).map_err(|residuals| failed(opts, residuals))
+}
+
+fn failed(opts: &TrimOptions, residuals: [f64; 3]) -> SimError {
+    SimError::TrimFailed {
+        iterations: opts.max_iterations,
+        residuals,
+    }
+}
+
+/// The damped Newton iteration; on failure, the last residuals.
+fn newton(
+    fly: &Fly,
+    base: &Kinematics,
+    aero: &AeroOptions,
+    opts: &TrimOptions,
+) -> Result<TrimResult, [f64; 3]> {
     let mut x = [1.0, 0.0];
     let mut last = evaluate(fly, base, aero, opts, x);
     let norm = |r: &[f64; 3]| r[0].abs().max(r[2].abs());
@@ -161,8 +198,5 @@ pub fn trim_kinematics(
             break;
         }
     }
-    Err(SimError::TrimFailed {
-        iterations: opts.max_iterations,
-        residuals: last.1,
-    })
+    Err(last.1)
 }
