@@ -3,7 +3,8 @@
 //!
 //! A run directory holds `scenario.toml` (resolved), `manifest.json`, `timeseries.csv`,
 //! `exchanges.csv`, `events.jsonl`, `sim.json`, `summary.json`, `plot.png`/`plot.svg` and, for
-//! multi-process runs, `logs/` with each process's stderr.
+//! multi-process runs, `logs/` with each process's stderr; `output.level = "series"` leaves out
+//! the plots, `"summary"` the two CSV files as well (the summary is the same bytes).
 
 use crate::procs::{new_run_id, EventLog};
 use crate::scenario::{self, Resolved};

@@ -177,6 +177,7 @@ pub const SETTINGS: &[Setting] = &[
     s("fallback.policy", Ty::Enum(&["hold", "open-loop", "wait"]), "", "what the sim does when a peer dies or falls silent: keep the last command, the trimmed wingstroke, or wait for a replacement"),
     s("fallback.silent_after_s", above(0.0, 3600.0), "s", "wall-clock seconds without a message before a peer counts as silent"),
     s("output.samples_per_wingbeat", int(1, 8 * MAX_STEPS), "per wingbeat", "rows of timeseries.csv per wingbeat (must divide the integration steps per wingbeat)"),
+    s("output.level", Ty::Enum(&["summary", "series", "full"]), "", "which files the run writes (summary.json is the same at every level): summary (summary.json, scenario.toml, manifest.json, events.jsonl, sim.json, timing.json), series (plus timeseries.csv and exchanges.csv), full (plus plot.png and plot.svg); a sweep's points default to summary"),
     opt("processes.sensors", Ty::Command, "", "a command line started instead of flyloop-sensors; none: the built-in"),
     opt("processes.circuit", Ty::Command, "", "a command line started instead of flyloop-circuit (for instance the Python circuit); none: the built-in"),
     s("restart.circuit", Ty::Bool, "", "restart a circuit process that died or hung (it inherits the last snapshot)"),

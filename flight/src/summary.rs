@@ -1,5 +1,9 @@
-//! The summary of a run, computed from its `timeseries.csv` (so multi-process and in-process
-//! runs are summarised by the same code from the same bytes).
+//! The summary of a run, computed from its `timeseries.csv` and `exchanges.csv` (so
+//! multi-process and in-process runs are summarised by the same code from the same bytes), or,
+//! at `output.level = "summary"`, from the same numbers recorded in binary
+//! (`summary-input.bin`, see [`sim::record`]): [`read_input`] reads either into one [`Input`],
+//! and one computation makes the summary of it, so `summary.json` is the same bytes at every
+//! level.
 
 use anyhow::anyhow;
 use protocol::rundir::{Csv, Schema};
@@ -52,6 +56,131 @@ pub fn read_series(path: &Path) -> anyhow::Result<Series> {
         } else {
             Vec::new()
         },
+    })
+}
+
+impl Series {
+    /// The series as `summary-input.bin` recorded it (the same `f64`s as the CSV's text).
+    pub fn from_recorded(r: &sim::record::Recorded) -> Series {
+        use sim::record::RowValue as V;
+        let c = |v: V| r.column(v);
+        Series {
+            wingbeat: c(V::Wingbeat),
+            pitch_deg: c(V::PitchDeg),
+            roll_deg: c(V::RollDeg),
+            yaw_deg: c(V::YawDeg),
+            x_m: c(V::XM),
+            y_m: c(V::YM),
+            z_m: c(V::ZM),
+            vx_m_s: c(V::VxMS),
+            vy_m_s: c(V::VyMS),
+            vz_m_s: c(V::VzMS),
+            q: r.rows
+                .iter()
+                .map(|x| {
+                    [
+                        x[V::Qw as usize],
+                        x[V::Qx as usize],
+                        x[V::Qy as usize],
+                        x[V::Qz as usize],
+                    ]
+                })
+                .collect(),
+            pitch_from_trim_deg: c(V::PitchFromTrimDeg),
+        }
+    }
+}
+
+/// The columns of the exchange log the summary reads; `None` where the run has no such
+/// columns (no `exchanges.csv`, or one written before they were added).
+#[derive(Debug, Clone, Default)]
+pub struct ExchangeLog {
+    /// What the rows were read from (for messages).
+    pub source: String,
+    /// Per row: `raised`, `requested_delay_wb`, `applied_delay_wb`.
+    pub delays: Option<Vec<(bool, f64, f64)>>,
+    /// Per row: `latency_wall_s` and `applied_delay_wb` (each empty when not given).
+    pub latencies: Option<Vec<(Option<f64>, Option<f64>)>>,
+}
+
+impl ExchangeLog {
+    /// Reads `exchanges.csv` (a missing file gives a log without columns).
+    pub fn read_csv(exchanges: &Path) -> anyhow::Result<ExchangeLog> {
+        use protocol::rundir::exchanges as ex;
+        let mut log = ExchangeLog {
+            source: exchanges.display().to_string(),
+            ..Default::default()
+        };
+        if !exchanges.is_file() {
+            return Ok(log);
+        }
+        let c = Csv::open(exchanges, Schema::Exchanges)?;
+        if c.has(ex::LATENCY_WALL_S) && c.has(ex::APPLIED_DELAY_WB) {
+            let applied = c.numbers_or_empty(ex::APPLIED_DELAY_WB)?;
+            let lat = c.numbers_or_empty(ex::LATENCY_WALL_S)?;
+            log.latencies = Some(lat.into_iter().zip(applied).collect());
+        }
+        if c.has(ex::RAISED) && c.has(ex::REQUESTED_DELAY_WB) && c.has(ex::APPLIED_DELAY_WB) {
+            let (raised, requested) = (c.text(ex::RAISED)?, c.numbers(ex::REQUESTED_DELAY_WB)?);
+            let applied = c.numbers(ex::APPLIED_DELAY_WB)?;
+            log.delays = Some(
+                raised
+                    .iter()
+                    .zip(requested)
+                    .zip(applied)
+                    .map(|((r, q), a)| (*r == "1" || *r == "true", q, a))
+                    .collect(),
+            );
+        }
+        Ok(log)
+    }
+
+    /// The log as `summary-input.bin` recorded it.
+    pub fn from_recorded(r: &sim::record::Recorded, source: &Path) -> ExchangeLog {
+        ExchangeLog {
+            source: source.display().to_string(),
+            delays: Some(
+                r.exchanges
+                    .iter()
+                    .map(|x| (x.raised, x.requested_delay_wb, x.applied_delay_wb))
+                    .collect(),
+            ),
+            latencies: Some(
+                r.exchanges
+                    .iter()
+                    .map(|x| (x.latency_wall_s, Some(x.applied_delay_wb)))
+                    .collect(),
+            ),
+        }
+    }
+}
+
+/// What a run's summary is computed from.
+#[derive(Debug, Clone, Default)]
+pub struct Input {
+    pub series: Series,
+    pub exchanges: ExchangeLog,
+    /// Read from `summary-input.bin` (else from the CSV files).
+    pub recorded: bool,
+}
+
+/// Reads what the summary of the run in `run_dir` needs: `summary-input.bin` when the run
+/// recorded one (`output.level = "summary"`), else `timeseries.csv` and `exchanges.csv`.
+pub fn read_input(run_dir: &Path) -> anyhow::Result<Input> {
+    use protocol::rundir;
+    let bin = run_dir.join(rundir::SUMMARY_INPUT);
+    if bin.is_file() {
+        let r = sim::record::read(&bin)?;
+        return Ok(Input {
+            series: Series::from_recorded(&r),
+            exchanges: ExchangeLog::from_recorded(&r, &bin),
+            recorded: true,
+        });
+    }
+    Ok(Input {
+        series: read_series(&run_dir.join(rundir::TIMESERIES))?,
+        exchanges: ExchangeLog::read_csv(&run_dir.join(rundir::EXCHANGES))?,
+        recorded: false,
     })
 }
 
@@ -187,29 +316,19 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
 /// In `wall` clock mode: the distribution of the measured sensing-to-arrival latency
 /// (`latency_wall_s`) and of the delay it gave in simulated wingbeats (`applied_delay_wb`).
 /// `None` for lockstep runs, whose delays are the configured ones.
-pub fn latency_distribution(exchanges: &Path) -> anyhow::Result<Option<serde_json::Value>> {
-    use protocol::rundir::exchanges as ex;
-    if !exchanges.is_file() {
+pub fn latency_distribution(log: &ExchangeLog) -> anyhow::Result<Option<serde_json::Value>> {
+    let Some(rows) = &log.latencies else {
         return Ok(None);
-    }
-    let c = Csv::open(exchanges, Schema::Exchanges)?;
-    if !(c.has(ex::LATENCY_WALL_S) && c.has(ex::APPLIED_DELAY_WB)) {
-        return Ok(None);
-    }
-    let applied = c.numbers_or_empty(ex::APPLIED_DELAY_WB)?;
+    };
     let mut wall = Vec::new();
     let mut wb = Vec::new();
-    for (l, d) in c
-        .numbers_or_empty(ex::LATENCY_WALL_S)?
-        .into_iter()
-        .zip(applied)
-    {
+    for &(l, d) in rows {
         if let Some(l) = l {
             wall.push(l);
             wb.push(d.ok_or_else(|| {
                 anyhow!(
                     "{}: a row with latency_wall_s has no applied_delay_wb",
-                    exchanges.display()
+                    log.source
                 )
             })?);
         }
@@ -319,27 +438,13 @@ pub fn raised_by_schedule(schedule: &protocol::schedule::Schedule, wingbeats: u6
     r
 }
 
-/// The raised delays as flown, from `exchanges.csv` (`None` without that file or its columns).
-pub fn raised_in_exchanges(exchanges: &Path) -> anyhow::Result<Option<RaisedDelays>> {
-    use protocol::rundir::exchanges as ex;
-    if !exchanges.is_file() {
-        return Ok(None);
-    }
-    let c = Csv::open(exchanges, Schema::Exchanges)?;
-    if !(c.has(ex::RAISED) && c.has(ex::REQUESTED_DELAY_WB) && c.has(ex::APPLIED_DELAY_WB)) {
-        return Ok(None);
-    }
-    let (raised, requested) = (c.text(ex::RAISED)?, c.numbers(ex::REQUESTED_DELAY_WB)?);
+/// The raised delays as flown, from the exchange log (`None` without its columns or rows).
+pub fn raised_in_exchanges(log: &ExchangeLog) -> Option<RaisedDelays> {
     let mut r: Option<RaisedDelays> = None;
-    for ((raised, req), app) in raised
-        .iter()
-        .zip(requested)
-        .zip(c.numbers(ex::APPLIED_DELAY_WB)?)
-    {
-        let rr = r.get_or_insert(RaisedDelays::new(req));
-        rr.add(*raised == "1" || *raised == "true", app);
+    for &(raised, req, app) in log.delays.as_deref().unwrap_or_default() {
+        r.get_or_insert(RaisedDelays::new(req)).add(raised, app);
     }
-    Ok(r)
+    r
 }
 
 /// Wraps an angle difference into [-180, 180).

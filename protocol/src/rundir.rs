@@ -34,8 +34,13 @@ pub const SIM_INFO: &str = "sim.json";
 /// `timing.json`: the sim's wall time of the loop (`loop_wall_s`, `intervals`,
 /// `wingbeats_per_wall_s`); never part of the results.
 pub const TIMING: &str = "timing.json";
-/// `summary.json`: the summary computed from `timeseries.csv` (and `complete`).
+/// `summary.json`: the summary computed from `timeseries.csv` (and `complete`); at
+/// `output.level = "summary"` from [`SUMMARY_INPUT`] instead, the same bytes.
 pub const SUMMARY: &str = "summary.json";
+/// `summary-input.bin`: at `output.level = "summary"`, the columns the summary needs, as the
+/// sim recorded them in binary (no text); the launcher reads it into `summary.json` and
+/// removes it (a dead run's copy stays until a later flyloop finishes the run).
+pub const SUMMARY_INPUT: &str = "summary-input.bin";
 /// The stem of the run's plot: `plot.png` and `plot.svg`.
 pub const PLOT_STEM: &str = "plot";
 /// `flyloop.lock`: held by the launcher for the whole run (a second run into the same

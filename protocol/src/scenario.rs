@@ -93,12 +93,49 @@ impl Default for FallbackConfig {
 pub struct OutputConfig {
     /// Rows of `timeseries.csv` per wingbeat (must divide the steps per wingbeat).
     pub samples_per_wingbeat: u32,
+    /// Which files the run directory gets (the summary is the same at every level).
+    pub level: OutputLevel,
+}
+
+/// How much of a run is written (`output.level`). `summary.json` is the same bytes at every
+/// level: only the files beside it change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputLevel {
+    /// `summary.json` and the small provenance files; no time series, exchanges or plots.
+    Summary,
+    /// Plus `timeseries.csv` and `exchanges.csv`; no plots.
+    Series,
+    /// The whole run directory, with `plot.png` and `plot.svg` (the default of a single run).
+    #[default]
+    Full,
+}
+
+impl OutputLevel {
+    /// Every level, in the order of what they write.
+    pub const ALL: [OutputLevel; 3] =
+        [OutputLevel::Summary, OutputLevel::Series, OutputLevel::Full];
+
+    /// The name a scenario gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputLevel::Summary => "summary",
+            OutputLevel::Series => "series",
+            OutputLevel::Full => "full",
+        }
+    }
+
+    /// Whether `timeseries.csv` and `exchanges.csv` are written.
+    pub fn writes_series(self) -> bool {
+        self >= OutputLevel::Series
+    }
 }
 
 impl Default for OutputConfig {
     fn default() -> Self {
         Self {
             samples_per_wingbeat: 20,
+            level: OutputLevel::Full,
         }
     }
 }

@@ -64,6 +64,7 @@ pub mod model;
 pub mod orbit;
 pub mod pitch;
 pub mod process;
+pub mod record;
 pub mod tethered;
 pub mod trim;
 

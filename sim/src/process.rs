@@ -344,9 +344,12 @@ pub struct SimStage {
     /// The last accepted amplitudes (what `hold` keeps).
     last_amplitudes: [f64; MAX_MODES],
     events: Option<File>,
-    /// `None` in a headless stage ([`SimStage::fork`]): nothing is written.
+    /// `None` in a headless stage ([`SimStage::fork`]): nothing is written. At
+    /// `output.level = "summary"` these two are `None` and `record` holds the rows instead.
     timeseries: Option<RowFile>,
     exchanges: Option<RowFile>,
+    /// `summary-input.bin`: the rows the summary needs, in binary (`output.level = "summary"`).
+    record: Option<crate::record::RecordFile>,
     used_modes: Vec<Mode>,
     sequence: u64,
     open_loop: bool,
@@ -413,10 +416,19 @@ pub enum Source {
 
 impl Source {
     fn label(self) -> String {
+        let mut s = String::new();
+        self.write_label(&mut s);
+        s
+    }
+
+    /// Appends the label (as `exchanges.csv` and the events name the source) to `w`.
+    fn write_label(self, w: &mut String) {
         match self {
-            Source::Circuit(i) => format!("circuit-{i}"),
-            Source::Hold => "fallback-hold".into(),
-            Source::OpenLoop => "fallback-open-loop".into(),
+            Source::Circuit(i) => {
+                let _ = write!(w, "circuit-{i}");
+            }
+            Source::Hold => w.push_str("fallback-hold"),
+            Source::OpenLoop => w.push_str("fallback-open-loop"),
         }
     }
 }
@@ -454,17 +466,8 @@ impl SimStage {
             );
         }
         let intervals = settings.schedule.intervals_for(settings.run.wingbeats);
-        let mut timeseries = RowFile::create(&run_dir.join(rundir::TIMESERIES))?;
-        timeseries.row().push_str(&rundir::timeseries::header());
-        timeseries.end_row()?;
-        let mut exchanges = RowFile::create(&run_dir.join(rundir::EXCHANGES))?;
         let used_modes: Vec<Mode> = Mode::ALL.to_vec();
-        let header = rundir::exchanges::header(&used_modes);
-        exchanges.row().push_str(&header);
-        exchanges.end_row()?;
-        // The headers are on disk before the flight starts.
-        timeseries.flush()?;
-        exchanges.flush()?;
+        let (timeseries, exchanges, record) = Self::create_files(&settings, run_dir, &used_modes)?;
         let info = SimInfo {
             reference_pitch_deg: flight.reference_pitch_rad().to_degrees(),
             wingbeat_frequency_hz: flight.wingbeat_frequency_hz(),
@@ -508,8 +511,9 @@ impl SimStage {
             row_segment: 0,
             last_amplitudes: [0.0; MAX_MODES],
             events: None,
-            timeseries: Some(timeseries),
-            exchanges: Some(exchanges),
+            timeseries,
+            exchanges,
+            record,
             used_modes,
             sequence: 0,
             open_loop: false,
@@ -523,6 +527,38 @@ impl SimStage {
         }
         stage.write_row()?;
         Ok(stage)
+    }
+
+    /// The files of the flight at its output level, headers on disk: the two CSV files
+    /// (`series` and `full`), or `summary-input.bin` (`summary`).
+    #[allow(clippy::type_complexity)]
+    fn create_files(
+        settings: &SimSettings,
+        run_dir: &Path,
+        used_modes: &[Mode],
+    ) -> anyhow::Result<(
+        Option<RowFile>,
+        Option<RowFile>,
+        Option<crate::record::RecordFile>,
+    )> {
+        if !settings.output.level.writes_series() {
+            let mut record =
+                crate::record::RecordFile::create(&run_dir.join(rundir::SUMMARY_INPUT))?;
+            record.flush()?;
+            return Ok((None, None, Some(record)));
+        }
+        let mut timeseries = RowFile::create(&run_dir.join(rundir::TIMESERIES))?;
+        timeseries.row().push_str(&rundir::timeseries::header());
+        timeseries.end_row()?;
+        let mut exchanges = RowFile::create(&run_dir.join(rundir::EXCHANGES))?;
+        exchanges
+            .row()
+            .push_str(&rundir::exchanges::header(used_modes));
+        exchanges.end_row()?;
+        // The headers are on disk before the flight starts.
+        timeseries.flush()?;
+        exchanges.flush()?;
+        Ok((Some(timeseries), Some(exchanges), None))
     }
 
     pub fn schedule(&self) -> &Schedule {
@@ -559,6 +595,7 @@ impl SimStage {
             events: None,
             timeseries: None,
             exchanges: None,
+            record: None,
             used_modes,
             sequence: 0,
             open_loop: false,
@@ -595,6 +632,7 @@ impl SimStage {
             events: None,
             timeseries: None,
             exchanges: None,
+            record: None,
             used_modes: self.used_modes.clone(),
             sequence: self.sequence,
             open_loop: self.open_loop,
@@ -692,7 +730,7 @@ impl SimStage {
 
     /// Appends an event to the run's `events.jsonl` (shared with the launcher, line by line).
     pub fn event(&mut self, event: &str, mut fields: serde_json::Value) {
-        if self.timeseries.is_none() {
+        if self.timeseries.is_none() && self.record.is_none() {
             // A headless stage (a fork) has no run directory of its own.
             return;
         }
@@ -935,22 +973,27 @@ impl SimStage {
         let spw = self.settings.schedule.steps_per_wingbeat() as f64;
         let f = self.flight.wingbeat_frequency_hz();
         let (a, c) = (&t.action, &t.command);
+        let t_wb = m.t_s * f;
+        if let Some(rec) = self.record.as_mut() {
+            return rec.exchange(&crate::record::ExchangeFact {
+                raised: a.raised,
+                requested_delay_wb: a.requested_wb - t_wb,
+                applied_delay_wb: a.step as f64 / spw - t_wb,
+                latency_wall_s: t.latency_wall_s,
+            });
+        }
         let Some(file) = self.exchanges.as_mut() else {
             return Ok(());
         };
         let w = file.row();
-        let t_wb = m.t_s * f;
-        let source = if t.rejected {
-            format!("{}-rejected", t.source.label())
-        } else {
-            t.source.label()
-        };
+        write!(w, "{},{},", m.index, t.segment)?;
+        t.source.write_label(w);
+        if t.rejected {
+            w.push_str("-rejected");
+        }
         write!(
             w,
-            "{},{},{},{:?},{},{:?},{:?},{},{},{:?}",
-            m.index,
-            t.segment,
-            source,
+            ",{:?},{},{:?},{:?},{},{},{:?}",
             m.t_s,
             m.sample_step,
             a.requested_wb - t_wb,
@@ -982,6 +1025,28 @@ impl SimStage {
             }
             self.row_segment = seg;
             self.segment_changes.pop_front();
+        }
+        if let Some(rec) = self.record.as_mut() {
+            let from_trim = self.pitch_from_trim.next(s.quaternion_wxyz);
+            let (p, v, q) = (s.position_m, s.velocity_m_s, s.quaternion_wxyz);
+            // In the order of `record::RowValue`.
+            return rec.row(&[
+                s.step as f64 / spw,
+                e[0],
+                e[1],
+                e[2],
+                p[0],
+                p[1],
+                p[2],
+                v[0],
+                v[1],
+                v[2],
+                q[0],
+                q[1],
+                q[2],
+                q[3],
+                from_trim,
+            ]);
         }
         let Some(file) = self.timeseries.as_mut() else {
             return Ok(());
@@ -1098,12 +1163,7 @@ impl SimStage {
         }
         rec.n_applied = n as u32;
         // Whole rows on disk at every exchange interval: a kill loses at most this interval.
-        for f in [self.timeseries.as_mut(), self.exchanges.as_mut()]
-            .into_iter()
-            .flatten()
-        {
-            f.flush()?;
-        }
+        self.flush()?;
         let t_end_ns = (end_step as f64 * self.flight.dt_s() * 1e9).round() as i64;
         rec.header = Header::new(self.run_id, self.instance_id, k, t_end_ns, self.sequence);
         self.sequence += 1;
@@ -1114,12 +1174,7 @@ impl SimStage {
     /// Flushes the files. Returns the number of exchange rows written.
     pub fn finish(mut self) -> anyhow::Result<u64> {
         self.log_exchanges()?;
-        for w in [self.timeseries.as_mut(), self.exchanges.as_mut()]
-            .into_iter()
-            .flatten()
-        {
-            w.flush()?;
-        }
+        self.flush()?;
         let loop_wall_s = self
             .loop_started
             .map(|t| t.elapsed().as_secs_f64())
@@ -1142,6 +1197,9 @@ impl SimStage {
             .flatten()
         {
             w.flush()?;
+        }
+        if let Some(r) = self.record.as_mut() {
+            r.flush()?;
         }
         Ok(())
     }
