@@ -288,8 +288,18 @@ fn concurrent_points_equal_each_scenario_flown_alone() {
     let d = scratch("sweep-crosstalk");
     let f = sweep_file(&d, "crosstalk", 30, "[0.5, 1.5]", "[0.0, 2.0]", "");
     let out = d.join("out");
-    // Four points at once on however many cores: their processes interleave.
-    run_ok(&["sweep", s(&f), "--jobs", "4", "--out", s(&out)]);
+    // Four points at once on however many cores: their processes interleave. Their whole run
+    // directories are kept, to compare their time series.
+    run_ok(&[
+        "sweep",
+        s(&f),
+        "--jobs",
+        "4",
+        "--keep-runs",
+        "all",
+        "--out",
+        s(&out),
+    ]);
     let points = point_dirs(&out);
     assert_eq!(points.len(), 4);
     let mut seen = Vec::new();

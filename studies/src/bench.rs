@@ -88,6 +88,7 @@ pub fn sweep_bench(
                     shard: Some(shard),
                     plots: false,
                     progress: false,
+                    ..Default::default()
                 },
             )?;
             if !r.failed.is_empty() {

@@ -50,6 +50,12 @@ pub struct SweepRunArgs {
     /// Skip the figures.
     #[arg(long)]
     pub no_plots: bool,
+    /// Write whole run directories (output.level = "full": time series, exchanges, plots) for
+    /// these points: labels as in sweep.json, separated by commas, or `all`. The other points
+    /// write summary.json and the small provenance files only (unless the sweep file sets
+    /// output.level).
+    #[arg(long, value_name = "LABELS|all")]
+    pub keep_runs: Option<String>,
 }
 
 /// Arguments of `flyloop sweep sbatch`.
@@ -173,6 +179,11 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
             shard,
             plots: !a.no_plots,
             progress: true,
+            keep_runs: a
+                .keep_runs
+                .as_deref()
+                .map(studies::sweep::KeepRuns::parse)
+                .unwrap_or_default(),
         },
     )?;
     eprintln!(
@@ -214,6 +225,7 @@ pub fn run_from_run_command(
         shard: None,
         sets: sets.to_vec(),
         no_plots: false,
+        keep_runs: None,
     })
 }
 

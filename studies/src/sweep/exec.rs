@@ -26,7 +26,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// How to run a sweep.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct ExecOptions {
     /// Points flown at once.
     pub jobs: usize,
@@ -36,6 +36,21 @@ pub struct ExecOptions {
     pub plots: bool,
     /// Progress line on stderr.
     pub progress: bool,
+    /// The points that write a whole run directory (`--keep-runs`).
+    pub keep_runs: super::KeepRuns,
+}
+
+impl Default for ExecOptions {
+    fn default() -> Self {
+        Self {
+            jobs: 1,
+            mode: Execution::MultiProcess,
+            shard: None,
+            plots: true,
+            progress: false,
+            keep_runs: super::KeepRuns::None,
+        }
+    }
 }
 
 /// How a sweep went.
@@ -126,24 +141,26 @@ fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Execution) -> Fate {
         Ok(r) => r,
         Err(e) => return fail(format!("{e:#}")),
     };
-    // A finished run of the same configuration is kept; anything else there is redone.
+    // A finished run of the same configuration is kept (unless it was written at a lower
+    // output level than asked now); anything else there is redone.
     if dir.exists() {
         let same = configuration_differences(&resolved, &dir).is_some_and(|d| d.is_empty());
+        let lower = flight::finish::level_of(&dir) < resolved.scenario.output.level;
         match finished(&dir) {
-            Some((summary, wall_s)) if same => {
+            Some((summary, wall_s)) if same && !lower => {
                 return Fate::Done {
                     summary,
                     wall_s,
                     resumed: true,
                 }
             }
-            Some(_) => {
+            Some(_) if !same => {
                 return fail(format!(
                     "{} holds a finished run of another configuration: remove it or choose another --out",
                     dir.display()
                 ))
             }
-            None => {
+            _ => {
                 if let Err(e) = clear_unfinished(&dir) {
                     return fail(format!("{e:#}"));
                 }
@@ -196,8 +213,10 @@ fn configuration_differences(
     let (mut a, mut b) = (Vec::new(), Vec::new());
     flatten("", &old, &mut a);
     flatten("", &new, &mut b);
-    let a: std::collections::BTreeMap<_, _> = a.into_iter().collect();
-    let b: std::collections::BTreeMap<_, _> = b.into_iter().collect();
+    // The output level is not configuration: it changes no result.
+    let level = |(k, _): &(String, String)| k != "output.level";
+    let a: std::collections::BTreeMap<_, _> = a.into_iter().filter(level).collect();
+    let b: std::collections::BTreeMap<_, _> = b.into_iter().filter(level).collect();
     let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
     keys.sort();
     keys.dedup();
@@ -343,6 +362,7 @@ impl Progress {
 
 /// Runs a sweep (or one shard of it) into `out`.
 pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<Report> {
+    let sweep = &sweep.with_keep_runs(&opts.keep_runs)?;
     let mine: Vec<&Point> = sweep
         .points
         .iter()

@@ -27,6 +27,11 @@
 //!
 //! Relative file paths in `scenario`, `[base]` and axis values are taken relative to the sweep
 //! file's folder.
+//!
+//! Output level: each point flies at `output.level = "summary"` (`"series"` when the figures
+//! ask for pitch curves, which are drawn from the points' time series) unless the sweep file
+//! sets `output.level` (in `[base]`, on an axis, or `--set`); the points [`KeepRuns`] names
+//! (`--keep-runs`) fly at `"full"`. The level never enters the results.
 
 pub mod exec;
 pub mod merge;
@@ -39,8 +44,50 @@ pub mod slurm;
 
 use anyhow::{anyhow, bail, Context};
 use flight::scenario::is_file_ref;
+use protocol::scenario::OutputLevel;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+/// Which points of a sweep write a whole run directory (`--keep-runs`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum KeepRuns {
+    /// None: every point at the sweep's level.
+    #[default]
+    None,
+    /// Every point at `full`.
+    All,
+    /// The points with these labels (as in `sweep.json`) at `full`.
+    Labels(Vec<String>),
+}
+
+impl KeepRuns {
+    /// `all`, or labels separated by commas.
+    pub fn parse(s: &str) -> KeepRuns {
+        if s.trim() == "all" {
+            return KeepRuns::All;
+        }
+        let labels: Vec<String> = s
+            .split(',')
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .map(String::from)
+            .collect();
+        if labels.is_empty() {
+            KeepRuns::None
+        } else {
+            KeepRuns::Labels(labels)
+        }
+    }
+
+    /// Whether the point labelled `label` keeps its whole run directory.
+    pub fn keeps(&self, label: &str) -> bool {
+        match self {
+            KeepRuns::None => false,
+            KeepRuns::All => true,
+            KeepRuns::Labels(l) => l.iter().any(|x| x == label),
+        }
+    }
+}
 
 /// The `[sweep]` table.
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -149,6 +196,8 @@ pub struct Sweep {
     pub plot: PlotSpec,
     /// The sweep file's text, copied into the output folder.
     pub text: String,
+    /// The points flown at `output.level = "full"` ([`Sweep::with_keep_runs`]).
+    pub keep: KeepRuns,
 }
 
 /// Whether a TOML file is a sweep file (it has `[[axis]]`).
@@ -537,6 +586,7 @@ impl Sweep {
             points,
             plot: spec.plot.clone().unwrap_or_default(),
             text: text.to_string(),
+            keep: KeepRuns::None,
         };
         sweep.check_paths()?;
         sweep.check_plot()?;
@@ -662,12 +712,17 @@ impl Sweep {
 
     /// Resolves a point into the scenario its run will fly.
     pub fn resolve(&self, p: &Point) -> anyhow::Result<flight::scenario::Resolved> {
-        let mut sets: Vec<(String, String)> = self
-            .labelled_base_sets()
-            .into_iter()
-            .zip(&self.base_sets)
-            .map(|((_, label), s)| (s.clone(), label))
-            .collect();
+        // The sweep's level first, so that the sweep file's own `output.level` overrides it.
+        let mut sets: Vec<(String, String)> = vec![(
+            format!("output.level=\"{}\"", self.default_level().name()),
+            "the sweep's output level".to_string(),
+        )];
+        sets.extend(
+            self.labelled_base_sets()
+                .into_iter()
+                .zip(&self.base_sets)
+                .map(|((_, label), s)| (s.clone(), label)),
+        );
         for (i, (a, v)) in self.axes.iter().zip(&p.values).enumerate() {
             let s = set_text(&a.path, v);
             sets.push((
@@ -681,7 +736,50 @@ impl Sweep {
                 ),
             ));
         }
+        if self.keep.keeps(&p.label) {
+            sets.push((
+                format!("output.level=\"{}\"", OutputLevel::Full.name()),
+                format!("--keep-runs {}", p.label),
+            ));
+        }
         flight::scenario::load_labelled(self.scenario.as_deref(), &sets)
+    }
+
+    /// The level of a point that neither the sweep file nor `--keep-runs` sets: `summary`, or
+    /// `series` when the figures draw pitch curves (from the points' `timeseries.csv`).
+    pub fn default_level(&self) -> OutputLevel {
+        if self.plot_or_default().pitch_curves {
+            OutputLevel::Series
+        } else {
+            OutputLevel::Summary
+        }
+    }
+
+    /// The sweep with the points `keep` names flown at `full`; a label that is no point of the
+    /// sweep is refused, naming a few that are.
+    pub fn with_keep_runs(&self, keep: &KeepRuns) -> anyhow::Result<Sweep> {
+        if let KeepRuns::Labels(labels) = keep {
+            for l in labels {
+                if !self.points.iter().any(|p| &p.label == l) {
+                    let some: Vec<&str> = self
+                        .points
+                        .iter()
+                        .take(4)
+                        .map(|p| p.label.as_str())
+                        .collect();
+                    bail!(
+                        "--keep-runs {l:?}: no point of sweep {} has that label; labels are as in sweep.json, for instance {}{} (or `all`)",
+                        self.name,
+                        some.join(", "),
+                        if self.points.len() > some.len() { ", ..." } else { "" }
+                    );
+                }
+            }
+        }
+        Ok(Sweep {
+            keep: keep.clone(),
+            ..self.clone()
+        })
     }
 
     /// The figures to draw: the `[plot]` table, or defaults from the axes (two numeric axes
