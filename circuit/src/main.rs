@@ -16,6 +16,9 @@ struct Cli {
 enum Command {
     /// Serve one run: measurements in, commands out, over iceoryx2.
     Serve(circuit::process::ServeArgs),
+    /// Run as the circuit worker of a trio: serve point after point (a sweep's long-lived
+    /// process; the launcher starts it).
+    Worker(circuit::process::WorkerArgs),
     /// Check a circuit file (or a shipped circuit's name) without running it.
     Validate {
         /// The circuit file, or a shipped name such as `pid-pitch`.
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Serve(args) => circuit::process::serve(args),
+        Command::Worker(args) => circuit::process::worker(args),
         Command::Validate { file } => circuit::validate_file(file)
             .map(|summary| println!("{summary}"))
             .map_err(anyhow::Error::from),

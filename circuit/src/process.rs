@@ -159,27 +159,85 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             f.display()
         );
     }
-    let run: RunConfig = section(&table, "run")?;
-    let schedule = Schedule::new(&section::<ScheduleConfig>(&table, "schedule")?)?;
-    let fallback: FallbackConfig = section(&table, "fallback")?;
     let fault = parse_fault(args.fault.as_deref(), args.instance)?;
-    let mut p = Process {
-        ns: RunNamespace::new(run_id),
-        circuit,
-        intervals: schedule.intervals_for(run.wingbeats),
-        silent_after: Duration::from_secs_f64(fallback.silent_after_s),
-        active: !args.standby,
-        inherit: args.inherit_state,
-        last_answered: None,
-        hand_over_at: args.hand_over_at,
-        successor: None,
-        take_over_at: None,
-        pending: VecDeque::new(),
-        snapshots: BTreeMap::new(),
-        fault,
-        status_seq: 0,
-    };
+    let mut p = Process::new(RunNamespace::new(run_id), circuit, &table, fault)?;
+    p.active = !args.standby;
+    p.inherit = args.inherit_state;
+    p.hand_over_at = args.hand_over_at;
     p.run()
+}
+
+/// Arguments of `flyloop-circuit worker` (a trio's launcher passes them).
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    /// The trio's id, hexadecimal (the namespace of its iceoryx2 services).
+    #[arg(long)]
+    pub trio: String,
+    /// This process instance's id.
+    #[arg(long, default_value_t = 3)]
+    pub instance: u64,
+}
+
+/// Runs the circuit worker of a trio: opens the trio's services once, then serves point after
+/// point (each with a circuit built afresh from the point's scenario), until told to stop.
+pub fn worker(args: &WorkerArgs) -> anyhow::Result<()> {
+    let trio = protocol::worker::parse_hex(&args.trio).map_err(|e| anyhow!("--trio {e}"))?;
+    let ns = RunNamespace::new(trio);
+    let ports = Ports::open(&ns, args.instance, true)?;
+    let points = protocol::worker::PointInbox::open(&ports.node, &ns, args.instance)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(iox("create a WaitSet"))?;
+    let _g1 = waitset
+        .attach_notification(ports.measurements.listener())
+        .map_err(iox("attach"))?;
+    let _g2 = waitset
+        .attach_notification(ports.control.listener())
+        .map_err(iox("attach"))?;
+    let _g3 = waitset
+        .attach_notification(ports.status_in.listener())
+        .map_err(iox("attach"))?;
+    wait_for_sim(&ports, Duration::from_secs(30))?;
+    protocol::worker::report(&ports.status_out, trio, args.instance, StatusKind::Ready, 0)?;
+    loop {
+        let order = match points.next()? {
+            protocol::worker::Next::Stop => return Ok(()),
+            protocol::worker::Next::Point(o) => o,
+        };
+        let label = order.label();
+        let (table, base) = protocol::scenario::read_scenario_file(&order.scenario)?;
+        let circuit = FramedCircuit::from_table(&table, &base, order.run_id, args.instance)
+            .map_err(|e| anyhow!("point {label}: circuit: {e:#}"))?;
+        let fault = protocol::fault::for_point("circuit", args.instance, &label)
+            .map_err(|e| anyhow!("FLYLOOP_TRIO_FAULT: {e}"))?;
+        let mut p = Process::new(ns, circuit, &table, fault)?;
+        p.drop_foreign = true;
+        p.serve(&ports, &waitset)
+            .map_err(|e| anyhow!("point {label}: {e:#}"))?;
+        let served = p.last_answered.map_or(0, |l| l + 1);
+        protocol::worker::report(
+            &ports.status_out,
+            order.run_id,
+            args.instance,
+            StatusKind::PointDone,
+            served,
+        )?;
+    }
+}
+
+/// Waits until the sim subscribes to the commands.
+fn wait_for_sim(ports: &Ports, startup: Duration) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    while ports.commands.subscriber_count() < 1 {
+        if t0.elapsed() > startup {
+            bail!(
+                "no sim subscribed to the commands for {:.0} s",
+                startup.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(())
 }
 
 struct Process {
@@ -203,6 +261,8 @@ struct Process {
     snapshots: BTreeMap<u64, String>,
     fault: Fault,
     status_seq: u64,
+    /// A trio worker: measurements of another run (an earlier point) are dropped unanswered.
+    drop_foreign: bool,
 }
 
 struct Ports {
@@ -219,6 +279,26 @@ struct Ports {
 enum Next {
     Continue,
     Finished,
+}
+
+impl Ports {
+    fn open(ns: &RunNamespace, instance: u64, active: bool) -> anyhow::Result<Self> {
+        let node = ns.node(&format!("circuit-{instance}"))?;
+        Ok(Ports {
+            measurements: Inbox::open(&node, ns, Topic::Measurements)?,
+            commands: Outbox::open(&node, ns, Topic::Commands)?,
+            snapshots_out: Outbox::open(&node, ns, Topic::Snapshots)?,
+            snapshots_in: if active {
+                None
+            } else {
+                Some(Inbox::open(&node, ns, Topic::Snapshots)?)
+            },
+            status_out: Outbox::open(&node, ns, Topic::Status)?,
+            status_in: Inbox::open(&node, ns, Topic::Status)?,
+            control: Inbox::open(&node, ns, Topic::Control)?,
+            node,
+        })
+    }
 }
 
 impl Process {
@@ -252,23 +332,36 @@ impl Process {
         Ok(())
     }
 
+    fn new(
+        ns: RunNamespace,
+        circuit: FramedCircuit,
+        table: &toml::Table,
+        fault: Fault,
+    ) -> anyhow::Result<Self> {
+        let run: RunConfig = section(table, "run")?;
+        let schedule = Schedule::new(&section::<ScheduleConfig>(table, "schedule")?)?;
+        let fallback: FallbackConfig = section(table, "fallback")?;
+        Ok(Process {
+            ns,
+            circuit,
+            intervals: schedule.intervals_for(run.wingbeats),
+            silent_after: Duration::from_secs_f64(fallback.silent_after_s),
+            active: true,
+            inherit: false,
+            last_answered: None,
+            hand_over_at: None,
+            successor: None,
+            take_over_at: None,
+            pending: VecDeque::new(),
+            snapshots: BTreeMap::new(),
+            fault,
+            status_seq: 0,
+            drop_foreign: false,
+        })
+    }
+
     fn run(&mut self) -> anyhow::Result<()> {
-        let instance = self.circuit.instance_id;
-        let node = self.ns.node(&format!("circuit-{instance}"))?;
-        let ports = Ports {
-            measurements: Inbox::open(&node, &self.ns, Topic::Measurements)?,
-            commands: Outbox::open(&node, &self.ns, Topic::Commands)?,
-            snapshots_out: Outbox::open(&node, &self.ns, Topic::Snapshots)?,
-            snapshots_in: if self.active {
-                None
-            } else {
-                Some(Inbox::open(&node, &self.ns, Topic::Snapshots)?)
-            },
-            status_out: Outbox::open(&node, &self.ns, Topic::Status)?,
-            status_in: Inbox::open(&node, &self.ns, Topic::Status)?,
-            control: Inbox::open(&node, &self.ns, Topic::Control)?,
-            node,
-        };
+        let ports = Ports::open(&self.ns, self.circuit.instance_id, self.active)?;
         let waitset = WaitSetBuilder::new()
             .create::<Ipc>()
             .map_err(iox("create a WaitSet"))?;
@@ -289,6 +382,13 @@ impl Process {
             ),
             None => None,
         };
+        self.serve(&ports, &waitset)
+    }
+
+    /// Serves the run on open ports (`waitset` holds their listeners) until its last interval,
+    /// a hand-over or a `Stop`.
+    fn serve(&mut self, ports: &Ports, waitset: &WaitSet<Ipc>) -> anyhow::Result<()> {
+        let instance = self.circuit.instance_id;
         if self.fault == Fault::IgnoreSigterm {
             // SAFETY: installs the "ignore" disposition; no handler code runs.
             unsafe {
@@ -298,23 +398,14 @@ impl Process {
         let startup = self.silent_after.max(Duration::from_secs(30));
         // Every instance says it is up and listening (the launcher, an old circuit waiting to
         // hand over, and a sim waiting for a replacement listen).
-        self.status(&ports, StatusKind::Ready, 0)?;
-        let t0 = Instant::now();
-        while ports.commands.subscriber_count() < 1 {
-            if t0.elapsed() > startup {
-                bail!(
-                    "no sim subscribed to the commands for {:.0} s",
-                    startup.as_secs_f64()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
+        self.status(ports, StatusKind::Ready, 0)?;
+        wait_for_sim(ports, startup)?;
         let mut last_heard = Instant::now();
         loop {
             let mut progressed = false;
-            for c in self.drain_controls(&ports)? {
+            for c in self.drain_controls(ports)? {
                 progressed = true;
-                if let Next::Finished = self.on_control(&ports, &c)? {
+                if let Next::Finished = self.on_control(ports, &c)? {
                     return Ok(());
                 }
             }
@@ -336,7 +427,7 @@ impl Process {
                 )?;
             }
             if !self.active && self.take_over_at.is_some() {
-                self.take_over(&ports)?;
+                self.take_over(ports)?;
                 progressed = true;
             }
             // Measurements, one batch at a time.
@@ -346,6 +437,9 @@ impl Process {
                     .receive_one(|b: &MeasurementBatch| Box::new(*b))?;
                 let Some(batch) = got else { break };
                 progressed = true;
+                if self.drop_foreign && batch.header.run_id != self.circuit.run_id {
+                    continue;
+                }
                 if !self.active {
                     self.pending.push_back(batch);
                     while self.pending.len() > protocol::services::QUEUE_DEPTH {
@@ -353,7 +447,7 @@ impl Process {
                     }
                     continue;
                 }
-                if let Next::Finished = self.on_batch(&ports, &batch, &waitset)? {
+                if let Next::Finished = self.on_batch(ports, &batch, waitset)? {
                     return Ok(());
                 }
             }
@@ -361,7 +455,7 @@ impl Process {
                 last_heard = Instant::now();
                 continue;
             }
-            let w = wait_once(&waitset, self.silent_after, || {
+            let w = wait_once(waitset, self.silent_after, || {
                 ports.measurements.drain_wakeups();
                 ports.control.drain_wakeups();
                 ports.status_in.drain_wakeups();

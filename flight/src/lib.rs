@@ -18,3 +18,4 @@ pub mod settings;
 pub mod settings_list;
 pub mod summary;
 pub mod supervise;
+pub mod trio;

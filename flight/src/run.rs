@@ -92,6 +92,47 @@ pub fn run_with(
     {
         bail!("clock.mode = \"wall\" measures real message latencies: it runs only multi-process (drop --in-process)");
     }
+    let fly = |scenario_path: &Path, run_id: u64, events: &mut EventLog| match mode {
+        Execution::MultiProcess => crate::supervise::run_processes(
+            resolved,
+            scenario_path,
+            run_dir,
+            run_id,
+            opts.pin_one_core,
+            events,
+        ),
+        Execution::InProcess | Execution::OpenLoop => run_twin(
+            &resolved.table,
+            run_dir,
+            run_id,
+            mode == Execution::OpenLoop,
+        ),
+    };
+    let own_namespace = mode == Execution::MultiProcess;
+    let manifest_extra = json!({"pinned_to_one_core": opts.pin_one_core});
+    run_in_dir(
+        resolved,
+        run_dir,
+        mode.name(),
+        own_namespace,
+        manifest_extra,
+        fly,
+    )
+}
+
+/// The launcher's side of one flight into `run_dir`, whoever flies it (`fly`, given the
+/// resolved scenario's path, the run id and the event log): the run directory's lock, the
+/// resolved `scenario.toml`, the manifest, the events, and the summary at the end. With
+/// `own_namespace` the run gets a namespace lock of its own (held to the end of the run) after
+/// dead runs are cleaned; `manifest_extra`'s fields are added to the manifest.
+pub fn run_in_dir(
+    resolved: &Resolved,
+    run_dir: &Path,
+    mode_name: &str,
+    own_namespace: bool,
+    manifest_extra: serde_json::Value,
+    fly: impl FnOnce(&Path, u64, &mut EventLog) -> anyhow::Result<()>,
+) -> anyhow::Result<Outcome> {
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
     // Held to the end of the run: a second run into this directory is refused.
@@ -105,7 +146,7 @@ pub fn run_with(
     let run_id = new_run_id();
     // Multi-process: clear what dead runs left, and mark this run's namespace as alive (held
     // until its run directory is finished).
-    let _ns_lock = if mode == Execution::MultiProcess {
+    let _ns_lock = if own_namespace {
         crate::clean::clean_dead_runs();
         Some(crate::clean::lock_namespace(run_id, run_dir)?)
     } else {
@@ -116,42 +157,31 @@ pub fn run_with(
     let mut events = EventLog::create(run_dir)?;
     events.log(
         "run_started",
-        json!({"mode": mode.name(), "run_id": format!("{run_id:016x}"), "pid": std::process::id()}),
+        json!({"mode": mode_name, "run_id": format!("{run_id:016x}"), "pid": std::process::id()}),
     );
     let mut manifest = json!({
         "flyloop_version": env!("CARGO_PKG_VERSION"),
         "git_hash": git_hash(),
         "protocol_version": protocol::PROTOCOL_VERSION,
-        "mode": mode.name(),
+        "mode": mode_name,
         "run_id": format!("{run_id:016x}"),
         "scenario_origin": resolved.origin,
         "wall_time_s": null,
         "complete": false,
         "finished": false,
-        "pinned_to_one_core": opts.pin_one_core,
     });
+    if let (Some(m), Some(extra)) = (manifest.as_object_mut(), manifest_extra.as_object()) {
+        for (k, v) in extra {
+            m.insert(k.clone(), v.clone());
+        }
+    }
     // Until the run ends the manifest says it is not complete: a launcher killed outright
     // leaves a run directory that says so (a later flyloop finishes it).
     let manifest_path = run_dir.join("manifest.json");
     std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("cannot write {}", manifest_path.display()))?;
     let start = Instant::now();
-    let result = match mode {
-        Execution::MultiProcess => crate::supervise::run_processes(
-            resolved,
-            &scenario_path,
-            run_dir,
-            run_id,
-            opts.pin_one_core,
-            &mut events,
-        ),
-        Execution::InProcess | Execution::OpenLoop => run_twin(
-            &resolved.table,
-            run_dir,
-            run_id,
-            mode == Execution::OpenLoop,
-        ),
-    };
+    let result = fly(&scenario_path, run_id, &mut events);
     let wall_s = start.elapsed().as_secs_f64();
     let complete = result.is_ok();
     match &result {

@@ -29,9 +29,14 @@ extern "C" fn on_signal(_sig: libc::c_int) {
     INTERRUPTED.store(true, Ordering::SeqCst);
 }
 
-/// Catches SIGINT and SIGTERM so that a supervised run stops its processes, removes its
-/// shared memory and keeps its files, instead of dying with them.
-fn catch_termination() {
+/// True once SIGINT or SIGTERM reached the launcher (after [`catch_termination`]).
+pub(crate) fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
+
+/// Catches SIGINT and SIGTERM so that a supervised run (or a trio) stops its processes,
+/// removes its shared memory and keeps its files, instead of dying with them.
+pub(crate) fn catch_termination() {
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
     unsafe {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);

@@ -16,6 +16,20 @@
 //!
 //! No interval passes without a command: the sim waits (lockstep) for the command of every
 //! measurement, whoever sends it.
+//!
+//! ## Points of a worker trio (a sweep's long-lived sim, sensors and circuit)
+//! A trio's three workers (`flyloop-sim worker`, ...) open one namespace (the trio's id) and
+//! fly point after point in it. Between points:
+//! 1. The launcher publishes a [`BeginPoint`] on the `points` topic: the point's run id (every
+//!    message of the point carries it in its header), its sequence number in the trio, and the
+//!    paths of its resolved `scenario.toml` and run directory.
+//! 2. Each worker builds its stage afresh from that scenario (nothing of the previous point is
+//!    kept) and drops every message whose header names another run. The sensors and the
+//!    circuit report [`StatusKind::Ready`] with the point's run id; the sim starts the first
+//!    interval when both have.
+//! 3. At the end of its part of the point each worker reports [`StatusKind::PointDone`] and
+//!    waits for the next `BeginPoint` or a [`ControlKind::Stop`]. A worker that fails a point
+//!    says why on stderr and ends; the launcher fails the point and starts a new trio.
 
 use crate::Header;
 use iceoryx2::prelude::ZeroCopySend;
@@ -38,6 +52,8 @@ pub enum ControlKind {
     PeerLost = 3,
     /// To the old circuit: the successor died before taking over; carry on.
     SuccessorFailed = 4,
+    /// In a [`BeginPoint`] (never in a [`Control`]): a trio's workers fly the point it names.
+    BeginPoint = 5,
 }
 
 impl ControlKind {
@@ -47,6 +63,7 @@ impl ControlKind {
             Self::Stop,
             Self::PeerLost,
             Self::SuccessorFailed,
+            Self::BeginPoint,
         ]
         .into_iter()
         .find(|k| *k as u32 == v)
@@ -84,6 +101,9 @@ pub enum StatusKind {
     Refused = 4,
     /// A process refused its inputs (bad circuit file, failed restore); `interval` is where.
     Failed = 5,
+    /// A trio worker finished its part of the point `header.run_id`; `interval` is how many
+    /// intervals it served.
+    PointDone = 6,
 }
 
 impl StatusKind {
@@ -94,6 +114,7 @@ impl StatusKind {
             Self::TookOver,
             Self::Refused,
             Self::Failed,
+            Self::PointDone,
         ]
         .into_iter()
         .find(|k| *k as u32 == v)
@@ -113,6 +134,80 @@ pub struct Status {
     pub instance: u64,
     /// The interval the report is about.
     pub interval: u64,
+}
+
+/// Room for one path of a [`BeginPoint`] (Linux `PATH_MAX`).
+pub const MAX_POINT_PATH_BYTES: usize = 4096;
+
+/// The launcher's word to a trio's workers that a new point begins (topic `points`).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flyloop::BeginPoint")]
+pub struct BeginPoint {
+    /// `run_id`: the point's run id (not the trio's namespace id).
+    pub header: Header,
+    /// [`ControlKind::BeginPoint`].
+    pub kind: u32,
+    /// Bytes of `scenario` in use.
+    pub scenario_len: u32,
+    /// The point's sequence number in its trio, from 0.
+    pub sequence: u64,
+    /// Bytes of `run_dir` in use.
+    pub run_dir_len: u32,
+    pub reserved: u32,
+    /// The resolved scenario's path, UTF-8.
+    pub scenario: [u8; MAX_POINT_PATH_BYTES],
+    /// The run directory's path, UTF-8.
+    pub run_dir: [u8; MAX_POINT_PATH_BYTES],
+}
+
+impl BeginPoint {
+    /// Fills the message in place; an error when a path is not UTF-8 or does not fit.
+    pub fn fill(
+        &mut self,
+        header: Header,
+        sequence: u64,
+        scenario: &std::path::Path,
+        run_dir: &std::path::Path,
+    ) -> Result<(), String> {
+        fn put(to: &mut [u8; MAX_POINT_PATH_BYTES], p: &std::path::Path) -> Result<u32, String> {
+            let s = p
+                .to_str()
+                .ok_or_else(|| format!("path {} is not UTF-8", p.display()))?;
+            if s.len() > MAX_POINT_PATH_BYTES {
+                return Err(format!(
+                    "path {} is longer than {MAX_POINT_PATH_BYTES} bytes",
+                    p.display()
+                ));
+            }
+            to[..s.len()].copy_from_slice(s.as_bytes());
+            Ok(s.len() as u32)
+        }
+        self.header = header;
+        self.kind = ControlKind::BeginPoint as u32;
+        self.sequence = sequence;
+        self.scenario_len = put(&mut self.scenario, scenario)?;
+        self.run_dir_len = put(&mut self.run_dir, run_dir)?;
+        Ok(())
+    }
+
+    /// The scenario path, if the message is whole.
+    pub fn scenario_path(&self) -> Option<std::path::PathBuf> {
+        text(&self.scenario, self.scenario_len).map(Into::into)
+    }
+
+    /// The run directory, if the message is whole.
+    pub fn run_dir_path(&self) -> Option<std::path::PathBuf> {
+        text(&self.run_dir, self.run_dir_len).map(Into::into)
+    }
+}
+
+fn text(b: &[u8; MAX_POINT_PATH_BYTES], len: u32) -> Option<&str> {
+    let n = len as usize;
+    if n == 0 || n > MAX_POINT_PATH_BYTES {
+        return None;
+    }
+    std::str::from_utf8(&b[..n]).ok()
 }
 
 /// The circuit's whole state after answering interval `header.interval`, as JSON text (the
@@ -165,7 +260,18 @@ mod tests {
         assert_eq!(offset_of!(SnapshotMsg, len), 48);
         assert_eq!(offset_of!(SnapshotMsg, json), 56);
         assert_eq!(size_of::<SnapshotMsg>(), 56 + MAX_SNAPSHOT_BYTES);
+        assert_eq!(offset_of!(BeginPoint, kind), 48);
+        assert_eq!(offset_of!(BeginPoint, scenario_len), 52);
+        assert_eq!(offset_of!(BeginPoint, sequence), 56);
+        assert_eq!(offset_of!(BeginPoint, run_dir_len), 64);
+        assert_eq!(offset_of!(BeginPoint, scenario), 72);
+        assert_eq!(offset_of!(BeginPoint, run_dir), 72 + MAX_POINT_PATH_BYTES);
+        assert_eq!(size_of::<BeginPoint>(), 72 + 2 * MAX_POINT_PATH_BYTES);
         unsafe {
+            assert_eq!(
+                <BeginPoint as ZeroCopySend>::type_name(),
+                "flyloop::BeginPoint"
+            );
             assert_eq!(<Control as ZeroCopySend>::type_name(), "flyloop::Control");
             assert_eq!(<Status as ZeroCopySend>::type_name(), "flyloop::Status");
             assert_eq!(
@@ -182,10 +288,12 @@ mod tests {
             ControlKind::Stop,
             ControlKind::PeerLost,
             ControlKind::SuccessorFailed,
+            ControlKind::BeginPoint,
         ] {
             assert_eq!(ControlKind::from_u32(k as u32), Some(k));
         }
         assert_eq!(StatusKind::from_u32(9), None);
+        assert_eq!(StatusKind::from_u32(6), Some(StatusKind::PointDone));
         let mut m = SnapshotMsg {
             header: Header::default(),
             len: 0,
@@ -195,5 +303,26 @@ mod tests {
         assert!(m.set_text("{\"a\":1}"));
         assert_eq!(m.text(), Some("{\"a\":1}"));
         assert!(!m.set_text(&"x".repeat(MAX_SNAPSHOT_BYTES + 1)));
+    }
+
+    #[test]
+    fn a_begin_point_carries_its_paths_and_refuses_what_does_not_fit() {
+        // SAFETY: all-zero bits are a valid BeginPoint (integers and byte arrays).
+        let mut b: Box<BeginPoint> = Box::new(unsafe { std::mem::zeroed() });
+        assert_eq!(b.scenario_path(), None);
+        let h = Header::new(7, 0, 0, 0, 0);
+        let (sc, rd) = (
+            std::path::Path::new("/x/points/3-a/scenario.toml"),
+            std::path::Path::new("/x/points/3-a"),
+        );
+        b.fill(h, 4, sc, rd).unwrap();
+        assert_eq!(b.header.run_id, 7);
+        assert_eq!(ControlKind::from_u32(b.kind), Some(ControlKind::BeginPoint));
+        assert_eq!(b.sequence, 4);
+        assert_eq!(b.scenario_path().as_deref(), Some(sc));
+        assert_eq!(b.run_dir_path().as_deref(), Some(rd));
+        let long = "a/".repeat(MAX_POINT_PATH_BYTES);
+        let e = b.fill(h, 5, std::path::Path::new(&long), rd).unwrap_err();
+        assert!(e.contains("longer than 4096 bytes"), "{e}");
     }
 }

@@ -50,6 +50,23 @@ pub fn from_env(name: &str, instance: u64) -> Result<Fault, String> {
     Ok(Fault::None)
 }
 
+/// The fault `FLYLOOP_TRIO_FAULT` gives a trio worker `name` instance `instance` for the point
+/// whose run directory is named `point` (entries `<process>-<instance>@<point>:<kind>[:<n>]`,
+/// comma-separated; for the trio tests: one point of a sweep misbehaves, the others not).
+/// Unlike `FLYLOOP_FAULT` it does not make a sweep fly its points with fresh processes.
+pub fn for_point(name: &str, instance: u64, point: &str) -> Result<Fault, String> {
+    let Ok(spec) = std::env::var("FLYLOOP_TRIO_FAULT") else {
+        return Ok(Fault::None);
+    };
+    let me = format!("{name}-{instance}@{point}:");
+    for entry in spec.split(',').map(str::trim) {
+        if let Some(kind) = entry.strip_prefix(&me) {
+            return parse_kind(kind);
+        }
+    }
+    Ok(Fault::None)
+}
+
 /// Acts out crash and hang faults due at `interval`, and lateness.
 pub fn act(f: Fault, interval: u64) {
     match f {

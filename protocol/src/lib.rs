@@ -36,5 +36,6 @@ pub mod schedule;
 pub mod sensors_to_circuit;
 pub mod services;
 pub mod sim_to_sensors;
+pub mod worker;
 
 pub use header::{Header, PROTOCOL_VERSION};

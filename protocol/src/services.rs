@@ -49,6 +49,8 @@ pub enum Topic {
     Status,
     /// circuit -> successor and launcher: [`crate::control::SnapshotMsg`].
     Snapshots,
+    /// launcher -> a trio's workers: [`crate::control::BeginPoint`].
+    Points,
     /// Hop `n` of the bare three-process ring used to measure iceoryx2's own round trip.
     Ring(u8),
 }
@@ -62,6 +64,7 @@ impl Topic {
             Topic::Control => "control",
             Topic::Status => "status",
             Topic::Snapshots => "snapshots",
+            Topic::Points => "points",
             Topic::Ring(0) => "ring0",
             Topic::Ring(1) => "ring1",
             Topic::Ring(_) => "ring2",
@@ -423,7 +426,7 @@ pub struct RelaySettings {
 pub fn run_relay<In, Out, E>(
     ns: &RunNamespace,
     s: &RelaySettings,
-    mut answer: impl FnMut(&In, &mut Out) -> Result<(), E>,
+    answer: impl FnMut(&In, &mut Out) -> Result<(), E>,
 ) -> Result<(), RelayError<E>>
 where
     In: Debug + ZeroCopySend + crate::header::Framed + 'static,
@@ -439,6 +442,20 @@ where
     let _guard = waitset
         .attach_notification(inbox.listener())
         .map_err(iox("attach to the WaitSet"))?;
+    wait_for_subscribers(&outbox, s)?;
+    relay_run(&inbox, &outbox, &waitset, s, None, answer)
+}
+
+/// Waits (at most `max(silent_after, 30 s)`) until `s.output_subscribers` subscribers are
+/// connected to `outbox`.
+pub fn wait_for_subscribers<Out, E>(
+    outbox: &Outbox<Out>,
+    s: &RelaySettings,
+) -> Result<(), RelayError<E>>
+where
+    Out: Debug + ZeroCopySend + 'static,
+    E: std::error::Error + 'static,
+{
     let start = std::time::Instant::now();
     let startup = s.silent_after.max(std::time::Duration::from_secs(30));
     while outbox.subscriber_count() < s.output_subscribers {
@@ -452,12 +469,34 @@ where
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
+    Ok(())
+}
+
+/// The relay loop of one run on ports already open (`waitset` must have `inbox`'s listener
+/// attached, and nothing else). With `only_run`, messages whose header names another run are
+/// dropped unanswered (a trio worker: what is left of an earlier point).
+pub fn relay_run<In, Out, E>(
+    inbox: &Inbox<In>,
+    outbox: &Outbox<Out>,
+    waitset: &WaitSet<Ipc>,
+    s: &RelaySettings,
+    only_run: Option<u64>,
+    mut answer: impl FnMut(&In, &mut Out) -> Result<(), E>,
+) -> Result<(), RelayError<E>>
+where
+    In: Debug + ZeroCopySend + crate::header::Framed + 'static,
+    Out: Debug + ZeroCopySend + 'static,
+    E: std::error::Error + 'static,
+{
     let mut done = 0u64;
     let mut finished = false;
     let mut last_heard = std::time::Instant::now();
     while !finished {
         let mut failure = None;
         let got = inbox.receive_each(|msg: &In| -> Result<(), TransportError> {
+            if only_run.is_some_and(|r| msg.header().run_id != r) {
+                return Ok(());
+            }
             if failure.is_none() && !finished {
                 outbox.send_with(|out| {
                     if let Err(e) = answer(msg, out) {
@@ -476,7 +515,7 @@ where
             last_heard = std::time::Instant::now();
             continue;
         }
-        let w = wait_once(&waitset, s.silent_after, || inbox.drain_wakeups())?;
+        let w = wait_once(waitset, s.silent_after, || inbox.drain_wakeups())?;
         let woke = w.notified;
         if w.terminate {
             return Err(RelayError::Terminated {

@@ -19,6 +19,9 @@ enum Command {
     Probe(ProbeArgs),
     /// Run as the sensor process of a flight.
     Serve(sensors::process::ServeArgs),
+    /// Run as the sensor worker of a trio: serve point after point (a sweep's long-lived
+    /// process; the launcher starts it).
+    Worker(sensors::process::WorkerArgs),
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -158,6 +161,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Probe(a) => run_probe(a),
         Command::Serve(a) => sensors::process::serve(a),
+        Command::Worker(a) => sensors::process::worker(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

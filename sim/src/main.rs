@@ -15,6 +15,9 @@ struct Cli {
 enum Command {
     /// Serve one run: integrate, publish records, apply commands, write the time series.
     Serve(sim::process::ServeArgs),
+    /// Run as the sim worker of a trio: fly point after point (a sweep's long-lived process;
+    /// the launcher starts it).
+    Worker(sim::process::serve::WorkerArgs),
 }
 
 fn main() -> ExitCode {
@@ -22,6 +25,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Serve(a) => sim::process::serve(a),
+        Command::Worker(a) => sim::process::serve::worker(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -88,6 +88,7 @@ pub fn sweep_bench(
                     shard: Some(shard),
                     plots: false,
                     progress: false,
+                    fresh_processes: false,
                 },
             )?;
             if !r.failed.is_empty() {

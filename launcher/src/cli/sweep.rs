@@ -31,7 +31,8 @@ pub struct SweepRunArgs {
     /// The sweep file.
     #[arg(required = true)]
     pub file: Option<PathBuf>,
-    /// Points flown at once, each as its own three processes; default: the machine's cores.
+    /// Points flown at once (each job through a trio of long-lived processes, or in-process);
+    /// default: the machine's cores.
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Output folder; default: runs/sweeps/<sweep name>. Rerunning into it resumes.
@@ -40,6 +41,11 @@ pub struct SweepRunArgs {
     /// Fly each point in-process (the twin) instead of as three processes.
     #[arg(long)]
     pub in_process: bool,
+    /// Start three new processes for every point (in a namespace of its own) instead of flying
+    /// each job's points through one trio of long-lived processes. The results are the same
+    /// bytes either way.
+    #[arg(long, conflicts_with = "in_process")]
+    pub fresh_processes: bool,
     /// Run one of N disjoint slices of the points, `I/N` (points with number I mod N). Inside a
     /// Slurm job array the slice is taken from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT.
     #[arg(long, value_name = "I/N")]
@@ -73,6 +79,9 @@ pub struct SbatchArgs {
     pub time: Option<String>,
     #[arg(long)]
     pub in_process: bool,
+    /// Each task starts three new processes for every point instead of using trios.
+    #[arg(long, conflicts_with = "in_process")]
+    pub fresh_processes: bool,
 }
 
 /// Arguments of `flyloop sweep merge`.
@@ -159,8 +168,10 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
             .unwrap_or_default(),
         if a.in_process {
             "in-process"
+        } else if a.fresh_processes {
+            "three fresh processes each"
         } else {
-            "three processes each"
+            "through one trio of processes per job"
         },
         out.display()
     );
@@ -173,6 +184,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
             shard,
             plots: !a.no_plots,
             progress: true,
+            fresh_processes: a.fresh_processes,
         },
     )?;
     eprintln!(
@@ -211,6 +223,7 @@ pub fn run_from_run_command(
         jobs: None,
         out,
         in_process,
+        fresh_processes: false,
         shard: None,
         sets: sets.to_vec(),
         no_plots: false,
@@ -253,6 +266,7 @@ pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
             partition: a.partition.as_deref(),
             time_limit: a.time.as_deref(),
             in_process: a.in_process,
+            fresh_processes: a.fresh_processes,
         })
     );
     Ok(())

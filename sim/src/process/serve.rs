@@ -9,8 +9,10 @@ use protocol::scenario::{section, FallbackConfig, FallbackPolicy};
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic};
 use protocol::sim_to_sensors::IntervalRecord;
+use protocol::worker::{report, Next, PointInbox};
 use protocol::Header;
-use std::path::PathBuf;
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// Arguments of `flyloop-sim serve` (the launcher passes them).
@@ -63,18 +65,144 @@ wall clock, which does not stop; use `hold` or `open-loop` in wall mode, or `wai
 
 /// Runs the sim process to the end of the run.
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
-    let (settings, fallback) = read_settings(args)?;
+    let (settings, fallback) = read_settings(&args.scenario)?;
     let run_id = parse_run_id(&args.run_id)?;
     let fault = protocol::fault::from_env("sim", args.instance)
         .map_err(|e| anyhow::anyhow!("FLYLOOP_FAULT: {e}"))?;
     let ns = RunNamespace::new(run_id);
     let node = ns.node("sim")?;
     let ports = Ports::open(&node, &ns)?;
-    let mut stage = SimStage::new(settings, &args.run_dir, run_id, args.instance)?;
-
+    let stage = SimStage::new(settings, &args.run_dir, run_id, args.instance)?;
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
         .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let _guards = attach_all(&waitset, &ports)?;
+    let startup = Duration::from_secs_f64(fallback.silent_after_s.max(30.0));
+    wait_until(
+        "the sensor process to subscribe to the records",
+        startup,
+        || ports.records.subscriber_count() >= 1,
+    )?;
+    let point = Point {
+        run_id,
+        instance: args.instance,
+        fallback,
+        fault,
+        known_circuits: Vec::new(),
+    };
+    fly(&node, &ports, &waitset, stage, point)
+}
+
+/// Arguments of `flyloop-sim worker` (a trio's launcher passes them).
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    /// The trio's id, hexadecimal (the namespace of its iceoryx2 services).
+    #[arg(long)]
+    pub trio: String,
+    /// This process instance's id.
+    #[arg(long, default_value_t = 1)]
+    pub instance: u64,
+}
+
+/// The instance ids of the sensors and the circuit of a trio (as in a run of its own).
+const TRIO_PEERS: [u64; 2] = [2, 3];
+
+/// Runs the sim worker of a trio: opens the trio's services once, then flies point after point
+/// (each with a stage built afresh from the point's scenario, writing into the point's run
+/// directory what `serve` writes), until told to stop.
+pub fn worker(args: &WorkerArgs) -> anyhow::Result<()> {
+    let trio = parse_run_id(&args.trio)?;
+    let ns = RunNamespace::new(trio);
+    let node = ns.node("sim")?;
+    let ports = Ports::open(&node, &ns)?;
+    let status = Outbox::<Status>::open(&node, &ns, Topic::Status)?;
+    let points = PointInbox::open(&node, &ns, args.instance)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let _guards = attach_all(&waitset, &ports)?;
+    let startup = Duration::from_secs(30);
+    wait_until(
+        "the sensor worker to subscribe to the records",
+        startup,
+        || ports.records.subscriber_count() >= 1,
+    )?;
+    report(&status, trio, args.instance, StatusKind::Ready, 0)?;
+    loop {
+        let order = match points.next()? {
+            Next::Stop => return Ok(()),
+            Next::Point(o) => o,
+        };
+        let label = order.label();
+        let in_point = |e: anyhow::Error| anyhow::anyhow!("point {label}: {e:#}");
+        ports.only_run.set(Some(order.run_id));
+        let (settings, fallback) = read_settings(&order.scenario).map_err(in_point)?;
+        let fault = protocol::fault::for_point("sim", args.instance, &label)
+            .map_err(|e| anyhow::anyhow!("FLYLOOP_TRIO_FAULT: {e}"))?;
+        let stage = SimStage::new(settings, &order.run_dir, order.run_id, args.instance)
+            .map_err(in_point)?;
+        let intervals = stage.intervals();
+        let startup = Duration::from_secs_f64(fallback.silent_after_s.max(30.0));
+        let known_circuits =
+            wait_for_peers(&ports, &waitset, order.run_id, startup).map_err(in_point)?;
+        let point = Point {
+            run_id: order.run_id,
+            instance: args.instance,
+            fallback,
+            fault,
+            known_circuits,
+        };
+        fly(&node, &ports, &waitset, stage, point).map_err(in_point)?;
+        report(
+            &status,
+            order.run_id,
+            args.instance,
+            StatusKind::PointDone,
+            intervals,
+        )?;
+    }
+}
+
+/// Waits until the trio's sensors and circuit report ready for run `run_id` (their stages are
+/// built: the first record will be answered); returns the circuits among them.
+fn wait_for_peers(
+    ports: &Ports,
+    waitset: &WaitSet<Ipc>,
+    run_id: u64,
+    timeout: Duration,
+) -> anyhow::Result<Vec<u64>> {
+    let t0 = Instant::now();
+    let mut ready = Vec::new();
+    loop {
+        for s in ports.status.take_all()? {
+            if s.header.run_id == run_id
+                && StatusKind::from_u32(s.kind) == Some(StatusKind::Ready)
+                && !ready.contains(&s.instance)
+            {
+                ready.push(s.instance);
+            }
+        }
+        if TRIO_PEERS.iter().all(|i| ready.contains(i)) {
+            return Ok(ready.into_iter().filter(|i| *i >= 3).collect());
+        }
+        if t0.elapsed() > timeout {
+            bail!(
+                "gave up after {:.0} s waiting for the sensors and the circuit to be ready (ready: {ready:?})",
+                timeout.as_secs_f64()
+            );
+        }
+        let w = wait_once(waitset, Duration::from_millis(100), || ports.drain_all())?;
+        if w.terminate {
+            bail!("terminated by a signal before the first interval");
+        }
+    }
+}
+
+/// Attaches the listeners of the sim's inboxes to `waitset`.
+fn attach_all<'a>(
+    waitset: &'a WaitSet<Ipc>,
+    ports: &'a Ports,
+) -> anyhow::Result<Vec<iceoryx2::waitset::WaitSetGuard<'a, 'a, Ipc>>> {
     let mut guards = Vec::new();
     for l in [
         ports.measurements.listener(),
@@ -88,25 +216,39 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("cannot attach a listener to the WaitSet: {e:?}"))?,
         );
     }
+    Ok(guards)
+}
 
-    let startup = Duration::from_secs_f64(fallback.silent_after_s.max(30.0));
-    wait_until(
-        "the sensor process to subscribe to the records",
-        startup,
-        || ports.records.subscriber_count() >= 1,
-    )?;
+/// What a flight needs besides its stage and ports.
+struct Point {
+    run_id: u64,
+    instance: u64,
+    fallback: FallbackConfig,
+    fault: protocol::fault::Fault,
+    /// Circuits already known to be ready.
+    known_circuits: Vec<u64>,
+}
+
+/// Flies the stage to the end of its run on open ports, and finishes its files.
+fn fly(
+    node: &Node<Ipc>,
+    ports: &Ports,
+    waitset: &WaitSet<Ipc>,
+    mut stage: SimStage,
+    point: Point,
+) -> anyhow::Result<()> {
+    let fault = point.fault;
     let mut watch = Watch {
-        run_id,
-        instance: args.instance,
-        policy: fallback.policy,
-        silent_after: Duration::from_secs_f64(fallback.silent_after_s),
+        run_id: point.run_id,
+        instance: point.instance,
+        policy: point.fallback.policy,
+        silent_after: Duration::from_secs_f64(point.fallback.silent_after_s),
         lost: None,
-        known_circuits: Vec::new(),
+        known_circuits: point.known_circuits,
     };
-
     let result = (|| -> anyhow::Result<()> {
         while !stage.finished() {
-            watch.await_interval(&ports, &mut stage, &waitset)?;
+            watch.await_interval(ports, &mut stage, waitset)?;
             protocol::fault::act(fault, stage.next_interval());
             // A pipelined sim may never sleep: look for SIGTERM/SIGINT once per interval.
             if node.wait(Duration::ZERO).is_err() {
@@ -115,12 +257,10 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                     stage.next_interval()
                 );
             }
-            run_interval(&ports, &mut stage)?;
+            run_interval(ports, &mut stage)?;
         }
         // Log the last interval's exchanges that arrive in time; nothing waits on them.
-        ports
-            .measurements
-            .receive_each(|b| stage.accept_measurements(b))?;
+        ports.take_measurements(&mut stage)?;
         Ok(())
     })();
     match result {
@@ -137,15 +277,15 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
 }
 
 /// Reads the resolved scenario's sim settings and fallback, refusing `wait` in wall mode.
-fn read_settings(args: &ServeArgs) -> anyhow::Result<(SimSettings, FallbackConfig)> {
-    let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
+fn read_settings(scenario: &Path) -> anyhow::Result<(SimSettings, FallbackConfig)> {
+    let (table, base) = protocol::scenario::read_scenario_file(scenario)?;
     let settings = SimSettings::from_table(&table, &base)
-        .with_context(|| format!("{}", args.scenario.display()))?;
+        .with_context(|| format!("{}", scenario.display()))?;
     let fallback: FallbackConfig = section(&table, "fallback")?;
     if settings.clock.mode == protocol::scenario::ClockMode::Wall
         && fallback.policy == FallbackPolicy::Wait
     {
-        bail!("{}: {WAIT_IN_WALL_MODE}", args.scenario.display());
+        bail!("{}: {WAIT_IN_WALL_MODE}", scenario.display());
     }
     Ok((settings, fallback))
 }
@@ -159,6 +299,9 @@ struct Ports {
     status: Inbox<Status>,
     /// For `wait`: a replacement circuit is handed the measurements it missed.
     replay: Outbox<MeasurementBatch>,
+    /// A trio worker: the point's run id; exchanges of another run (an earlier point) are
+    /// dropped. `None` in a run of its own, where another run's message is an error.
+    only_run: Cell<Option<u64>>,
 }
 
 impl Ports {
@@ -170,7 +313,45 @@ impl Ports {
             control: Inbox::open(node, ns, Topic::Control)?,
             status: Inbox::open(node, ns, Topic::Status)?,
             replay: Outbox::open(node, ns, Topic::Measurements)?,
+            only_run: Cell::new(None),
         })
+    }
+
+    fn mine(&self, run_id: u64) -> bool {
+        self.only_run.get().is_none_or(|r| r == run_id)
+    }
+
+    /// Hands the measurements received to the stage; returns how many were its run's.
+    fn take_measurements(&self, stage: &mut SimStage) -> anyhow::Result<usize> {
+        let mut n = 0;
+        self.measurements.receive_each(|b| {
+            if !self.mine(b.header.run_id) {
+                return Ok(());
+            }
+            n += 1;
+            stage.accept_measurements(b)
+        })?;
+        Ok(n)
+    }
+
+    /// Hands the commands received to the stage; returns how many were its run's.
+    fn take_commands(&self, stage: &mut SimStage) -> anyhow::Result<usize> {
+        let mut n = 0;
+        self.commands.receive_each(|b| {
+            if !self.mine(b.header.run_id) {
+                return Ok(());
+            }
+            n += 1;
+            stage.accept_commands(b)
+        })?;
+        Ok(n)
+    }
+
+    fn drain_all(&self) {
+        self.measurements.drain_wakeups();
+        self.commands.drain_wakeups();
+        self.control.drain_wakeups();
+        self.status.drain_wakeups();
     }
 }
 
@@ -179,10 +360,8 @@ fn run_interval(ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
     let mut err = None;
     ports.records.send_with(|rec| {
         let mut take = |st: &mut SimStage| -> anyhow::Result<()> {
-            ports
-                .measurements
-                .receive_each(|b| st.accept_measurements(b))?;
-            ports.commands.receive_each(|b| st.accept_commands(b))?;
+            ports.take_measurements(st)?;
+            ports.take_commands(st)?;
             Ok(())
         };
         if let Err(e) = stage.run_interval_with(rec, &mut take) {
@@ -217,10 +396,8 @@ impl Watch {
     ) -> anyhow::Result<()> {
         let mut last_heard = Instant::now();
         loop {
-            let got_m = ports
-                .measurements
-                .receive_each(|b| stage.accept_measurements(b))?;
-            let got_c = ports.commands.receive_each(|b| stage.accept_commands(b))?;
+            let got_m = ports.take_measurements(stage)?;
+            let got_c = ports.take_commands(stage)?;
             if got_m + got_c > 0 {
                 last_heard = Instant::now();
             }
@@ -252,18 +429,13 @@ impl Watch {
                 stage.fill_from_fallback(self.policy)?;
                 return Ok(());
             }
-            let w = wait_once(waitset, self.silent_after, || {
-                ports.measurements.drain_wakeups();
-                ports.commands.drain_wakeups();
-                ports.control.drain_wakeups();
-                ports.status.drain_wakeups();
-            })
-            .with_context(|| {
-                format!(
-                    "waiting for the commands of interval {}",
-                    stage.next_interval()
-                )
-            })?;
+            let w =
+                wait_once(waitset, self.silent_after, || ports.drain_all()).with_context(|| {
+                    format!(
+                        "waiting for the commands of interval {}",
+                        stage.next_interval()
+                    )
+                })?;
             let woke = w.notified;
             if w.terminate {
                 bail!(

@@ -1,6 +1,8 @@
-//! Running a sweep: points in parallel (each its own three-process group and iceoryx2
-//! namespace, through [`flight::run::run`]), a progress line on stderr, resume, and the results
-//! table.
+//! Running a sweep: points in parallel, a progress line on stderr, resume, and the results
+//! table. Through processes, each of the `jobs` workers owns a trio ([`flight::trio`]): three
+//! long-lived processes that fly its points one after another; a point a trio cannot fly
+//! ([`flight::trio::cannot_serve`]) and every point with `fresh_processes` is flown by three
+//! processes of its own in a namespace of its own ([`flight::run::run`]).
 //!
 //! Output folder:
 //! - `sweep.toml` (the sweep file as given), `sweep.json` (the expanded points);
@@ -8,7 +10,9 @@
 //! - `results.csv` (and the same table typed, `results.parquet`): one row per point, in point
 //!   order: the axis values, the status and the summary metrics. It holds only what the flights determine, so it is the same bytes for any
 //!   `--jobs`, for a resumed sweep and for merged shards; wall times are in `timing.csv`;
-//! - `plots/`: the figures (see [`super::plots`]).
+//! - `plots/`: the figures (see [`super::plots`]);
+//! - `trios/job-<j>/` (`trios/<shard>-job-<j>/` for a shard): the logs of job `j`'s trio
+//!   workers over the whole sweep and its `events.jsonl` (trios started, points failed).
 //!
 //! A shard writes `results.shard-I-of-N.csv` and `timing.shard-I-of-N.csv` instead;
 //! `flyloop sweep merge` joins them.
@@ -19,6 +23,8 @@ use super::results::{
 use super::{Point, Shard, Sweep};
 use anyhow::{anyhow, bail, Context};
 use flight::run::{self, Execution};
+use flight::scenario::Resolved;
+use flight::trio::TrioSlot;
 use protocol::rundir;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -36,6 +42,22 @@ pub struct ExecOptions {
     pub plots: bool,
     /// Progress line on stderr.
     pub progress: bool,
+    /// Through processes: three fresh processes for every point (as before trios) instead of
+    /// one trio per job.
+    pub fresh_processes: bool,
+}
+
+impl Default for ExecOptions {
+    fn default() -> Self {
+        Self {
+            jobs: 1,
+            mode: Execution::MultiProcess,
+            shard: None,
+            plots: true,
+            progress: false,
+            fresh_processes: false,
+        }
+    }
 }
 
 /// How a sweep went.
@@ -105,7 +127,54 @@ fn clear_unfinished(dir: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("cannot clear the unfinished run {}", dir.display()))
 }
 
-fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Execution) -> Fate {
+/// How a worker will fly its points (what is handed to its thread).
+enum FlyerSpec {
+    Fresh(Execution),
+    /// A trio slot keeping its logs in this folder.
+    Trio(PathBuf),
+}
+
+/// How a worker flies its points.
+enum Flyer {
+    /// `run::run` in this mode (fresh processes, or in-process).
+    Fresh(Execution),
+    /// Through the job's trio.
+    Trio(Box<TrioSlot>),
+}
+
+/// Points a trio sweep flew with fresh processes, and why (said once per reason).
+static FRESH_REASONS: Mutex<Vec<(&'static str, usize)>> = Mutex::new(Vec::new());
+
+fn note_fresh(p: &Point, why: &'static str) {
+    if let Ok(mut v) = FRESH_REASONS.lock() {
+        match v.iter_mut().find(|(w, _)| *w == why) {
+            Some((_, n)) => *n += 1,
+            None => {
+                eprintln!(
+                    "sweep: point {} (and any other such point) is flown by fresh processes: {why}",
+                    p.label
+                );
+                v.push((why, 1));
+            }
+        }
+    }
+}
+
+fn fly(flyer: &mut Flyer, p: &Point, resolved: &Resolved, dir: &Path) -> anyhow::Result<f64> {
+    let o = match flyer {
+        Flyer::Fresh(mode) => run::run(resolved, dir, *mode)?,
+        Flyer::Trio(slot) => match flight::trio::cannot_serve(resolved) {
+            Some(why) => {
+                note_fresh(p, why);
+                run::run(resolved, dir, Execution::MultiProcess)?
+            }
+            None => slot.run(resolved, dir)?,
+        },
+    };
+    Ok(o.wall_s)
+}
+
+fn run_point(sweep: &Sweep, p: &Point, out: &Path, flyer: &mut Flyer) -> Fate {
     let start = Instant::now();
     let dir = point_dir(out, p);
     let fail = |error: String| {
@@ -150,11 +219,11 @@ fn run_point(sweep: &Sweep, p: &Point, out: &Path, mode: Execution) -> Fate {
             }
         }
     }
-    match run::run(&resolved, &dir, mode) {
-        Ok(o) => match read_json(&dir.join(rundir::SUMMARY)) {
+    match fly(flyer, p, &resolved, &dir) {
+        Ok(wall_s) => match read_json(&dir.join(rundir::SUMMARY)) {
             Some(summary) => Fate::Done {
                 summary,
-                wall_s: o.wall_s,
+                wall_s,
                 resumed: false,
             },
             None => fail(format!(
@@ -341,6 +410,46 @@ impl Progress {
     }
 }
 
+/// One worker: takes the next point until none is left, flies it, and records its fate.
+#[allow(clippy::too_many_arguments)]
+fn worker_loop(
+    sweep: &Sweep,
+    out: &Path,
+    flyer: &mut Flyer,
+    next: &AtomicUsize,
+    progress: &Progress,
+    fates: &Mutex<Vec<Option<Fate>>>,
+    mine: &[&Point],
+    tty: bool,
+) {
+    loop {
+        let k = next.fetch_add(1, Ordering::Relaxed);
+        let Some(p) = mine.get(k) else { break };
+        progress.running.fetch_add(1, Ordering::Relaxed);
+        let fate = run_point(sweep, p, out, flyer);
+        progress.running.fetch_sub(1, Ordering::Relaxed);
+        match &fate {
+            Fate::Done { resumed: true, .. } => {
+                progress.resumed.fetch_add(1, Ordering::Relaxed);
+            }
+            Fate::Done { .. } => {}
+            Fate::Failed { error, .. } => {
+                progress.failed.fetch_add(1, Ordering::Relaxed);
+                let msg = format!("sweep: point {} failed: {error}", p.label);
+                if tty {
+                    eprintln!("\r{msg}\x1b[K");
+                } else {
+                    eprintln!("{msg}");
+                }
+            }
+        }
+        progress.done.fetch_add(1, Ordering::Relaxed);
+        if let Ok(mut f) = fates.lock() {
+            f[k] = Some(fate);
+        }
+    }
+}
+
 /// Runs a sweep (or one shard of it) into `out`.
 pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<Report> {
     let mine: Vec<&Point> = sweep
@@ -359,6 +468,26 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         running: AtomicUsize::new(0),
         start: Instant::now(),
     });
+    let trios = opts.mode == Execution::MultiProcess && !opts.fresh_processes;
+    let mut flyers = Vec::new();
+    for j in 0..jobs {
+        flyers.push(if trios {
+            let name = match opts.shard {
+                Some(s) => format!("{}-job-{j}", s.tag()),
+                None => format!("job-{j}"),
+            };
+            let dir = out.join("trios").join(name);
+            // Checked here, before any point flies (the slot is made by its worker thread:
+            // iceoryx2 ports stay on the thread that opened them).
+            TrioSlot::new(&dir)?;
+            FlyerSpec::Trio(dir)
+        } else {
+            FlyerSpec::Fresh(opts.mode)
+        });
+    }
+    if let Ok(mut v) = FRESH_REASONS.lock() {
+        v.clear();
+    }
     let fates: Mutex<Vec<Option<Fate>>> = Mutex::new(vec![None; mine.len()]);
     let next = AtomicUsize::new(0);
     let finished_all = std::sync::atomic::AtomicBool::new(false);
@@ -380,33 +509,19 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
                 }
             });
         }
-        let workers: Vec<_> = (0..jobs)
-            .map(|_| {
-                scope.spawn(|| loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(p) = mine.get(k) else { break };
-                    progress.running.fetch_add(1, Ordering::Relaxed);
-                    let fate = run_point(sweep, p, out, opts.mode);
-                    progress.running.fetch_sub(1, Ordering::Relaxed);
-                    match &fate {
-                        Fate::Done { resumed: true, .. } => {
-                            progress.resumed.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Fate::Done { .. } => {}
-                        Fate::Failed { error, .. } => {
-                            progress.failed.fetch_add(1, Ordering::Relaxed);
-                            let msg = format!("sweep: point {} failed: {error}", p.label);
-                            if tty {
-                                eprintln!("\r{msg}\x1b[K");
-                            } else {
-                                eprintln!("{msg}");
-                            }
-                        }
-                    }
-                    progress.done.fetch_add(1, Ordering::Relaxed);
-                    if let Ok(mut f) = fates.lock() {
-                        f[k] = Some(fate);
-                    }
+        let workers: Vec<_> = flyers
+            .into_iter()
+            .map(|spec| {
+                let (next, progress, fates, mine) = (&next, &progress, &fates, &mine);
+                scope.spawn(move || {
+                    let mut flyer = match spec {
+                        FlyerSpec::Fresh(m) => Flyer::Fresh(m),
+                        FlyerSpec::Trio(dir) => match TrioSlot::new(&dir) {
+                            Ok(s) => Flyer::Trio(Box::new(s)),
+                            Err(_) => Flyer::Fresh(Execution::MultiProcess),
+                        },
+                    };
+                    worker_loop(sweep, out, &mut flyer, next, progress, fates, mine, tty)
                 })
             })
             .collect();
@@ -420,6 +535,11 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
             eprintln!("\r{}\x1b[K", progress.line());
         } else {
             eprintln!("{}", progress.line());
+        }
+    }
+    if let Ok(v) = FRESH_REASONS.lock() {
+        for (why, n) in v.iter() {
+            eprintln!("sweep: {n} point(s) flown by fresh processes instead of a trio: {why}");
         }
     }
     let fates = fates

@@ -4,6 +4,9 @@
 //! from `SLURM_ARRAY_TASK_MIN`) and `SLURM_ARRAY_TASK_COUNT`, so the script needs no shard
 //! arithmetic; all tasks write into one output folder on the shared file system, each its own
 //! `results.shard-I-of-N.csv`, and `flyloop sweep merge DIR` joins them afterwards.
+//! Through processes a task flies its shard as any sweep does: with `--jobs` =
+//! `SLURM_CPUS_PER_TASK` worker trios (three long-lived processes each), or, with
+//! `--fresh-processes`, three new processes for every point.
 
 use std::path::Path;
 
@@ -21,6 +24,8 @@ pub struct ScriptSpec<'a> {
     pub partition: Option<&'a str>,
     pub time_limit: Option<&'a str>,
     pub in_process: bool,
+    /// Three new processes for every point instead of trios.
+    pub fresh_processes: bool,
 }
 
 /// The array's task count: `asked`, or one task per 32 points (at most 64); refused unless
@@ -79,7 +84,13 @@ pub fn script(s: &ScriptSpec) -> String {
         q(s.flyloop),
         q(s.sweep_file),
         q(s.out),
-        if s.in_process { " --in-process" } else { "" }
+        if s.in_process {
+            " --in-process"
+        } else if s.fresh_processes {
+            " --fresh-processes"
+        } else {
+            ""
+        }
     ));
     t
 }
@@ -113,8 +124,10 @@ mod tests {
             partition: None,
             time_limit: Some("01:00:00"),
             in_process: false,
+            fresh_processes: false,
         });
         assert!(t.contains("#SBATCH --array=0-3\n"));
+        assert!(!t.contains("--fresh-processes"), "trios are the default");
         assert!(t.contains("#SBATCH --time=01:00:00\n"));
         assert!(t.contains("exec '/opt/fly loop/flyloop' sweep '/s/it'\\''s.toml' --out '/o'"));
     }

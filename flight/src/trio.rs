@@ -1,0 +1,529 @@
+//! Worker trios: one sim, one sensors and one circuit process that stay up and fly a sweep's
+//! points one after another (docs/design.md, "Worker trios").
+//!
+//! A [`Trio`] starts the three workers (`flyloop-sim worker`, `flyloop-sensors worker`,
+//! `flyloop-circuit worker`) in a namespace of its own (the trio id), and flies a point the way
+//! a run of its own is flown from the launcher's side ([`crate::run::run_in_dir`]: run directory
+//! lock, `scenario.toml`, manifest, events, summary), except that instead of starting processes
+//! it publishes a [`protocol::control::BeginPoint`] and waits for the three workers to report
+//! the point done. The point boundary is described in [`protocol::control`].
+//!
+//! Failure: a worker that ends during a point (crash, kill, an error it reports on stderr), or
+//! a point that runs longer than the hang limit, fails that point; the trio is then killed and
+//! its namespace removed, and the next point starts a new trio ([`TrioSlot`]). The hang limit:
+//! a point still unfinished after `max(floor, 10 x the longest point this slot has flown)`,
+//! the floor being 30 s (`FLYLOOP_TRIO_HANG_S` sets another floor).
+//!
+//! Process instance ids are those of a run of its own: sim 1, sensors 2, circuit 3, so a
+//! point's files are the same bytes whichever way it was flown.
+
+use crate::clean::FileLock;
+use crate::procs::{die_with_launcher, executable, new_run_id, EventLog};
+use crate::run::{run_in_dir, Outcome};
+use crate::scenario::Resolved;
+use anyhow::{anyhow, bail, Context};
+use protocol::control::{BeginPoint, Control, ControlKind, Status, StatusKind};
+use protocol::services::{Inbox, Ipc, Outbox, RunNamespace, Topic, TransportError};
+use protocol::Header;
+use serde_json::json;
+use std::collections::VecDeque;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The hang limit's floor when `FLYLOOP_TRIO_HANG_S` does not set one.
+pub const HANG_FLOOR_S: f64 = 30.0;
+
+/// Hang limit = max(floor, this x the longest point flown).
+pub const HANG_FACTOR: u32 = 10;
+
+/// The three workers: (label, executable, instance).
+const WORKERS: [(&str, u64); 3] = [
+    ("flyloop-sim", 1),
+    ("flyloop-sensors", 2),
+    ("flyloop-circuit", 3),
+];
+
+/// Why a point cannot be flown by a trio (it is then flown by fresh processes), or `None`.
+pub fn cannot_serve(resolved: &Resolved) -> Option<&'static str> {
+    let s = &resolved.scenario;
+    if !s.swap.is_empty() {
+        Some("a scripted [[swap]] starts new circuit processes")
+    } else if s.clock.mode == protocol::scenario::ClockMode::Wall {
+        Some("clock.mode = \"wall\" measures the latencies of processes of its own")
+    } else if s.processes.sensors.is_some() || s.processes.circuit.is_some() {
+        Some("processes.sensors or processes.circuit runs another program")
+    } else if std::env::var_os("FLYLOOP_FAULT").is_some() {
+        Some("FLYLOOP_FAULT injects faults into processes of the run's own")
+    } else {
+        None
+    }
+}
+
+/// The hang limit's floor: `FLYLOOP_TRIO_HANG_S` seconds, else [`HANG_FLOOR_S`].
+pub fn hang_floor() -> anyhow::Result<Duration> {
+    match std::env::var("FLYLOOP_TRIO_HANG_S") {
+        Ok(v) => {
+            let s: f64 = v
+                .trim()
+                .parse()
+                .ok()
+                .filter(|s: &f64| *s > 0.0)
+                .ok_or_else(|| {
+                    anyhow!("FLYLOOP_TRIO_HANG_S = {v:?}: allowed a number of seconds above 0")
+                })?;
+            Ok(Duration::from_secs_f64(s))
+        }
+        Err(_) => Ok(Duration::from_secs_f64(HANG_FLOOR_S)),
+    }
+}
+
+/// Where a worker's stderr goes: the slot's log of that worker, and the point's
+/// `logs/<label>.log` while a point runs.
+#[derive(Clone, Default)]
+struct LogRoute {
+    point: Arc<Mutex<Option<File>>>,
+    tail: Arc<Mutex<VecDeque<String>>>,
+}
+
+impl LogRoute {
+    fn follow(&self, from: impl std::io::Read + Send + 'static, mut log: File) {
+        let me = self.clone();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(from).lines() {
+                let Ok(line) = line else { break };
+                // Logs are best effort: a full disk must not stop the copy.
+                let _ = writeln!(log, "{line}");
+                if let Ok(mut p) = me.point.lock() {
+                    if let Some(f) = p.as_mut() {
+                        let _ = writeln!(f, "{line}");
+                    }
+                }
+                if let Ok(mut t) = me.tail.lock() {
+                    if !line.trim().is_empty() {
+                        t.push_back(line);
+                        if t.len() > 3 {
+                            t.pop_front();
+                        }
+                    }
+                }
+            }
+        });
+    }
+
+    fn tail(&self) -> String {
+        // The last lines may still be on their way through the pipe.
+        std::thread::sleep(Duration::from_millis(50));
+        self.tail
+            .lock()
+            .map(|t| t.iter().cloned().collect::<Vec<_>>().join(" | "))
+            .unwrap_or_default()
+    }
+
+    fn to_point(&self, f: Option<File>) {
+        if let Ok(mut p) = self.point.lock() {
+            *p = f;
+        }
+    }
+}
+
+struct Worker {
+    label: &'static str,
+    instance: u64,
+    child: Child,
+    log: LogRoute,
+}
+
+/// The launcher's ports on the trio's namespace. Fields drop in order: ports before node.
+struct Links {
+    points: Outbox<BeginPoint>,
+    control: Outbox<Control>,
+    status: Inbox<Status>,
+    _node: iceoryx2::node::Node<Ipc>,
+}
+
+/// Three long-lived worker processes that fly points one after another.
+pub struct Trio {
+    id: u64,
+    ns: RunNamespace,
+    links: Option<Links>,
+    workers: Vec<Worker>,
+    sequence: u64,
+    events: EventLog,
+    _lock: Option<FileLock>,
+}
+
+/// Appends events to a slot's `events.jsonl` (kept over the slot's trios).
+fn slot_events(dir: &Path) -> anyhow::Result<EventLog> {
+    let p = dir.join("events.jsonl");
+    if !p.exists() {
+        return EventLog::create(dir);
+    }
+    // EventLog::create truncates: keep the earlier trios' lines.
+    let old = std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?;
+    let log = EventLog::create(dir)?;
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(&p)
+        .and_then(|mut f| f.write_all(&old))
+        .with_context(|| format!("cannot write {}", p.display()))?;
+    Ok(log)
+}
+
+impl Trio {
+    /// Starts a trio whose logs and events go into `dir`, and waits until its workers listen.
+    pub fn start(dir: &Path) -> anyhow::Result<Trio> {
+        for (n, _) in WORKERS {
+            executable(n)?;
+        }
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        crate::supervise::catch_termination();
+        crate::clean::clean_dead_runs();
+        let id = new_run_id();
+        let lock = crate::clean::lock_namespace(id, dir)?;
+        let ns = RunNamespace::new(id);
+        let node = ns.node("launcher")?;
+        let links = Links {
+            points: Outbox::open(&node, &ns, Topic::Points)?,
+            control: Outbox::open(&node, &ns, Topic::Control)?,
+            status: Inbox::open(&node, &ns, Topic::Status)?,
+            _node: node,
+        };
+        let mut trio = Trio {
+            id,
+            ns,
+            links: Some(links),
+            workers: Vec::new(),
+            sequence: 0,
+            events: slot_events(dir)?,
+            _lock: Some(lock),
+        };
+        for (label, instance) in WORKERS {
+            trio.spawn(dir, label, instance)?;
+        }
+        let pids: Vec<_> = trio
+            .workers
+            .iter()
+            .map(|w| json!({"process": w.label, "instance": w.instance, "pid": w.child.id()}))
+            .collect();
+        trio.events.log(
+            "trio_started",
+            json!({"trio": format!("{id:016x}"), "workers": pids}),
+        );
+        trio.await_status(StatusKind::Ready, id, Duration::from_secs(30))
+            .context("starting the trio")?;
+        Ok(trio)
+    }
+
+    fn spawn(&mut self, dir: &Path, label: &'static str, instance: u64) -> anyhow::Result<()> {
+        let exe = executable(label)?;
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(dir.join(format!("{label}.log")))?;
+        let mut cmd = Command::new(&exe);
+        cmd.args([
+            "worker",
+            "--trio",
+            &format!("{:016x}", self.id),
+            "--instance",
+            &instance.to_string(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        die_with_launcher(&mut cmd);
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {}", exe.display()))?;
+        let route = LogRoute::default();
+        if let Some(err) = child.stderr.take() {
+            route.follow(err, log);
+        }
+        self.workers.push(Worker {
+            label,
+            instance,
+            child,
+            log: route,
+        });
+        Ok(())
+    }
+
+    /// The trio's id (its namespace).
+    pub fn id(&self) -> u64 {
+        self.id
+    }
+
+    /// The workers' process ids: sim, sensors, circuit.
+    pub fn pids(&self) -> Vec<u32> {
+        self.workers.iter().map(|w| w.child.id()).collect()
+    }
+
+    /// A worker that has ended: why, in words.
+    fn ended(&mut self) -> Option<String> {
+        for w in &mut self.workers {
+            if let Ok(Some(st)) = w.child.try_wait() {
+                return Some(format!(
+                    "the trio's {} (pid {}) ended with {st}: {}",
+                    w.label,
+                    w.child.id(),
+                    w.log.tail()
+                ));
+            }
+        }
+        None
+    }
+
+    /// Waits until every worker has sent a `kind` status about run `run_id`, a worker ends, a
+    /// signal arrives, or `limit` passes.
+    fn await_status(
+        &mut self,
+        kind: StatusKind,
+        run_id: u64,
+        limit: Duration,
+    ) -> anyhow::Result<()> {
+        let t0 = Instant::now();
+        let mut heard: Vec<u64> = Vec::new();
+        loop {
+            let links = self
+                .links
+                .as_ref()
+                .ok_or_else(|| anyhow!("the trio is stopped"))?;
+            links
+                .status
+                .receive_each(|s: &Status| -> Result<(), TransportError> {
+                    if s.header.run_id == run_id
+                        && StatusKind::from_u32(s.kind) == Some(kind)
+                        && !heard.contains(&s.instance)
+                    {
+                        heard.push(s.instance);
+                    }
+                    Ok(())
+                })?;
+            if WORKERS.iter().all(|(_, i)| heard.contains(i)) {
+                return Ok(());
+            }
+            if let Some(why) = self.ended() {
+                bail!("{why}");
+            }
+            if crate::supervise::interrupted() {
+                bail!("interrupted by a signal; the files written so far are kept");
+            }
+            if t0.elapsed() > limit {
+                let missing: Vec<&str> = WORKERS
+                    .iter()
+                    .filter(|(_, i)| !heard.contains(i))
+                    .map(|(l, _)| *l)
+                    .collect();
+                bail!(
+                    "hung: {} did not report after {:.1} s (the trio's hang limit); the trio was killed",
+                    missing.join(", "),
+                    t0.elapsed().as_secs_f64()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Flies one point into `run_dir`, given at most `limit` wall time. On an error the trio
+    /// is unusable: drop it (which kills it) and start another.
+    pub fn run_point(
+        &mut self,
+        resolved: &Resolved,
+        run_dir: &Path,
+        limit: Duration,
+    ) -> anyhow::Result<Outcome> {
+        if let Some(why) = cannot_serve(resolved) {
+            bail!("a trio cannot fly this point: {why}");
+        }
+        let sequence = self.sequence;
+        self.sequence += 1;
+        let extra = json!({"trio": format!("{:016x}", self.id), "trio_point": sequence});
+        let fly = |scenario: &Path, run_id: u64, events: &mut EventLog| {
+            self.fly(scenario, run_dir, run_id, sequence, limit, events)
+        };
+        run_in_dir(resolved, run_dir, "multi-process", false, extra, fly)
+    }
+
+    fn fly(
+        &mut self,
+        scenario: &Path,
+        run_dir: &Path,
+        run_id: u64,
+        sequence: u64,
+        limit: Duration,
+        events: &mut EventLog,
+    ) -> anyhow::Result<()> {
+        let logs = run_dir.join("logs");
+        std::fs::create_dir_all(&logs)?;
+        for w in &self.workers {
+            let f = File::create(logs.join(format!("{}.log", w.label)))?;
+            w.log.to_point(Some(f));
+        }
+        let pids: Vec<_> = self
+            .workers
+            .iter()
+            .map(|w| json!({"process": w.label, "instance": w.instance, "pid": w.child.id()}))
+            .collect();
+        events.log(
+            "trio_point",
+            json!({"trio": format!("{:016x}", self.id), "sequence": sequence, "workers": pids}),
+        );
+        let scenario = std::fs::canonicalize(scenario).unwrap_or_else(|_| scenario.into());
+        let dir = std::fs::canonicalize(run_dir).unwrap_or_else(|_| run_dir.into());
+        let links = self
+            .links
+            .as_ref()
+            .ok_or_else(|| anyhow!("the trio is stopped"))?;
+        let mut bad = None;
+        links.points.send_with(|b| {
+            let h = Header::new(run_id, 0, 0, 0, sequence);
+            if let Err(e) = b.fill(h, sequence, &scenario, &dir) {
+                bad = Some(e);
+            }
+        })?;
+        if let Some(e) = bad {
+            bail!("{e}");
+        }
+        let r = self.await_status(StatusKind::PointDone, run_id, limit);
+        for w in &self.workers {
+            w.log.to_point(None);
+        }
+        if let Err(e) = &r {
+            events.log("trio_point_failed", json!({"error": format!("{e:#}")}));
+            self.events.log(
+                "trio_point_failed",
+                json!({"trio": format!("{:016x}", self.id), "sequence": sequence, "run_dir": run_dir.display().to_string(), "error": format!("{e:#}")}),
+            );
+            self.kill();
+        }
+        r
+    }
+
+    /// Kills the workers at once (SIGKILL) and removes the namespace.
+    fn kill(&mut self) {
+        for w in &mut self.workers {
+            let _ = w.child.kill();
+            let _ = w.child.wait();
+        }
+        self.links = None;
+        self.ns.remove_files();
+    }
+
+    /// Asks the workers to stop, waits for them (2 s at most, then kills them) and removes the
+    /// namespace.
+    pub fn stop(&mut self) {
+        if let Some(links) = &self.links {
+            for w in &self.workers {
+                let _ = links.control.send_with(|c| {
+                    c.header = Header::new(self.id, 0, 0, 0, 0);
+                    c.kind = ControlKind::Stop as u32;
+                    c.target_instance = w.instance;
+                });
+            }
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(2)
+                && self
+                    .workers
+                    .iter_mut()
+                    .any(|w| matches!(w.child.try_wait(), Ok(None)))
+            {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        self.kill();
+        self.events.log(
+            "trio_stopped",
+            json!({"trio": format!("{:016x}", self.id), "points": self.sequence}),
+        );
+    }
+}
+
+impl Drop for Trio {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// One sweep job's trio: started when first needed, started anew after a point it failed.
+pub struct TrioSlot {
+    dir: PathBuf,
+    trio: Option<Trio>,
+    floor: Duration,
+    longest: Duration,
+    /// Trios started so far.
+    pub started: usize,
+}
+
+impl TrioSlot {
+    /// A slot whose trios keep their logs and events in `dir`.
+    pub fn new(dir: &Path) -> anyhow::Result<Self> {
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            trio: None,
+            floor: hang_floor()?,
+            longest: Duration::ZERO,
+            started: 0,
+        })
+    }
+
+    /// The hang limit for the next point.
+    pub fn limit(&self) -> Duration {
+        self.floor.max(self.longest * HANG_FACTOR)
+    }
+
+    /// Flies one point through the slot's trio.
+    pub fn run(&mut self, resolved: &Resolved, run_dir: &Path) -> anyhow::Result<Outcome> {
+        if self.trio.is_none() {
+            self.started += 1;
+            self.trio = Some(Trio::start(&self.dir)?);
+        }
+        let limit = self.limit();
+        let trio = self.trio.as_mut().expect("started above");
+        let t0 = Instant::now();
+        let r = trio.run_point(resolved, run_dir, limit);
+        if trio.links.is_none() {
+            // It failed the point and was killed: the next point gets a new trio.
+            self.trio = None;
+        } else if r.is_ok() {
+            self.longest = self.longest.max(t0.elapsed());
+        }
+        r
+    }
+
+    /// The running trio, if any.
+    pub fn trio(&self) -> Option<&Trio> {
+        self.trio.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn points_a_trio_cannot_fly_are_named() {
+        let r = crate::scenario::load(None, &[]).unwrap();
+        assert_eq!(cannot_serve(&r), None);
+        let w = crate::scenario::load(None, &["clock.mode=\"wall\"".to_string()]).unwrap();
+        assert!(cannot_serve(&w).unwrap().contains("wall"));
+        let mut s = r.clone();
+        s.scenario.processes.circuit = Some(vec!["python3".into()]);
+        assert!(cannot_serve(&s).unwrap().contains("processes.circuit"));
+    }
+
+    #[test]
+    fn the_hang_limit_is_ten_times_the_longest_point_above_the_floor() {
+        let mut slot = TrioSlot::new(Path::new("unused")).unwrap();
+        slot.floor = Duration::from_secs(30);
+        assert_eq!(slot.limit(), Duration::from_secs(30));
+        slot.longest = Duration::from_secs(2);
+        assert_eq!(slot.limit(), Duration::from_secs(30));
+        slot.longest = Duration::from_secs(5);
+        assert_eq!(slot.limit(), Duration::from_secs(50));
+    }
+}
