@@ -478,6 +478,11 @@ impl TrioSlot {
 
     /// Flies one point through the slot's trio.
     pub fn run(&mut self, resolved: &Resolved, run_dir: &Path) -> anyhow::Result<Outcome> {
+        if crate::supervise::interrupted() {
+            // After Ctrl-C no new trio is started: the remaining points fail at once.
+            self.trio = None;
+            bail!("interrupted by a signal before the point started");
+        }
         if self.trio.is_none() {
             self.started += 1;
             self.trio = Some(Trio::start(&self.dir)?);
