@@ -80,21 +80,13 @@ pub fn terminate_child(child: &mut Child) {
     }
 }
 
-fn cpu_set(pin: bool) -> libc::cpu_set_t {
+/// CPU 0 alone.
+fn cpu0() -> libc::cpu_set_t {
     // SAFETY: cpu_set_t is a plain bit set; CPU_ZERO/CPU_SET only write inside it.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_ZERO(&mut set);
-        let n = if pin {
-            1
-        } else {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        };
-        for cpu in 0..n {
-            libc::CPU_SET(cpu, &mut set);
-        }
+        libc::CPU_SET(0, &mut set);
         set
     }
 }
@@ -134,7 +126,7 @@ pub fn pin_command(cmd: &mut Command, pin: bool) {
         return;
     }
     use std::os::unix::process::CommandExt;
-    let set = cpu_set(true);
+    let set = cpu0();
     // SAFETY: sched_setaffinity is async-signal-safe, as pre_exec requires.
     unsafe {
         cmd.pre_exec(move || {
@@ -146,12 +138,30 @@ pub fn pin_command(cmd: &mut Command, pin: bool) {
     }
 }
 
-/// Pins the calling thread to CPU 0 (`pin`) or frees it to every CPU.
+/// The calling thread's CPUs before [`pin_self`] pinned it.
+static UNPINNED: std::sync::Mutex<Option<libc::cpu_set_t>> = std::sync::Mutex::new(None);
+
+/// Pins the calling thread to CPU 0 (`pin`), or gives it back the CPUs it had before it was
+/// pinned (the set is read when pinning: after a pin the thread's own CPU count is 1, so
+/// "every CPU" cannot be read any more, and the processes it starts would inherit CPU 0).
 pub fn pin_self(pin: bool) {
-    let set = cpu_set(pin);
-    // SAFETY: a valid cpu_set_t for the calling thread; failure leaves the affinity unchanged.
+    let size = std::mem::size_of::<libc::cpu_set_t>();
+    let mut saved = UNPINNED.lock().unwrap_or_else(|e| e.into_inner());
+    // SAFETY: valid cpu_set_t buffers of `size` bytes for the calling thread; a failure leaves
+    // the affinity unchanged.
     unsafe {
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        if pin {
+            if saved.is_none() {
+                let mut now: libc::cpu_set_t = std::mem::zeroed();
+                if libc::sched_getaffinity(0, size, &mut now) == 0 {
+                    *saved = Some(now);
+                }
+            }
+            let set = cpu0();
+            libc::sched_setaffinity(0, size, &set);
+        } else if let Some(set) = saved.take() {
+            libc::sched_setaffinity(0, size, &set);
+        }
     }
 }
 
@@ -227,6 +237,23 @@ mod tests {
         );
         assert!(t0 >= 0.0 && t1 >= t0, "{t0} {t1}");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn unpinning_gives_back_every_cpu_the_thread_had() {
+        // In a thread of its own: the affinity is per thread.
+        std::thread::spawn(|| {
+            let cpus = || std::thread::available_parallelism().unwrap().get();
+            let before = cpus();
+            pin_self(true);
+            assert_eq!(cpus(), 1);
+            pin_self(false);
+            assert_eq!(cpus(), before, "still pinned after pin_self(false)");
+            pin_self(false);
+            assert_eq!(cpus(), before);
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]
