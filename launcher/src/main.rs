@@ -62,15 +62,16 @@ enum Command {
 enum BenchCommand {
     /// Wingbeats simulated per wall second on one core.
     Physics(physics::BenchPhysicsArgs),
-    /// Multi-process over in-process wall time, per-exchange overhead, and iceoryx2's own round trip.
-    Cosim(run::BenchCosimArgs),
+    /// The multi-process loop over its in-process twin at Td = 0 and pipelined, beside the
+    /// floor of a bare iceoryx2 ring, with a verdict and its reason.
+    Cosim(bench::BenchCosimArgs),
     /// Updates per second of a large random circuit (the graph engine's cost).
     Circuit(circuit::BenchCircuitArgs),
     /// A member of the bare iceoryx2 ring that `bench cosim` measures (started by it).
     #[command(hide = true)]
     RingRelay(flight::ring::RingRelayArgs),
-    /// Closed-loop flights per minute over a subset of the phase diagram, 1 and 2 jobs,
-    /// multi-process and in-process.
+    /// Aggregate closed-loop wingbeats per second of a sweep through processes and in-process,
+    /// as a fraction of the physics per core used, against the targets.
     Sweep(bench::BenchSweepArgs),
 }
 
@@ -92,7 +93,7 @@ fn main() -> ExitCode {
         Command::Tethered(a) => physics::run_tethered(a),
         Command::Trim(a) => physics::run_trim(a),
         Command::Bench(BenchCommand::Physics(a)) => physics::run_bench_physics(a),
-        Command::Bench(BenchCommand::Cosim(a)) => run::bench_cosim(a),
+        Command::Bench(BenchCommand::Cosim(a)) => bench::cosim(a),
         Command::Bench(BenchCommand::Circuit(a)) => circuit::run_bench_circuit(a),
         Command::Bench(BenchCommand::RingRelay(a)) => flight::ring::relay(a),
         Command::Circuit(CircuitCommand::Draw(a)) => circuit::run_draw(a),
@@ -106,7 +107,7 @@ fn main() -> ExitCode {
         Command::Basis(c) => basis::run(c),
         Command::Analyze(a) => analyze::run(a),
         Command::B1Chain(a) => b1_chain::run(a),
-        Command::Bench(BenchCommand::Sweep(a)) => bench::run(a),
+        Command::Bench(BenchCommand::Sweep(a)) => bench::sweep(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

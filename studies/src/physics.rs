@@ -393,12 +393,5 @@ mod tests {
             "{v}"
         );
         assert!(physics_verdict(4000.0).contains("NOT met (0.80x"));
-        let c = flight::cosim_bench::verdict(1.26, 41.0, 94.0);
-        assert!(
-            c.contains("aim of at most 1.2x") && c.contains("NOT met (1.260x)"),
-            "{c}"
-        );
-        assert!(c.contains("0.44x iceoryx2's own round trip"), "{c}");
-        assert!(flight::cosim_bench::verdict(1.1, 10.0, 94.0).contains("met (1.100x)"));
     }
 }

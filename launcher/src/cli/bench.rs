@@ -1,61 +1,132 @@
-//! `flyloop bench sweep`: the table or JSON of [`studies::bench`]'s measurement.
+//! `flyloop bench sweep` and `flyloop bench cosim`: the tables or JSON of
+//! [`studies::bench`]'s and [`flight::cosim_bench`]'s measurements.
 
 use anyhow::bail;
 use clap::Args;
-use serde_json::json;
-use studies::bench::{scaling_verdict, sweep_bench};
+use studies::bench::{sweep_bench, SweepBenchOptions};
 
 /// Arguments of `flyloop bench sweep`.
 #[derive(Debug, Clone, Args)]
 pub struct BenchSweepArgs {
-    /// Fly every K-th point of the phase diagram (1: all of it).
-    #[arg(long, default_value_t = 32)]
+    /// Fly one point in K of the phase diagram (1: all 1023 of it).
+    #[arg(long, default_value_t = 16)]
     pub every: usize,
     /// Wingbeats per flight (default: the phase diagram's own, 120).
     #[arg(long)]
     pub wingbeats: Option<u64>,
-    /// Job counts to measure.
-    #[arg(long, value_delimiter = ',', default_value = "1,2")]
-    pub jobs: Vec<usize>,
+    /// Points flown at once, in each mode (default: the cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Wingbeats of each of the two physics measurements.
+    #[arg(long, default_value_t = 2000)]
+    pub physics_wingbeats: u32,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
-pub fn run(a: &BenchSweepArgs) -> anyhow::Result<()> {
-    let b = sweep_bench(a.every, a.wingbeats, &a.jobs)?;
-    let (flights, wingbeats, cores, identical) = (b.flights, b.wingbeats, b.cores, b.identical);
-    let out = json!({
-        "flights": flights,
-        "every": a.every,
-        "wingbeats_per_flight": wingbeats,
-        "cores": cores,
-        "results_identical_across_jobs_and_modes": identical,
-        "runs": b.runs,
-    });
+pub fn sweep(a: &BenchSweepArgs) -> anyhow::Result<()> {
+    let b = sweep_bench(&SweepBenchOptions {
+        every: a.every,
+        wingbeats: a.wingbeats,
+        jobs: a.jobs.unwrap_or_else(flight::cosim_bench::cores),
+        physics_wingbeats: a.physics_wingbeats,
+    })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&b)?);
+    } else {
+        println!("sweep: {}", b.sweep);
+        println!(
+            "{} closed-loop flights of {} wingbeats, {} job(s) in each mode, on {} cores (load average {:.1} before)",
+            b.points, b.wingbeats_per_flight, b.jobs, b.cores, b.load_before
+        );
+        println!(
+            "physics (bench physics, one core): {:.0} wingbeats/s ({:.0} before the sweeps, {:.0} after)",
+            b.physics.wingbeats_per_s, b.physics.before, b.physics.after
+        );
+        println!(
+            "{:<11} {:>4} {:>5} {:>9} {:>8} {:>11} {:>9} {:>8} {:>6}  verdict",
+            "mode",
+            "jobs",
+            "cores",
+            "wingbeats",
+            "wall s",
+            "wingbeats/s",
+            "flights/m",
+            "physics",
+            "target"
+        );
+        for m in &b.modes {
+            println!(
+                "{:<11} {:>4} {:>5} {:>9.0} {:>8.2} {:>11.0} {:>9.0} {:>8.3} {:>6.2}  {}",
+                m.mode,
+                m.jobs,
+                m.cores_used,
+                m.wingbeats,
+                m.wall_s,
+                m.wingbeats_per_s,
+                m.flights_per_minute,
+                m.fraction_of_physics,
+                m.target,
+                m.verdict
+            );
+        }
+        println!("(physics: the fraction of the physics per core used = wingbeats/s / (cores x physics); wall time of the whole sweep, start-up included)");
+        println!(
+            "results.csv identical in both modes: {}",
+            if b.results_identical { "yes" } else { "NO" }
+        );
+    }
+    if !b.results_identical {
+        bail!("the results differ between the modes: determinism is broken");
+    }
+    Ok(())
+}
+
+/// Arguments of `flyloop bench cosim`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchCosimArgs {
+    /// Wingbeats per run.
+    #[arg(long, default_value_t = 1000)]
+    pub wingbeats: u64,
+    /// Rounds (in-process, multi-process, multi-process on one core) per delay.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn cosim(a: &BenchCosimArgs) -> anyhow::Result<()> {
+    let out = flight::cosim_bench::measure(a.wingbeats, a.repeats)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let (floor, machine) = (&out["floor"], &out["machine"]);
     println!(
-        "phase diagram subset: {flights} closed-loop flights of {wingbeats} wingbeats (one point in {}), {cores} cores",
-        a.every
+        "machine: {} cores, load average {:.1} before the bench, {:.1} after",
+        machine["cores"],
+        f(machine, "load_before"),
+        f(machine, "load_after")
     );
     println!(
-        "{:>5}  {:>22}  {:>22}  {:>9}",
-        "jobs", "multi-process (fl/min)", "in-process (fl/min)", "mp / ip"
+        "floor, bare iceoryx2 3-process ring (the loop's messages, no compute): round trip {:.1} us ({:.1} us all on one core); the sender's send {:.1} us",
+        f(floor, "round_trip_us"),
+        f(floor, "round_trip_pinned_us"),
+        f(floor, "send_us")
     );
-    for &jobs in &a.jobs {
-        let (m, i) = (b.rate(jobs, "multi-process"), b.rate(jobs, "in-process"));
-        println!("{jobs:>5}  {m:>22.0}  {i:>22.0}  {:>9.2}", m / i);
-    }
-    println!("{}", scaling_verdict(&a.jobs, &b.runs, cores));
-    println!(
-        "results.csv identical across job counts and modes: {}",
-        if identical { "yes" } else { "NO" }
-    );
-    if !identical {
-        bail!("the results differ between job counts or modes: determinism is broken");
+    for r in out["runs"].as_array().into_iter().flatten() {
+        println!(
+            "Td {} wb ({} interval(s)), {} wingbeats: in-process {:.3} s; multi-process {:.3} s = {:.3}x ({:.1} us/exchange); on one core {:.3} s = {:.3}x; floor {:.3}x",
+            r["delay_wingbeats"], r["delay_intervals"], a.wingbeats, f(r, "in_process_s"), f(r, "multi_process_s"), f(r, "ratio_multi_over_in"),
+            f(r, "per_exchange_overhead_us"), f(r, "multi_process_pinned_s"), f(r, "ratio_pinned_over_in"), f(r, "floor_ratio")
+        );
+        let verdict = match r["target_ratio"].as_f64() {
+            Some(t) => format!("target <= {t}x: {}", r["verdict"].as_str().unwrap_or("")),
+            None => "no target".to_string(),
+        };
+        println!("  {verdict}; {}", r["reason"].as_str().unwrap_or(""));
     }
     Ok(())
 }

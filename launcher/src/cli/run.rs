@@ -87,19 +87,6 @@ pub struct ValidateArgs {
     pub sets: Vec<String>,
 }
 
-/// Arguments of `flyloop bench cosim`.
-#[derive(Debug, Clone, Args)]
-pub struct BenchCosimArgs {
-    /// Wingbeats per run.
-    #[arg(long, default_value_t = 1000)]
-    pub wingbeats: u64,
-    /// Pairs of runs (multi-process, in-process) per delay.
-    #[arg(long, default_value_t = 3)]
-    pub repeats: u32,
-    #[arg(long)]
-    pub json: bool,
-}
-
 fn print_outcome(o: &run::Outcome) {
     let s = &o.summary;
     eprintln!(
@@ -297,37 +284,4 @@ pub fn settings(a: &SettingsArgs) -> anyhow::Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         r => r.context("cannot write the settings to stdout"),
     }
-}
-
-pub fn bench_cosim(a: &BenchCosimArgs) -> anyhow::Result<()> {
-    let out = flight::cosim_bench::measure(a.wingbeats, a.repeats)?;
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(());
-    }
-    let ring_free_us = out["iceoryx2_round_trip_us"].as_f64().unwrap_or(f64::NAN);
-    println!(
-        "bare iceoryx2 3-process round trip: {:.1} us (free), {:.1} us (one core)",
-        ring_free_us,
-        out["iceoryx2_round_trip_pinned_us"]
-            .as_f64()
-            .unwrap_or(f64::NAN)
-    );
-    for r in out["runs"].as_array().into_iter().flatten() {
-        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-        println!(
-            "Td {} wb, {} wingbeats: in-process {:.3} s; multi-process {:.3} s = {:.3}x ({:.1} us/exchange); on one core {:.3} s = {:.3}x ({:.1} us/exchange)",
-            r["delay_wingbeats"], a.wingbeats, f("in_process_s"), f("multi_process_s"), f("ratio_multi_over_in"),
-            f("per_exchange_overhead_us"), f("multi_process_pinned_s"), f("ratio_pinned_over_in"), f("per_exchange_overhead_pinned_us")
-        );
-        println!(
-            "  {}",
-            flight::cosim_bench::verdict(
-                f("ratio_multi_over_in"),
-                f("per_exchange_overhead_us"),
-                ring_free_us
-            )
-        );
-    }
-    Ok(())
 }
