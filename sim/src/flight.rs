@@ -919,9 +919,11 @@ impl FlightSim {
             l: s0.l + comb(k1.dl, k2.dl, k3.dl, k4.dl),
         };
         self.step = j + 1;
-        self.schedule.retire(self.step);
-        // Half step 2 of step j is the table's half step 0 of step j + 1.
-        let blend = if self.schedule.is_idle() {
+        let retired = self.schedule.retire(self.step);
+        // Half step 2 of step j is the table's half step 0 of step j + 1, and the schedule
+        // gives the same amplitudes at both (its time is `(step - start) + frac`, exact
+        // integers either way) unless a finished blend was just folded into its base.
+        let blend = if self.schedule.is_idle() || !retired {
             end_blend
         } else {
             self.blended_at(self.step, 0)

@@ -695,11 +695,12 @@ impl AmplitudeSchedule {
     }
 
     /// Folds the blends that have finished by global step `step` into the base amplitudes.
-    pub fn retire(&mut self, step: u64) {
+    /// Returns whether there were any (otherwise the schedule is unchanged).
+    pub fn retire(&mut self, step: u64) -> bool {
         let steps_per_blend = (self.tau_s / self.dt_s).ceil() as u64 + 1;
         let done = |b: &Blend| b.step + steps_per_blend <= step;
         if !self.blends.iter().any(done) {
-            return;
+            return false;
         }
         for b in self.blends.iter().filter(|b| done(b)) {
             for (base, d) in self.base.iter_mut().zip(&b.delta) {
@@ -707,6 +708,7 @@ impl AmplitudeSchedule {
             }
         }
         self.blends.retain(|b| !done(b));
+        true
     }
 
     pub fn is_idle(&self) -> bool {
@@ -917,6 +919,25 @@ mod tests {
         assert_eq!(smoothstep5(0.5)[0], 0.5);
     }
 
+    /// The end of step j and the start of step j + 1 are the same instant to the schedule,
+    /// bit for bit, while no blend is retired (the flight reuses the end pose).
+    #[test]
+    fn a_step_end_and_the_next_start_get_the_same_bits() {
+        let dt = 1.0 / 25_000.0;
+        let mut s = AmplitudeSchedule::new(0.1 * 100.0 * dt, dt);
+        let mut a = [0.0; MAX_MODES];
+        a[0] = 0.37;
+        a[2] = -1.3;
+        s.schedule(3, &a);
+        a[0] = -2.1;
+        s.schedule(7, &a);
+        for j in 0..40 {
+            let bits = |v: [[f64; 3]; MAX_MODES]| v.map(|x| x.map(f64::to_bits));
+            assert_eq!(bits(s.at(j, 1.0)), bits(s.at(j + 1, 0.0)), "step {j}");
+        }
+        assert!(s.at(10, 0.5)[0][0] != 0.0);
+    }
+
     #[test]
     fn overlapping_blends_superpose() {
         let dt = 1e-5;
@@ -928,7 +949,8 @@ mod tests {
         s.schedule(5, &a);
         assert_eq!(s.at(0, 0.0)[0][0], 0.0);
         assert!((s.at(100, 0.0)[0][0] - 3.0).abs() < 1e-15);
-        s.retire(100);
+        assert!(s.retire(100));
+        assert!(!s.retire(100));
         assert!(s.blends.is_empty());
         assert_eq!(s.at(200, 0.0)[0], [3.0, 0.0, 0.0]);
     }
