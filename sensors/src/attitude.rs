@@ -31,12 +31,19 @@ pub fn euler_angles(q: DQuat) -> (f64, f64, f64) {
 /// The usual branch: pitch in [-pi/2, pi/2], roll and yaw in (-pi, pi].
 fn usual_euler_angles(q: DQuat) -> (f64, f64, f64) {
     let nose = q.mul_vec3(DVec3::X);
+    let pitch = nose.z.clamp(-1.0, 1.0).asin();
+    let (roll, yaw) = usual_roll_yaw(q);
+    (pitch, roll, yaw)
+}
+
+/// The roll and yaw of [`usual_euler_angles`], without the pitch.
+fn usual_roll_yaw(q: DQuat) -> (f64, f64) {
+    let nose = q.mul_vec3(DVec3::X);
     let left = q.mul_vec3(DVec3::Y);
     let up = q.mul_vec3(DVec3::Z);
-    let pitch = nose.z.clamp(-1.0, 1.0).asin();
     let roll = left.z.atan2(up.z);
     let yaw = nose.y.atan2(nose.x);
-    (pitch, roll, yaw)
+    (roll, yaw)
 }
 
 /// The other triple of the same rotation.
@@ -76,6 +83,30 @@ impl AttitudeBranch {
             }
         } else {
             current
+        }
+    }
+
+    /// The yaw of [`AttitudeBranch::angles`] (the same bits, the same branch kept), without
+    /// the pitch's arcsine.
+    pub fn yaw(&mut self, q: DQuat) -> f64 {
+        use std::f64::consts::PI;
+        let (roll, yaw) = usual_roll_yaw(q);
+        let other = |(r, y): (f64, f64)| (wrap_pi(r + PI), wrap_pi(y + PI));
+        let limit = 0.5 * PI + Self::SWITCH_MARGIN_RAD;
+        let current = if self.flipped {
+            other((roll, yaw))
+        } else {
+            (roll, yaw)
+        };
+        if current.0.abs() > limit {
+            self.flipped = !self.flipped;
+            if self.flipped {
+                other((roll, yaw)).1
+            } else {
+                yaw
+            }
+        } else {
+            current.1
         }
     }
 }
@@ -142,6 +173,24 @@ impl ContinuousYaw {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `yaw` is the yaw of `angles`, bit for bit, and keeps the same branch, through rolls
+    /// past the switch and pitches past vertical.
+    #[test]
+    fn yaw_alone_is_the_yaw_of_the_angles() {
+        let (mut a, mut b) = (AttitudeBranch::default(), AttitudeBranch::default());
+        let mut flips = 0;
+        for i in 0..4000 {
+            let t = i as f64 * 0.01;
+            let q = from_euler_angles(1.7 * (0.9 * t).sin(), 2.6 * (0.37 * t).sin(), 0.8 * t);
+            let before = a;
+            let full = a.angles(q);
+            assert_eq!(b.yaw(q).to_bits(), full.2.to_bits(), "{i}");
+            assert_eq!(a, b, "{i}");
+            flips += (a != before) as usize;
+        }
+        assert!(flips >= 2, "{flips}");
+    }
 
     #[test]
     fn signs_follow_the_protocol() {

@@ -71,7 +71,7 @@
 //! every wingbeat reads the same in both and the lead does not touch it.
 
 use crate::haltere::{
-    knob_forces_at, BodyMotion, HaltereGeometry, HaltereParams, Side, StrokeWaveform,
+    normal_forces_at, BodyMotion, HaltereGeometry, HaltereParams, Side, StrokeWaveform,
 };
 use crate::noise::GaussianNoise;
 use protocol::sim_to_sensors::{BodySample, MAX_STEPS_PER_INTERVAL};
@@ -126,6 +126,9 @@ pub struct HalteresSense {
     last_step: Option<u64>,
     window_steps: usize,
     beat_period_s: f64,
+    /// The normal force on each haltere's base (left, right, N, before noise) at the last
+    /// sensed step: the strain the spiking sensilla read too ([`HalteresSense::normal_force_at`]).
+    last_force_n: Option<(u64, [f64; 2])>,
 }
 
 impl HalteresSense {
@@ -151,7 +154,18 @@ impl HalteresSense {
             last_step: None,
             window_steps: 0,
             beat_period_s: 0.0,
+            last_force_n: None,
         }
+    }
+
+    /// The normal force on each haltere's base (left, right, N, before the sensilla noise) that
+    /// [`HalteresSense::push`] computed for step `step`, if its last sample was of that step:
+    /// `knob_forces_at(..).total().dot(n)` of each haltere, the strain the spiking sensilla of the
+    /// same haltere parameters read ([`crate::sensilla::Sensilla::strain_n`]), so they need not
+    /// compute it again.
+    pub fn normal_force_at(&self, step: u64) -> Option<[f64; 2]> {
+        self.last_force_n
+            .and_then(|(at, f)| (at == step).then_some(f))
     }
 
     pub fn geometry(&self, side: Side) -> &HaltereGeometry {
@@ -176,6 +190,7 @@ impl HalteresSense {
         if !(f_hz > 0.0 && f_hz.is_finite() && dt_s > 0.0 && dt_s.is_finite()) {
             // A record without a clock cannot be sensed; the window restarts after it.
             self.len = 0;
+            self.last_force_n = None;
             return;
         }
         if let Some(last) = self.last_step {
@@ -197,8 +212,8 @@ impl HalteresSense {
         let scale = 1.0 / (self.two_m_l * f_hz);
         let stroke = self.wave.eval(h);
         let mut raw = [0.0; 4];
-        for (i, g) in self.geom.iter().enumerate() {
-            let fn_n = knob_forces_at(g, stroke, &motion, f_hz).total().dot(g.n);
+        let force_n = normal_forces_at(&self.geom, stroke, &motion, f_hz);
+        for (i, &fn_n) in force_n.iter().enumerate() {
             let noisy = if self.noise_n > 0.0 {
                 fn_n + self.noise_n * self.noise.next_normal()
             } else {
@@ -206,6 +221,7 @@ impl HalteresSense {
             };
             raw[i] = noisy * scale;
         }
+        self.last_force_n = Some((s.step, force_n));
         let (th, d1, _) = stroke;
         let (sn, cs) = th.sin_cos();
         raw[2] = d1 * cs;
@@ -237,7 +253,7 @@ impl HalteresSense {
 
     /// The rates over the last whole haltere cycle, or `None` before one has been sensed.
     pub fn decode(&self) -> Option<DecodedRates> {
-        self.decode_ending(0)
+        self.decode_ending(0, &mut Means::default())
     }
 
     /// The rates read with a lead: the last cycle's reading plus `lead` times its change from
@@ -245,11 +261,13 @@ impl HalteresSense {
     /// anything that repeats every wingbeat reads the same in both and the lead leaves it
     /// alone. Until two cycles have been read, the last reading alone.
     pub fn decode_with_lead(&self, lead: f64) -> Option<DecodedRates> {
-        let now = self.decode_ending(0)?;
+        // The two fits share the mean over the cycle between them.
+        let mut means = Means::default();
+        let now = self.decode_ending(0, &mut means)?;
         if lead == 0.0 {
             return Some(now);
         }
-        let Some(before) = self.decode_ending(self.window_steps) else {
+        let Some(before) = self.decode_ending(self.window_steps, &mut means) else {
             return Some(now);
         };
         let ext = |a: f64, b: f64| a + lead * (a - b);
@@ -262,41 +280,55 @@ impl HalteresSense {
         })
     }
 
+    /// The `n + 1` entries from `first` steps before the last sample backwards (newest first).
+    fn window(&self, first: usize, n: usize) -> impl Iterator<Item = &Entry> {
+        let cap = self.ring.len();
+        let start = (self.head + cap - first % cap) % cap;
+        let (older, newer) = self.ring.split_at(start + 1);
+        older.iter().rev().chain(newer.iter().rev()).take(n + 1)
+    }
+
+    /// The trapezoid mean of each signal over the cycle from `first` steps before the last
+    /// sample backwards.
+    fn mean_over(&self, first: usize, means: &mut Means) -> [f64; 2] {
+        if let Some(m) = means.get(first) {
+            return m;
+        }
+        let n = self.window_steps;
+        let mut m = [0.0; 2];
+        for (j, e) in self.window(first, n).enumerate() {
+            let w = if j == 0 || j == n { 0.5 } else { 1.0 };
+            for (mi, si) in m.iter_mut().zip(e.signal) {
+                *mi += w * si;
+            }
+        }
+        let m = m.map(|v| v / n as f64);
+        means.put(first, m);
+        m
+    }
+
     /// The rates over the whole haltere cycle ending `back` steps before the last sample.
-    fn decode_ending(&self, back: usize) -> Option<DecodedRates> {
+    fn decode_ending(&self, back: usize, means: &mut Means) -> Option<DecodedRates> {
         let n = self.window_steps;
         if n == 0 || self.len < back + n + 1 {
             return None;
         }
-        let cap = self.ring.len();
-        let at = |j: usize| &self.ring[(self.head + cap - j - back) % cap];
-        let weight = |j: usize| if j == 0 || j == n { 0.5 } else { 1.0 };
         // Drift of each signal: the change of its mean over the last cycle against the cycle
         // before. A whole-cycle mean does not see any harmonic of the beat, so the drift (the
         // weight turning with the body) is measured without the beat's own signals.
-        let mean_over = |first: usize| {
-            let mut m = [0.0; 2];
-            for j in 0..=n {
-                let e = at(first + j);
-                for (mi, si) in m.iter_mut().zip(e.signal) {
-                    *mi += weight(j) * si;
-                }
-            }
-            m.map(|v| v / n as f64)
-        };
         let slope_per_s = if self.len > back + 2 * n {
-            let (now, before) = (mean_over(0), mean_over(n));
+            let (now, before) = (self.mean_over(back, means), self.mean_over(back + n, means));
             [0, 1].map(|i| (now[i] - before[i]) / self.beat_period_s)
         } else {
             [0.0; 2]
         };
-        let t_mid = at(0).t_s - 0.5 * self.beat_period_s;
+        let mut entries = self.window(back, n).enumerate().peekable();
+        let t_mid = entries.peek().map_or(0.0, |(_, e)| e.t_s) - 0.5 * self.beat_period_s;
         let mut gram = [[0.0; K]; K];
         let mut rhs = [[0.0; K]; 2];
-        for j in 0..=n {
-            let e = at(j);
+        for (j, e) in entries {
             // Trapezoid weights: exact orthogonality of periodic terms over a whole cycle.
-            let w = weight(j);
+            let w = if j == 0 || j == n { 0.5 } else { 1.0 };
             let phi = [1.0, e.reference[0], e.reference[1]];
             let dt_mid = e.t_s - t_mid;
             for a in 0..K {
@@ -325,6 +357,29 @@ impl HalteresSense {
             lateral_rad_s: lateral,
             yaw_each_rad_s: yaw_each,
         })
+    }
+}
+
+/// Whole-cycle means computed within one reading, by their offset from the last sample (a
+/// reading with a lead needs the cycle between its two fits twice).
+#[derive(Default)]
+struct Means {
+    kept: [Option<(usize, [f64; 2])>; 3],
+}
+
+impl Means {
+    fn get(&self, first: usize) -> Option<[f64; 2]> {
+        self.kept
+            .iter()
+            .flatten()
+            .find(|(f, _)| *f == first)
+            .map(|(_, m)| *m)
+    }
+
+    fn put(&mut self, first: usize, m: [f64; 2]) {
+        if let Some(slot) = self.kept.iter_mut().find(|k| k.is_none()) {
+            *slot = Some((first, m));
+        }
     }
 }
 
@@ -364,6 +419,146 @@ fn solve_spd(mut g: [[f64; K]; K], rhs: [[f64; K]; 2]) -> Option<[[f64; K]; 2]> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::{DQuat, DVec3};
+
+    /// The decoder as it was written before the reading shared its means and walked the ring
+    /// without a remainder per entry: the reference the faster one must match bit for bit.
+    fn decode_ending_reference(h: &HalteresSense, back: usize) -> Option<DecodedRates> {
+        let n = h.window_steps;
+        if n == 0 || h.len < back + n + 1 {
+            return None;
+        }
+        let cap = h.ring.len();
+        let at = |j: usize| &h.ring[(h.head + cap - j - back) % cap];
+        let weight = |j: usize| if j == 0 || j == n { 0.5 } else { 1.0 };
+        let mean_over = |first: usize| {
+            let mut m = [0.0; 2];
+            for j in 0..=n {
+                let e = at(first + j);
+                for (mi, si) in m.iter_mut().zip(e.signal) {
+                    *mi += weight(j) * si;
+                }
+            }
+            m.map(|v| v / n as f64)
+        };
+        let slope_per_s = if h.len > back + 2 * n {
+            let (now, before) = (mean_over(0), mean_over(n));
+            [0, 1].map(|i| (now[i] - before[i]) / h.beat_period_s)
+        } else {
+            [0.0; 2]
+        };
+        let t_mid = at(0).t_s - 0.5 * h.beat_period_s;
+        let mut gram = [[0.0; K]; K];
+        let mut rhs = [[0.0; K]; 2];
+        for j in 0..=n {
+            let e = at(j);
+            let w = weight(j);
+            let phi = [1.0, e.reference[0], e.reference[1]];
+            let dt_mid = e.t_s - t_mid;
+            for a in 0..K {
+                for b in 0..=a {
+                    gram[a][b] += w * phi[a] * phi[b];
+                }
+                for (side, r) in rhs.iter_mut().enumerate() {
+                    r[a] += w * phi[a] * (e.signal[side] - slope_per_s[side] * dt_mid);
+                }
+            }
+        }
+        let x = solve_spd(gram, rhs)?;
+        let mut lateral = [0.0; 2];
+        let mut yaw_each = [0.0; 2];
+        for (i, g) in h.geom.iter().enumerate() {
+            let sigma = g.coriolis_sign();
+            lateral[i] = sigma * x[i][1];
+            yaw_each[i] = sigma * x[i][2];
+        }
+        let (sb, cb) = h.tilt_rad.sin_cos();
+        let [l, r] = lateral;
+        Some(DecodedRates {
+            pitch_rad_s: (r - l) / (2.0 * cb),
+            roll_rad_s: -(r + l) / (2.0 * sb),
+            yaw_rad_s: 0.5 * (yaw_each[0] + yaw_each[1]),
+            lateral_rad_s: lateral,
+            yaw_each_rad_s: yaw_each,
+        })
+    }
+
+    fn decode_with_lead_reference(h: &HalteresSense, lead: f64) -> Option<DecodedRates> {
+        let now = decode_ending_reference(h, 0)?;
+        if lead == 0.0 {
+            return Some(now);
+        }
+        let Some(before) = decode_ending_reference(h, h.window_steps) else {
+            return Some(now);
+        };
+        let ext = |a: f64, b: f64| a + lead * (a - b);
+        Some(DecodedRates {
+            pitch_rad_s: ext(now.pitch_rad_s, before.pitch_rad_s),
+            roll_rad_s: ext(now.roll_rad_s, before.roll_rad_s),
+            yaw_rad_s: ext(now.yaw_rad_s, before.yaw_rad_s),
+            lateral_rad_s: [0, 1].map(|i| ext(now.lateral_rad_s[i], before.lateral_rad_s[i])),
+            yaw_each_rad_s: [0, 1].map(|i| ext(now.yaw_each_rad_s[i], before.yaw_each_rad_s[i])),
+        })
+    }
+
+    /// A body that turns, shakes and accelerates unevenly: every term of the fit is in play.
+    fn wobbling(step: u64, dt: f64, f: f64) -> BodySample {
+        let t = step as f64 * dt;
+        let w = DVec3::new(
+            3.0 * (7.0 * t).sin(),
+            -2.0 + 5.0 * (11.0 * t).cos(),
+            1.5 * (2.0 * std::f64::consts::TAU * f * t).sin(),
+        );
+        let q = DQuat::from_scaled_axis(DVec3::new(0.3 * t, -1.1 * t, 0.2 * t)).normalize();
+        BodySample {
+            step,
+            t_s: t,
+            quaternion_wxyz: [q.w, q.x, q.y, q.z],
+            omega_body_rad_s: w.to_array(),
+            omega_dot_body_rad_s2: [40.0 * (13.0 * t).cos(), 0.0, -25.0 * (5.0 * t).sin()],
+            accel_world_m_s2: [8.0 * (std::f64::consts::TAU * f * t).cos(), 0.5, -1.0],
+            wingbeat_phase: t * f,
+            ..BodySample::default()
+        }
+    }
+
+    #[test]
+    fn readings_have_the_bits_of_the_reference_decoder() {
+        let p = HaltereParams::dickinson_drosophila();
+        let f = 218.0;
+        for (lowpass, spw, wrap) in [
+            (None, 100, false),
+            (Some(150.0), 64, false),
+            (None, 90, true),
+        ] {
+            let dt = 1.0 / (f * spw as f64);
+            let mut h = HalteresSense::new(&p, lowpass, 7);
+            // Far into the ring, so that windows straddle its end.
+            let steps = if wrap {
+                h.ring.len() as u64 + 500
+            } else {
+                5 * spw
+            };
+            let mut checked = 0;
+            for step in 0..steps {
+                h.push(&wobbling(step, dt, f), f, dt);
+                if wrap && step < h.ring.len() as u64 - 3 * spw {
+                    continue;
+                }
+                for lead in [0.0, 0.5, 0.8] {
+                    let got = h.decode_with_lead(lead);
+                    let want = decode_with_lead_reference(&h, lead);
+                    assert_eq!(format!("{got:?}"), format!("{want:?}"), "step {step}");
+                    checked += got.is_some() as usize;
+                }
+                assert_eq!(
+                    format!("{:?}", h.decode()),
+                    format!("{:?}", decode_ending_reference(&h, 0))
+                );
+            }
+            assert!(checked > 100, "{checked}");
+        }
+    }
 
     #[test]
     fn cholesky_solves() {

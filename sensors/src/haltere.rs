@@ -315,6 +315,10 @@ pub struct StrokeWaveform {
     amplitude_rad: f64,
     /// Cosine coefficient of harmonic `2i+1`, rad (`theta = -sum c_i cos(2 pi k h)`).
     coeff_rad: [f64; N_HARMONICS],
+    /// `c_i w_i` and `c_i w_i w_i`, `w_i = 2 pi (2i+1)`: the derivatives' coefficients, in the
+    /// order of operations `eval` always used (so the same bits).
+    d1_coeff: [f64; N_HARMONICS],
+    d2_coeff: [f64; N_HARMONICS],
 }
 
 impl StrokeWaveform {
@@ -331,9 +335,12 @@ impl StrokeWaveform {
         for ci in c.iter_mut() {
             *ci *= amplitude_rad / peak;
         }
+        let w = |i: usize| TAU * (2 * i + 1) as f64;
         StrokeWaveform {
             amplitude_rad,
             coeff_rad: c,
+            d1_coeff: std::array::from_fn(|i| c[i] * w(i)),
+            d2_coeff: std::array::from_fn(|i| c[i] * w(i) * w(i)),
         }
     }
 
@@ -359,11 +366,10 @@ impl StrokeWaveform {
         let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
         let (mut s, mut co) = (s1, c1);
         let (mut th, mut d1, mut d2) = (0.0, 0.0, 0.0);
-        for (i, &c) in self.coeff_rad.iter().enumerate() {
-            let w = TAU * (2 * i + 1) as f64;
-            th -= c * co;
-            d1 += c * w * s;
-            d2 += c * w * w * co;
+        for i in 0..N_HARMONICS {
+            th -= self.coeff_rad[i] * co;
+            d1 += self.d1_coeff[i] * s;
+            d2 += self.d2_coeff[i] * co;
             (s, co) = (s * c2 + co * s2, co * c2 - s * s2);
         }
         (th, d1, d2)
@@ -477,10 +483,40 @@ pub fn knob_kinematics_at(
     stroke: (f64, f64, f64),
     f_hz: f64,
 ) -> (DVec3, DVec3, DVec3) {
-    let (th, d1, d2) = stroke;
-    let th_dot = d1 * f_hz;
-    let th_ddot = d2 * f_hz * f_hz;
-    let (s, c) = th.sin_cos();
+    knob_kinematics_of(g, &StrokeState::new(stroke, f_hz))
+}
+
+/// The stroke at one instant as both halteres' kinematics use it: the angle's sine and cosine
+/// and its time derivatives.
+struct StrokeState {
+    s: f64,
+    c: f64,
+    th_dot: f64,
+    th_ddot: f64,
+}
+
+impl StrokeState {
+    fn new(stroke: (f64, f64, f64), f_hz: f64) -> StrokeState {
+        let (th, d1, d2) = stroke;
+        let th_dot = d1 * f_hz;
+        let th_ddot = d2 * f_hz * f_hz;
+        let (s, c) = th.sin_cos();
+        StrokeState {
+            s,
+            c,
+            th_dot,
+            th_ddot,
+        }
+    }
+}
+
+fn knob_kinematics_of(g: &HaltereGeometry, st: &StrokeState) -> (DVec3, DVec3, DVec3) {
+    let StrokeState {
+        s,
+        c,
+        th_dot,
+        th_ddot,
+    } = *st;
     let l = g.length_m;
     let r = g.e * (l * c) + g.z * (l * s);
     let v = (g.e * (-s) + g.z * c) * (l * th_dot);
@@ -507,23 +543,142 @@ pub fn knob_forces_at(
     motion: &BodyMotion,
     f_hz: f64,
 ) -> KnobForces {
-    let (p, v, a_rel) = knob_kinematics_at(g, stroke, f_hz);
+    knob_forces_of(
+        g,
+        &StrokeState::new(stroke, f_hz),
+        motion,
+        &BodyTerms::new(motion),
+    )
+}
+
+/// The gravity and the acceleration in the body frame: the same for both halteres.
+struct BodyTerms {
+    gravity_b: DVec3,
+    accel_b: DVec3,
+}
+
+impl BodyTerms {
+    fn new(motion: &BodyMotion) -> BodyTerms {
+        let to_body = motion.attitude.conjugate();
+        BodyTerms {
+            gravity_b: to_body.mul_vec3(DVec3::new(0.0, 0.0, -GRAVITY_M_S2)),
+            accel_b: to_body.mul_vec3(motion.accel_world_m_s2),
+        }
+    }
+}
+
+fn knob_forces_of(
+    g: &HaltereGeometry,
+    st: &StrokeState,
+    motion: &BodyMotion,
+    body: &BodyTerms,
+) -> KnobForces {
+    let (p, v, a_rel) = knob_kinematics_of(g, st);
     let m = g.mass_kg;
-    let to_body = motion.attitude.conjugate();
     let om = motion.omega_rad_s;
     KnobForces {
-        gravity: to_body.mul_vec3(DVec3::new(0.0, 0.0, -GRAVITY_M_S2)) * m,
+        gravity: body.gravity_b * m,
         primary: -a_rel * m,
-        linear_acc: -to_body.mul_vec3(motion.accel_world_m_s2) * m,
+        linear_acc: -body.accel_b * m,
         angular_acc: -motion.omega_dot_rad_s2.cross(p) * m,
         centrifugal: -om.cross(om.cross(p)) * m,
         coriolis: v.cross(om) * (2.0 * m),
     }
 }
 
+/// The normal force on the base of each haltere, `knob_forces_at(g, ..).total().dot(g.n)` for
+/// each of `geoms` (the same bits), with what the halteres share computed once: the stroke's
+/// sine and cosine and the body-frame gravity and acceleration.
+pub fn normal_forces_at(
+    geoms: &[HaltereGeometry; 2],
+    stroke: (f64, f64, f64),
+    motion: &BodyMotion,
+    f_hz: f64,
+) -> [f64; 2] {
+    let st = StrokeState::new(stroke, f_hz);
+    let body = BodyTerms::new(motion);
+    geoms.map(|g| knob_forces_of(&g, &st, motion, &body).total().dot(g.n))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The waveform with its derivative coefficients kept has the bits of the per-call form.
+    #[test]
+    fn kept_derivative_coefficients_give_the_same_bits() {
+        let wave = StrokeWaveform::from_params(&HaltereParams::dickinson_drosophila());
+        for i in 0..1000 {
+            let h = i as f64 * 0.0137 - 3.0;
+            let frac = h - h.floor();
+            let (s1, c1) = (TAU * frac).sin_cos();
+            let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
+            let (mut s, mut co) = (s1, c1);
+            let (mut th, mut d1, mut d2) = (0.0, 0.0, 0.0);
+            for (i, &c) in wave.coeff_rad.iter().enumerate() {
+                let w = TAU * (2 * i + 1) as f64;
+                th -= c * co;
+                d1 += c * w * s;
+                d2 += c * w * w * co;
+                (s, co) = (s * c2 + co * s2, co * c2 - s * s2);
+            }
+            let got = wave.eval(h);
+            assert_eq!(
+                [got.0, got.1, got.2].map(f64::to_bits),
+                [th, d1, d2].map(f64::to_bits)
+            );
+        }
+    }
+
+    /// Both halteres' normal forces at once have the bits of each computed alone.
+    #[test]
+    fn normal_forces_of_the_pair_have_the_bits_of_each_alone() {
+        let p = HaltereParams::dickinson_drosophila();
+        let geoms = [
+            HaltereGeometry::new(&p, Side::Left),
+            HaltereGeometry::new(&p, Side::Right),
+        ];
+        let wave = StrokeWaveform::from_params(&p);
+        for i in 0..500 {
+            let t = i as f64 * 2.3e-5;
+            let motion = BodyMotion {
+                attitude: DQuat::from_scaled_axis(DVec3::new(0.3, -1.0 - t, 0.1 * t)),
+                omega_rad_s: DVec3::new(1.0 + (900.0 * t).sin(), -3.0, 0.5),
+                omega_dot_rad_s2: DVec3::new(20.0, (400.0 * t).cos(), -7.0),
+                accel_world_m_s2: DVec3::new(8.0 * (1370.0 * t).cos(), 0.2, -0.4),
+            };
+            let stroke = wave.eval(t * 218.0);
+            let pair = normal_forces_at(&geoms, stroke, &motion, 218.0);
+            for (k, g) in geoms.iter().enumerate() {
+                let alone = knob_forces_at(g, stroke, &motion, 218.0).total().dot(g.n);
+                assert_eq!(pair[k].to_bits(), alone.to_bits(), "{i} {k}");
+                // The force as it was written before the halteres shared their terms.
+                let f_hz = 218.0;
+                let (th, d1, d2) = stroke;
+                let th_dot = d1 * f_hz;
+                let th_ddot = d2 * f_hz * f_hz;
+                let (s, c) = th.sin_cos();
+                let l = g.length_m;
+                let r = g.e * (l * c) + g.z * (l * s);
+                let v = (g.e * (-s) + g.z * c) * (l * th_dot);
+                let a_rel = g.e * (l * (-th_ddot * s - th_dot * th_dot * c))
+                    + g.z * (l * (th_ddot * c - th_dot * th_dot * s));
+                let pos = g.base_m + r;
+                let m = g.mass_kg;
+                let to_body = motion.attitude.conjugate();
+                let om = motion.omega_rad_s;
+                let old = KnobForces {
+                    gravity: to_body.mul_vec3(DVec3::new(0.0, 0.0, -GRAVITY_M_S2)) * m,
+                    primary: -a_rel * m,
+                    linear_acc: -to_body.mul_vec3(motion.accel_world_m_s2) * m,
+                    angular_acc: -motion.omega_dot_rad_s2.cross(pos) * m,
+                    centrifugal: -om.cross(om.cross(pos)) * m,
+                    coriolis: v.cross(om) * (2.0 * m),
+                };
+                assert_eq!(old.total().dot(g.n).to_bits(), alone.to_bits(), "{i} {k}");
+            }
+        }
+    }
 
     #[test]
     fn embedded_default_is_the_dickinson_set() {

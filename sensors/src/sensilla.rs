@@ -27,7 +27,7 @@
 //! measurement batch of the interval in which they were emitted
 //! ([`protocol::sensors_to_circuit::MeasurementBatch::push_spike`]).
 
-use crate::haltere::{knob_forces_at, BodyMotion, HaltereGeometry, HaltereParams, Side};
+use crate::haltere::{normal_forces_at, BodyMotion, HaltereGeometry, HaltereParams, Side};
 use crate::haltere::{HaltereFileError, StrokeWaveform};
 use protocol::sensors_to_circuit::{MeasurementBatch, Spike, HALTERE_LEFT, HALTERE_RIGHT};
 use protocol::sim_to_sensors::BodySample;
@@ -271,17 +271,28 @@ impl Sensilla {
     pub fn strain_n(&self, s: &BodySample, f_hz: f64) -> [f64; 2] {
         let motion = BodyMotion::from_sample(s);
         let stroke = self.wave.eval(s.wingbeat_phase);
-        [0, 1].map(|i| {
-            let g = &self.geom[i];
-            knob_forces_at(g, stroke, &motion, f_hz).total().dot(g.n)
-        })
+        normal_forces_at(&self.geom, stroke, &motion, f_hz)
     }
 
     /// Senses one step: every sensillum whose window holds the step and whose threshold the
     /// strain reaches, and which has not fired in this pass of its window, fires; its spike goes
     /// into `out` (or is counted as dropped when the batch is full).
     pub fn step(&mut self, s: &BodySample, f_hz: f64, out: &mut MeasurementBatch) {
-        let mut strain = self.strain_n(s, f_hz);
+        self.step_with_strain(s, f_hz, None, out);
+    }
+
+    /// [`Sensilla::step`] with the strain of `s` already computed (`known`, left and right, N:
+    /// [`Sensilla::strain_n`] of the same sample, which the rate decoder of the same haltere
+    /// parameters computes as well, [`crate::decode::HalteresSense::normal_force_at`]);
+    /// `None`: computed here.
+    pub fn step_with_strain(
+        &mut self,
+        s: &BodySample,
+        f_hz: f64,
+        known: Option<[f64; 2]>,
+        out: &mut MeasurementBatch,
+    ) {
+        let mut strain = known.unwrap_or_else(|| self.strain_n(s, f_hz));
         if let Some(a) = self.added_strain_n.get(&s.step) {
             strain = [strain[0] + a[0], strain[1] + a[1]];
         }
@@ -327,6 +338,39 @@ impl Sensilla {
 mod tests {
     use super::*;
     use protocol::Header;
+
+    /// The rate decoder's normal force is the strain the sensilla compute, bit for bit (the
+    /// stage hands it over instead of computing it twice), with and without the sensilla
+    /// noise, which the decoder adds after it.
+    #[test]
+    fn the_decoders_force_is_the_sensillas_strain() {
+        for noise in [0.0, 2e-9] {
+            let mut p = HaltereParams::dickinson_drosophila();
+            p.sensilla_force_noise_n = noise;
+            let sn = Sensilla::new(&SensillaParams::drosophila(), &p);
+            let mut h = crate::decode::HalteresSense::new(&p, Some(300.0), 3);
+            let (f, dt) = (218.0, 1.0 / (218.0 * 100.0));
+            for step in 0..250u64 {
+                let t = step as f64 * dt;
+                let q = glam::DQuat::from_rotation_y(-0.4 - 2.0 * t).normalize();
+                let s = BodySample {
+                    step,
+                    t_s: t,
+                    quaternion_wxyz: [q.w, q.x, q.y, q.z],
+                    omega_body_rad_s: [0.5, -2.0 + (90.0 * t).sin(), 1.0],
+                    omega_dot_body_rad_s2: [10.0 * (50.0 * t).cos(), 3.0, 0.0],
+                    accel_world_m_s2: [5.0 * (1370.0 * t).cos(), 0.0, 1.0],
+                    wingbeat_phase: t * f,
+                    ..BodySample::default()
+                };
+                h.push(&s, f, dt);
+                let want = sn.strain_n(&s, f);
+                let got = h.normal_force_at(step).expect("pushed");
+                assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "step {step}");
+                assert_eq!(h.normal_force_at(step + 1), None);
+            }
+        }
+    }
 
     #[test]
     fn the_embedded_file_loads_and_every_value_has_a_source() {

@@ -538,7 +538,13 @@ impl SensorStage {
                 out.n_steps += 1;
             }
             if let Some(sn) = self.sensilla.as_mut() {
-                sn.step(s, record.wingbeat_frequency_hz, out);
+                // The sensilla and the decoder are built from the same haltere parameters
+                // (`new`, `with_haltere_params`): the decoder's force is the sensilla's strain.
+                let known = self
+                    .halteres
+                    .as_ref()
+                    .and_then(|h| h.normal_force_at(s.step));
+                sn.step_with_strain(s, record.wingbeat_frequency_hz, known, out);
             }
         }
         for r in &requests[next..] {
@@ -647,9 +653,9 @@ impl SensorStage {
             }
         }
         self.omega_own = new_own;
-        let yaw_true = self.branch_true.angles(q_true).2;
+        let yaw_true = self.branch_true.yaw(q_true);
         self.yaw_true.update(yaw_true);
-        let yaw_own = self.branch_own.angles(self.q_own).2;
+        let yaw_own = self.branch_own.yaw(self.q_own);
         self.yaw_own.update(yaw_own);
         self.last = Some(*s);
     }
@@ -756,7 +762,7 @@ impl SensorStage {
         a[Afferent::Pitch.slot()] = wrap_pi(angles.0 - record.reference_pitch_rad);
         a[Afferent::Roll.slot()] = angles.1;
         a[Afferent::Yaw.slot()] = angles.2;
-        let heading = { self.branch_true }.angles(q_true).2;
+        let heading = { self.branch_true }.yaw(q_true);
         let (sh, ch) = heading.sin_cos();
         let [vx, vy, vz] = s.velocity_m_s;
         a[Afferent::Altitude.slot()] = s.position_m[2] - self.z0_m;
