@@ -265,3 +265,66 @@ fn a_hung_trio_worker_is_killed_after_the_hang_limit_and_fails_that_point_only()
         &["hung", "hang limit"],
     );
 }
+
+#[test]
+fn flyloop_clean_removes_the_namespace_of_a_trio_whose_launcher_was_killed() {
+    let d = scratch("trio-clean");
+    let file = d.join("long.toml");
+    std::fs::write(
+        &file,
+        "[sweep]\nname = \"long\"\n[base]\nrun.wingbeats = 400\n\
+         [[axis]]\npath = \"schedule.delay_wingbeats\"\nvalues = [0.0, 0.5, 1.0, 1.5]\n",
+    )
+    .unwrap();
+    let out = d.join("out");
+    let mut child = flyloop()
+        .args([
+            "sweep",
+            s(&file),
+            "--out",
+            s(&out),
+            "--no-plots",
+            "--jobs",
+            "1",
+        ])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the trio flies its first point, then kill the launcher outright.
+    let events = out.join("trios").join("job-0").join("events.jsonl");
+    let t0 = std::time::Instant::now();
+    let id = loop {
+        let text = std::fs::read_to_string(&events).unwrap_or_default();
+        let started = text
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .find(|e| e["event"] == "trio_started");
+        let flying = point_dirs_or_none(&out)
+            .is_some_and(|p| p.iter().any(|p| p.join(rundir::TIMESERIES).is_file()));
+        if let (Some(e), true) = (started, flying) {
+            break u64::from_str_radix(e["trio"].as_str().unwrap(), 16).unwrap();
+        }
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the sweep never started a trio"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let ns = protocol::services::RunNamespace::new(id);
+    // The workers die with their launcher; their files stay until someone cleans.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert!(
+        !ns.leftover_files().is_empty(),
+        "nothing to clean: the test proves nothing"
+    );
+    let o = flyloop().arg("clean").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(ns.leftover_files().is_empty(), "{:?}", ns.leftover_files());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+fn point_dirs_or_none(out: &Path) -> Option<Vec<PathBuf>> {
+    out.join("points").is_dir().then(|| point_dirs(out))
+}
