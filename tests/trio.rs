@@ -328,3 +328,33 @@ fn flyloop_clean_removes_the_namespace_of_a_trio_whose_launcher_was_killed() {
 fn point_dirs_or_none(out: &Path) -> Option<Vec<PathBuf>> {
     out.join("points").is_dir().then(|| point_dirs(out))
 }
+
+#[test]
+fn a_point_longer_than_the_hang_limit_that_progresses_is_not_hung() {
+    // One point of several seconds under a hang limit of 1.5 s: the limit is on the time
+    // without progress (an interval answered), not on the point's length.
+    let d = scratch("trio-long-point");
+    let file = d.join("one.toml");
+    std::fs::write(
+        &file,
+        "[sweep]\nname = \"one\"\n[base]\nrun.wingbeats = 10000\n\
+         [[axis]]\npath = \"schedule.delay_wingbeats\"\nvalues = [0.0]\n",
+    )
+    .unwrap();
+    let out = d.join("out");
+    let t0 = std::time::Instant::now();
+    let (ok, err) = sweep(
+        &file,
+        &out,
+        &["--jobs", "1"],
+        &[("FLYLOOP_TRIO_HANG_S", "1.5")],
+    );
+    assert!(ok, "{err}");
+    let took = t0.elapsed().as_secs_f64();
+    assert!(
+        took > 1.5,
+        "the point took {took:.1} s: too short to prove anything"
+    );
+    assert_eq!(statuses(&out)[0].1, "ok");
+    std::fs::remove_dir_all(&d).unwrap();
+}

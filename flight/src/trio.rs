@@ -9,10 +9,11 @@
 //! the point done. The point boundary is described in [`protocol::control`].
 //!
 //! Failure: a worker that ends during a point (crash, kill, an error it reports on stderr), or
-//! a point that runs longer than the hang limit, fails that point; the trio is then killed and
-//! its namespace removed, and the next point starts a new trio ([`TrioSlot`]). The hang limit:
-//! a point still unfinished after `max(floor, 10 x the longest point this slot has flown)`,
-//! the floor being 30 s (`FLYLOOP_TRIO_HANG_S` sets another floor).
+//! a point that makes no progress for the hang limit, fails that point; the trio is then killed
+//! and its namespace removed, and the next point starts a new trio ([`TrioSlot`]). Progress is
+//! an interval answered by the circuit (its snapshot, which it publishes after every interval)
+//! or a worker's report; the hang limit is `max(floor, 10 x the longest point this slot has
+//! flown)`, the floor being 30 s (`FLYLOOP_TRIO_HANG_S` sets another floor).
 //!
 //! Process instance ids are those of a run of its own: sim 1, sensors 2, circuit 3, so a
 //! point's files are the same bytes whichever way it was flown.
@@ -22,7 +23,7 @@ use crate::procs::{die_with_launcher, executable, new_run_id, EventLog};
 use crate::run::{run_in_dir, Outcome};
 use crate::scenario::Resolved;
 use anyhow::{anyhow, bail, Context};
-use protocol::control::{BeginPoint, Control, ControlKind, Status, StatusKind};
+use protocol::control::{BeginPoint, Control, ControlKind, SnapshotMsg, Status, StatusKind};
 use protocol::services::{Inbox, Ipc, Outbox, RunNamespace, Topic, TransportError};
 use protocol::Header;
 use serde_json::json;
@@ -37,7 +38,7 @@ use std::time::{Duration, Instant};
 /// The hang limit's floor when `FLYLOOP_TRIO_HANG_S` does not set one.
 pub const HANG_FLOOR_S: f64 = 30.0;
 
-/// Hang limit = max(floor, this x the longest point flown).
+/// Hang limit (longest time without progress) = max(floor, this x the longest point flown).
 pub const HANG_FACTOR: u32 = 10;
 
 /// The three workers: (label, executable, instance).
@@ -143,6 +144,8 @@ struct Links {
     points: Outbox<BeginPoint>,
     control: Outbox<Control>,
     status: Inbox<Status>,
+    /// The circuit's snapshots: the sign that the point progresses.
+    snapshots: Inbox<SnapshotMsg>,
     _node: iceoryx2::node::Node<Ipc>,
 }
 
@@ -191,6 +194,7 @@ impl Trio {
             points: Outbox::open(&node, &ns, Topic::Points)?,
             control: Outbox::open(&node, &ns, Topic::Control)?,
             status: Inbox::open(&node, &ns, Topic::Status)?,
+            snapshots: Inbox::open(&node, &ns, Topic::Snapshots)?,
             _node: node,
         };
         let mut trio = Trio {
@@ -279,23 +283,31 @@ impl Trio {
     }
 
     /// Waits until every worker has sent a `kind` status about run `run_id`, a worker ends, a
-    /// signal arrives, or `limit` passes.
+    /// signal arrives, or `limit` passes without progress (a report or an interval answered).
     fn await_status(
         &mut self,
         kind: StatusKind,
         run_id: u64,
         limit: Duration,
     ) -> anyhow::Result<()> {
-        let t0 = Instant::now();
+        let mut progress = Instant::now();
         let mut heard: Vec<u64> = Vec::new();
         loop {
             let links = self
                 .links
                 .as_ref()
                 .ok_or_else(|| anyhow!("the trio is stopped"))?;
+            let mut moved = false;
+            links
+                .snapshots
+                .receive_each(|m: &SnapshotMsg| -> Result<(), TransportError> {
+                    moved |= m.header.run_id == run_id;
+                    Ok(())
+                })?;
             links
                 .status
                 .receive_each(|s: &Status| -> Result<(), TransportError> {
+                    moved |= s.header.run_id == run_id;
                     if s.header.run_id == run_id
                         && StatusKind::from_u32(s.kind) == Some(kind)
                         && !heard.contains(&s.instance)
@@ -304,6 +316,9 @@ impl Trio {
                     }
                     Ok(())
                 })?;
+            if moved {
+                progress = Instant::now();
+            }
             if WORKERS.iter().all(|(_, i)| heard.contains(i)) {
                 return Ok(());
             }
@@ -313,24 +328,24 @@ impl Trio {
             if crate::supervise::interrupted() {
                 bail!("interrupted by a signal; the files written so far are kept");
             }
-            if t0.elapsed() > limit {
+            if progress.elapsed() > limit {
                 let missing: Vec<&str> = WORKERS
                     .iter()
                     .filter(|(_, i)| !heard.contains(i))
                     .map(|(l, _)| *l)
                     .collect();
                 bail!(
-                    "hung: {} did not report after {:.1} s (the trio's hang limit); the trio was killed",
-                    missing.join(", "),
-                    t0.elapsed().as_secs_f64()
+                    "hung: no progress for {:.1} s (the trio's hang limit: no interval answered and no report) while waiting for {}; the trio was killed",
+                    progress.elapsed().as_secs_f64(),
+                    missing.join(" ")
                 );
             }
             std::thread::sleep(Duration::from_millis(1));
         }
     }
 
-    /// Flies one point into `run_dir`, given at most `limit` wall time. On an error the trio
-    /// is unusable: drop it (which kills it) and start another.
+    /// Flies one point into `run_dir`; it fails when it makes no progress for `limit`. On an
+    /// error the trio is unusable: drop it (which kills it) and start another.
     pub fn run_point(
         &mut self,
         resolved: &Resolved,
@@ -471,7 +486,7 @@ impl TrioSlot {
         })
     }
 
-    /// The hang limit for the next point.
+    /// The hang limit for the next point: the longest time it may go without progress.
     pub fn limit(&self) -> Duration {
         self.floor.max(self.longest * HANG_FACTOR)
     }
