@@ -29,6 +29,8 @@ name = "mixed"
 [base]
 run.wingbeats = 20
 perturbation.pitch_deg = 10.0
+# Whole run directories, so every point's files can be compared.
+output.level = "full"
 [[axis]]
 path = "schedule.sensing_interval_wingbeats"
 name = "Ts"
@@ -60,7 +62,7 @@ fn small_sweep(dir: &Path) -> PathBuf {
     let p = dir.join("small.toml");
     std::fs::write(
         &p,
-        "[sweep]\nname = \"small\"\n[base]\nrun.wingbeats = 20\n\
+        "[sweep]\nname = \"small\"\n[base]\nrun.wingbeats = 20\noutput.level = \"full\"\n\
          [[axis]]\npath = \"schedule.sensing_interval_wingbeats\"\nname = \"Ts\"\nvalues = [0.5, 1.0]\n\
          [[axis]]\npath = \"schedule.delay_wingbeats\"\nname = \"Td\"\nvalues = [0.0, 0.5]\n",
     )
@@ -185,6 +187,29 @@ fn a_mixed_sweep_through_trios_is_the_same_bytes_as_with_fresh_processes() {
         .count();
     assert_eq!(started, 2, "{events:?}");
     assert_trios_cleaned(&events);
+    // At a sweep's own level (summary: no time series written) the trios give the same
+    // results and summaries.
+    let text = std::fs::read_to_string(&file).unwrap();
+    let lean_file = d.join("mixed-summary.toml");
+    std::fs::write(&lean_file, text.replace("output.level = \"full\"", "")).unwrap();
+    let lean = d.join("lean");
+    let (ok, err) = sweep(&lean_file, &lean, &["--jobs", "2"], &[]);
+    assert!(ok, "{err}");
+    assert_eq!(
+        std::fs::read(lean.join("results.csv")).unwrap(),
+        std::fs::read(trio.join("results.csv")).unwrap(),
+        "results.csv differs between output levels"
+    );
+    for p in &points {
+        let l = lean.join("points").join(label(p));
+        assert!(!l.join(rundir::TIMESERIES).exists(), "{}", l.display());
+        assert_eq!(
+            std::fs::read(l.join(rundir::SUMMARY)).unwrap(),
+            std::fs::read(p.join(rundir::SUMMARY)).unwrap(),
+            "{}",
+            l.display()
+        );
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 
