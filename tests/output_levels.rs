@@ -65,6 +65,14 @@ fn expected_files(level: &str, multi: bool) -> Vec<String> {
     v
 }
 
+/// The files of a sweep point flown through a worker trio: a run's, less the live-swap
+/// request folder (a trio point takes no live swaps).
+fn trio_point_files(level: &str) -> Vec<String> {
+    let mut v = expected_files(level, true);
+    v.retain(|f| f != "requests");
+    v
+}
+
 #[test]
 fn every_level_gives_the_same_summary_bytes_multi_process_and_in_process() {
     let d = scratch("output-levels");
@@ -193,14 +201,8 @@ fn sweep_points_resolve_to_summary_unless_kept_and_resume_at_every_level() {
         s(&out),
     ]);
     let results = std::fs::read(out.join("results.csv")).unwrap();
-    assert_eq!(
-        files(&point(&out, "0000-Td0")),
-        expected_files("summary", true)
-    );
-    assert_eq!(
-        files(&point(&out, "0001-Td0.5")),
-        expected_files("full", true)
-    );
+    assert_eq!(files(&point(&out, "0000-Td0")), trio_point_files("summary"));
+    assert_eq!(files(&point(&out, "0001-Td0.5")), trio_point_files("full"));
     // Every point at full: the same results.
     let all = d.join("all");
     run_ok(&[
@@ -252,14 +254,8 @@ fn sweep_points_resolve_to_summary_unless_kept_and_resume_at_every_level() {
         "a finished point was flown again"
     );
     assert_ne!(id(&point(&out, "0002-Td1")), relevel);
-    assert_eq!(
-        files(&point(&out, "0002-Td1")),
-        expected_files("full", true)
-    );
-    assert_eq!(
-        files(&point(&out, "0000-Td0")),
-        expected_files("summary", true)
-    );
+    assert_eq!(files(&point(&out, "0002-Td1")), trio_point_files("full"));
+    assert_eq!(files(&point(&out, "0000-Td0")), trio_point_files("summary"));
     let (_, timing) = read_csv(&out.join("timing.csv"));
     let status: Vec<&str> = timing.iter().map(|r| r[2].as_str()).collect();
     assert_eq!(status, ["ran", "resumed", "ran"]);
