@@ -297,7 +297,7 @@ fn flyloop_clean_removes_the_namespace_of_a_trio_whose_launcher_was_killed() {
     let file = d.join("long.toml");
     std::fs::write(
         &file,
-        "[sweep]\nname = \"long\"\n[base]\nrun.wingbeats = 400\n\
+        "[sweep]\nname = \"long\"\n[base]\nrun.wingbeats = 400\noutput.level = \"full\"\n\
          [[axis]]\npath = \"schedule.delay_wingbeats\"\nvalues = [0.0, 0.5, 1.0, 1.5]\n",
     )
     .unwrap();
