@@ -721,10 +721,14 @@ impl AmplitudeSchedule {
         for (o, b) in out.iter_mut().zip(&self.base) {
             o[0] = *b;
         }
+        if self.blends.is_empty() {
+            return out;
+        }
+        // The chain-rule factors are the same for every blend: computed once.
+        let (k1, k2) = (1.0 / self.tau_s, 1.0 / (self.tau_s * self.tau_s));
         for b in &self.blends {
             let x = ((step as f64 - b.step as f64) + frac) * self.dt_s / self.tau_s;
             let [s, s1, s2] = smoothstep5(x);
-            let (k1, k2) = (1.0 / self.tau_s, 1.0 / (self.tau_s * self.tau_s));
             for (o, &d) in out.iter_mut().zip(&b.delta) {
                 if d != 0.0 {
                     o[0] += d * s;
