@@ -383,3 +383,51 @@ fn a_point_longer_than_the_hang_limit_that_progresses_is_not_hung() {
     assert_eq!(statuses(&out)[0].1, "ok");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A trio point on which the sim's wall-clock fallback acted (a peer silent past
+/// `fallback.silent_after_s`) is not kept: the fallback, not the flight, would have decided its
+/// result. It is flown again by fresh processes and matches a fresh-process sweep. (Seen once
+/// in the 1023-point phase diagram: one point held its command after a 10 s stall and its row
+/// differed from `--fresh-processes`.)
+#[test]
+fn a_trio_point_where_the_fallback_acted_is_flown_again_by_fresh_processes() {
+    let d = scratch("trio-silent");
+    let file = d.join("silent.toml");
+    std::fs::write(
+        &file,
+        "[sweep]\nname = \"silent\"\n[base]\nrun.wingbeats = 10\noutput.level = \"full\"\n\
+         perturbation.pitch_deg = 10.0\nfallback.silent_after_s = 0.2\n\
+         schedule.sensing_interval_wingbeats = 2.0\n\
+         [[axis]]\npath = \"schedule.delay_wingbeats\"\nname = \"Td\"\nvalues = [0.5, 1.0]\n",
+    )
+    .unwrap();
+    let fresh = d.join("fresh");
+    let (ok, err) = sweep(&file, &fresh, &["--jobs", "1", "--fresh-processes"], &[]);
+    assert!(ok, "{err}");
+    let labels: Vec<String> = point_dirs(&fresh).iter().map(|p| label(p)).collect();
+    assert_eq!(labels.len(), 2);
+    // The trio's circuit answers each measurement 600 ms late on the first point only.
+    let spec = format!("circuit-3@{}:late-ms:600", labels[0]);
+    let trio = d.join("trio");
+    let (ok, err) = sweep(
+        &file,
+        &trio,
+        &["--jobs", "1"],
+        &[("FLYLOOP_TRIO_FAULT", spec.as_str())],
+    );
+    assert!(ok, "{err}");
+    assert!(err.contains("flown again by fresh processes"), "{err}");
+    assert_eq!(
+        std::fs::read(trio.join("results.csv")).unwrap(),
+        std::fs::read(fresh.join("results.csv")).unwrap(),
+        "results.csv differs"
+    );
+    for l in &labels {
+        assert_same_point(&trio, &fresh, l);
+    }
+    assert!(manifest(&trio.join("points").join(&labels[0]))
+        .get("trio")
+        .is_none());
+    assert!(manifest(&trio.join("points").join(&labels[1]))["trio"].is_string());
+    std::fs::remove_dir_all(&d).unwrap();
+}

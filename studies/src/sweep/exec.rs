@@ -171,10 +171,35 @@ fn fly(flyer: &mut Flyer, p: &Point, resolved: &Resolved, dir: &Path) -> anyhow:
                 note_fresh(p, why);
                 run::run(resolved, dir, Execution::MultiProcess)?
             }
-            None => slot.run(resolved, dir)?,
+            None => {
+                let o = slot.run(resolved, dir)?;
+                if !trio_peer_went_silent(dir) {
+                    o
+                } else {
+                    // A trio's peers answer within milliseconds; a wall-clock silence long
+                    // enough for the sim's fallback means the trio stalled, and the fallback
+                    // would decide this point's result. Flown again by fresh processes.
+                    eprintln!(
+                        "sweep: point {}: a trio peer was silent and the sim's fallback acted; the point is flown again by fresh processes",
+                        p.label
+                    );
+                    std::fs::remove_dir_all(dir).with_context(|| {
+                        format!("cannot clear {} to fly it again", dir.display())
+                    })?;
+                    run::run(resolved, dir, Execution::MultiProcess)?
+                }
+            }
         },
     };
     Ok(o.wall_s)
+}
+
+/// Whether the run in `dir` logged a peer silence (the sim's fallback acting on a wall-clock
+/// deadline).
+fn trio_peer_went_silent(dir: &Path) -> bool {
+    rundir::read_events(&dir.join(rundir::EVENTS))
+        .map(|events| events.iter().any(|e| e.value["event"] == "peer_silent"))
+        .unwrap_or(false)
 }
 
 fn run_point(sweep: &Sweep, p: &Point, out: &Path, flyer: &mut Flyer) -> Fate {
