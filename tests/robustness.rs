@@ -336,11 +336,18 @@ fn a_killed_launcher_takes_its_processes_along_and_flyloop_clean_removes_its_fil
     let id = kill_launcher_and_check(&d, &mut left, &mut child);
     let out = flyloop(&["clean"], None);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(shm_of(&id).is_empty(), "left: {:?}", shm_of(&id));
-    assert!(!std::env::temp_dir()
+    // Other tests of this file start multi-process runs, and every such run first cleans dead
+    // runs: one of them may hold this dead run's lock while it removes the files, and this
+    // `flyloop clean` then counts the run as alive and leaves it to that cleaner. Either way
+    // the files must go, within moments.
+    let lock = std::env::temp_dir()
         .join("flyloop-iox2")
-        .join(format!("{id}.lock"))
-        .exists());
+        .join(format!("{id}.lock"));
+    wait_for(
+        "the dead run's shared memory and lock to be removed",
+        Duration::from_secs(10),
+        || shm_of(&id).is_empty() && !lock.exists(),
+    );
     check_finished_as_incomplete(&d);
 }
 
