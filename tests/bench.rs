@@ -28,6 +28,8 @@ fn bench_sweep_json_has_its_fields_and_consistent_arithmetic() {
         "2",
         "--physics-wingbeats",
         "20",
+        "--rounds",
+        "3",
     ]);
     let b: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(b["points"], 2, "{b}");
@@ -37,10 +39,28 @@ fn bench_sweep_json_has_its_fields_and_consistent_arithmetic() {
     assert_eq!(b["results_identical"], true);
     assert!(b["sweep"].as_str().unwrap().contains("phase diagram"));
     let cores = b["cores"].as_u64().unwrap() as usize;
+    // Every round measured the physics and flew both modes, in alternating order.
+    let rounds = b["rounds"].as_array().unwrap();
+    assert_eq!(rounds.len(), 3, "{b}");
+    let firsts: Vec<&str> = rounds
+        .iter()
+        .map(|r| r["first"].as_str().unwrap())
+        .collect();
+    assert_eq!(firsts, ["processes", "in-process", "processes"]);
+    let median3 = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[1]
+    };
     let p = &b["physics"];
     let physics = num(p, "wingbeats_per_s");
     assert!(physics > 0.0);
-    assert_eq!(physics, num(p, "before").max(num(p, "after")));
+    let table: Vec<f64> = rounds
+        .iter()
+        .map(|r| num(&r["physics"], "table_wingbeats_per_s"))
+        .collect();
+    assert_eq!(physics, median3(table.clone()));
+    assert!(num(p, "commanded_wingbeats_per_s") > 0.0);
+    assert!(num(p, "concurrent_wingbeats_per_s") > 0.0);
     let modes = b["modes"].as_array().unwrap();
     let names: Vec<&str> = modes.iter().map(|m| m["mode"].as_str().unwrap()).collect();
     assert_eq!(names, ["processes", "in-process"]);
@@ -50,14 +70,27 @@ fn bench_sweep_json_has_its_fields_and_consistent_arithmetic() {
         assert_eq!(m["jobs"], 2);
         // Flying wingbeats only: two points of two wingbeats.
         assert_eq!(num(m, "wingbeats"), 4.0, "{m}");
+        let key = if m["mode"] == "in-process" {
+            "in_process_wall_s"
+        } else {
+            "processes_wall_s"
+        };
+        let walls: Vec<f64> = rounds.iter().map(|r| num(r, key)).collect();
+        assert_eq!(num(m, "wall_s"), median3(walls.clone()), "{m}");
         let rate = num(m, "wingbeats_per_s");
         assert!(close(rate, 4.0 / num(m, "wall_s")), "{m}");
         assert!(close(
             num(m, "flights_per_minute"),
             2.0 / num(m, "wall_s") * 60.0
         ));
+        // Each round's sweep against that round's physics; the median of the rounds.
+        let per_round: Vec<f64> = walls
+            .iter()
+            .zip(&table)
+            .map(|(w, t)| 4.0 / w / (used as f64 * t))
+            .collect();
         let fraction = num(m, "fraction_of_physics");
-        assert!(close(fraction, rate / (used as f64 * physics)), "{m}");
+        assert!(close(fraction, median3(per_round)), "{m}");
         let target = num(m, "target");
         let want = if m["mode"] == "in-process" { 0.8 } else { 0.6 };
         assert_eq!(target, want);
@@ -76,6 +109,8 @@ fn bench_sweep_json_has_its_fields_and_consistent_arithmetic() {
         "1",
         "--physics-wingbeats",
         "10",
+        "--rounds",
+        "1",
     ]);
     assert!(
         text.contains("1 closed-loop flights of 1 wingbeats"),

@@ -39,15 +39,44 @@ pub struct SweepBenchOptions {
     pub jobs: usize,
     /// Wingbeats of each physics measurement.
     pub physics_wingbeats: u32,
+    /// Rounds: each measures the physics and flies the sweep in both modes, side by side.
+    pub rounds: usize,
 }
 
-/// The physics' single-core rate, measured before and after the sweeps.
+/// The physics' rates measured in one round, beside that round's sweeps.
+#[derive(Debug, Clone, Serialize)]
+pub struct PhysicsRound {
+    /// `bench physics`: the hover wingstroke's tabulated poses, one core, the fastest of its
+    /// segments (the denominator).
+    pub table_wingbeats_per_s: f64,
+    /// The same flight under a stroke-offset command every half wingbeat, so that every wing
+    /// pose is computed (as in a closed-loop flight), with no sensors, circuit or recording.
+    pub commanded_wingbeats_per_s: f64,
+    /// `cores_used` table flights at once, one per thread: their summed rate (what the cores
+    /// give together, shared caches and the machine's other load included).
+    pub concurrent_wingbeats_per_s: f64,
+}
+
+/// One round: the physics and the two sweeps' wall times.
+#[derive(Debug, Clone, Serialize)]
+pub struct Round {
+    pub physics: PhysicsRound,
+    /// Wall time of the sweep through processes and in-process, s.
+    pub processes_wall_s: f64,
+    pub in_process_wall_s: f64,
+    /// Which mode flew first this round (the order alternates).
+    pub first: String,
+}
+
+/// The physics' single-core rate: the medians over the rounds.
 #[derive(Debug, Clone, Serialize)]
 pub struct PhysicsRate {
-    /// The better of the two (each is `bench physics`' fastest-segment rate).
+    /// Median of the rounds' `bench physics` rates.
     pub wingbeats_per_s: f64,
-    pub before: f64,
-    pub after: f64,
+    /// Median of the rounds' commanded-pose rates.
+    pub commanded_wingbeats_per_s: f64,
+    /// Median of the rounds' concurrent rates (all cores used at once).
+    pub concurrent_wingbeats_per_s: f64,
     pub wingbeats: u32,
 }
 
@@ -61,12 +90,20 @@ pub struct ModeResult {
     pub cores_used: usize,
     /// Flying wingbeats: the sum of the points' `wingbeats_simulated`.
     pub wingbeats: f64,
-    /// The whole sweep's wall time.
+    /// The whole sweep's wall time (the median over the rounds).
     pub wall_s: f64,
     pub wingbeats_per_s: f64,
     pub flights_per_minute: f64,
-    /// `wingbeats_per_s / (cores_used * physics wingbeats_per_s)`.
+    /// `wingbeats_per_s / (cores_used * bench physics wingbeats_per_s)`, each round against
+    /// its own physics measurement, the median over the rounds. The target is on this one.
     pub fraction_of_physics: f64,
+    /// The same against the commanded-pose physics (the fraction the sensors, circuit,
+    /// transport and recording leave).
+    pub fraction_of_commanded_physics: f64,
+    /// The same against the concurrent physics (`cores_used` flights at once).
+    pub fraction_of_concurrent_physics: f64,
+    /// Every round's `fraction_of_physics`.
+    pub fraction_per_round: Vec<f64>,
     pub target: f64,
     /// "met" or "NOT met".
     pub verdict: String,
@@ -85,36 +122,56 @@ pub struct SweepBench {
     pub load_before: f64,
     pub physics: PhysicsRate,
     pub modes: Vec<ModeResult>,
-    /// `results.csv` the same bytes in both modes.
+    pub rounds: Vec<Round>,
+    /// `results.csv` the same bytes in both modes and every round.
     pub results_identical: bool,
 }
 
-/// A mode's rates, fraction and verdict from what was measured.
+/// The median of `v` (the mean of the middle two for an even count); NaN when empty.
+pub fn median(v: &[f64]) -> f64 {
+    let mut s: Vec<f64> = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
+/// A mode's rates, fractions and verdict from what was measured: each round's wall time
+/// against that round's physics, medians over the rounds.
 pub fn judge_mode(
     mode: &str,
     jobs: usize,
     cores_used: usize,
     wingbeats: f64,
-    wall_s: f64,
     flights: usize,
-    physics_wingbeats_per_s: f64,
+    rounds: &[(f64, PhysicsRound)],
 ) -> ModeResult {
     let target = if mode == "in-process" {
         TARGET_IN_PROCESS
     } else {
         TARGET_PROCESSES
     };
-    let rate = wingbeats / wall_s;
-    let fraction = rate / (cores_used as f64 * physics_wingbeats_per_s);
+    let c = cores_used as f64;
+    let per = |f: &dyn Fn(&PhysicsRound) -> f64| -> Vec<f64> {
+        rounds.iter().map(|(w, p)| wingbeats / w / f(p)).collect()
+    };
+    let fraction_per_round = per(&|p| c * p.table_wingbeats_per_s);
+    let fraction = median(&fraction_per_round);
+    let wall_s = median(&rounds.iter().map(|r| r.0).collect::<Vec<_>>());
     ModeResult {
         mode: mode.to_string(),
         jobs,
         cores_used,
         wingbeats,
         wall_s,
-        wingbeats_per_s: rate,
+        wingbeats_per_s: wingbeats / wall_s,
         flights_per_minute: flights as f64 / wall_s * 60.0,
         fraction_of_physics: fraction,
+        fraction_of_commanded_physics: median(&per(&|p| c * p.commanded_wingbeats_per_s)),
+        fraction_of_concurrent_physics: median(&per(&|p| p.concurrent_wingbeats_per_s)),
+        fraction_per_round,
         target,
         verdict: if fraction >= target { "met" } else { "NOT met" }.to_string(),
     }
@@ -181,11 +238,90 @@ fn fly(sweep: &Sweep, out: &Path, jobs: usize, mode: Execution) -> anyhow::Resul
     Ok((wall_s, std::fs::read(&r.results)?))
 }
 
+/// The physics of one round: `bench physics`, the commanded-pose flight and `threads` table
+/// flights at once.
+fn physics_round(wingbeats: u32, threads: usize) -> anyhow::Result<PhysicsRound> {
+    let table = sim::bench::bench_physics(wingbeats, 10)?.wingbeats_per_s;
+    let commanded = commanded_physics(wingbeats, 10)?;
+    let barrier = std::sync::Barrier::new(threads);
+    let rates = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    barrier.wait();
+                    sim::bench::bench_physics(wingbeats, 1).map(|r| r.wingbeats_per_s_overall)
+                })
+            })
+            .collect();
+        hs.into_iter()
+            .map(|h| h.join().expect("a physics thread panicked"))
+            .collect::<Result<Vec<f64>, _>>()
+    })?;
+    Ok(PhysicsRound {
+        table_wingbeats_per_s: table,
+        commanded_wingbeats_per_s: commanded,
+        concurrent_wingbeats_per_s: rates.iter().sum(),
+    })
+}
+
+/// `bench physics`' flight with the wingstroke under command: a stroke-offset command
+/// scheduled every half wingbeat (small steps of a fixed sequence, well inside the mode's
+/// limit), blended as the sim blends a circuit's commands, so that every wing pose is computed
+/// as in a closed-loop flight. Wingbeats per wall second in the fastest of `segments` timed
+/// pieces, each from the same hover state.
+pub fn commanded_physics(wingbeats: u32, segments: u32) -> anyhow::Result<f64> {
+    let mut start = sim::FlightSim::new(&sim::FlightSetup::default())?;
+    start.run_wingbeats(1);
+    let segments = segments.max(1);
+    let per = (wingbeats / segments).max(1);
+    let mut best = f64::INFINITY;
+    for _ in 0..segments {
+        let mut s = start.clone();
+        let t0 = Instant::now();
+        fly_commanded(&mut s, per);
+        best = best.min(t0.elapsed().as_secs_f64());
+        std::hint::black_box(s.sample());
+    }
+    Ok(per as f64 / best)
+}
+
+/// Flies `wingbeats` with a new stroke-offset command at every half wingbeat.
+fn fly_commanded(s: &mut sim::FlightSim, wingbeats: u32) {
+    use protocol::modes::{Mode, MAX_MODES};
+    let half = u64::from(s.steps_per_wingbeat() / 2);
+    for k in 0..2 * u64::from(wingbeats) {
+        let mut amps = [0.0; MAX_MODES];
+        // 0.02 rad at most: a gentle pitch command, far from the mode's 0.8 rad limit.
+        amps[Mode::StrokeOffset.slot()] = 0.02 * ((k % 7) as f64 / 3.0 - 1.0);
+        s.schedule_command(s.step_index(), &amps);
+        s.run_steps(half);
+    }
+}
+
+/// Flies the sweep in `mode` into a fresh folder under `root` (removed afterwards): its wall
+/// time, flying wingbeats and `results.csv` bytes.
+fn fly_once(
+    sweep: &Sweep,
+    root: &Path,
+    tag: &str,
+    jobs: usize,
+    mode: Execution,
+) -> anyhow::Result<(f64, f64, Vec<u8>)> {
+    let out = root.join(tag);
+    let r = fly(sweep, &out, jobs, mode).and_then(|(wall_s, bytes)| {
+        Ok((wall_s, flying_wingbeats(&out.join("results.csv"))?, bytes))
+    });
+    let _ = std::fs::remove_dir_all(&out);
+    r
+}
+
 /// Runs the benchmark, each sweep into a fresh temporary folder (removed at the end); progress
-/// on stderr.
+/// on stderr. Every round measures the physics, then flies both modes (the order alternating
+/// from round to round), so each sweep is judged against physics measured beside it: this
+/// machine's speed may change between one run and the next.
 pub fn sweep_bench(o: &SweepBenchOptions) -> anyhow::Result<SweepBench> {
-    if o.every == 0 || o.jobs == 0 || o.physics_wingbeats == 0 {
-        bail!("--every, --jobs and --physics-wingbeats must be at least 1");
+    if o.every == 0 || o.jobs == 0 || o.physics_wingbeats == 0 || o.rounds == 0 {
+        bail!("--every, --jobs, --physics-wingbeats and --rounds must be at least 1");
     }
     let load_before = flight::cosim_bench::load_average();
     let sweep = bench_sweep_file(o.every, o.wingbeats)?;
@@ -201,54 +337,40 @@ pub fn sweep_bench(o: &SweepBenchOptions) -> anyhow::Result<SweepBench> {
     };
     let cores = flight::cosim_bench::cores();
     let cores_used = o.jobs.min(cores).min(points.max(1));
-    let physics = |when: &str| -> anyhow::Result<f64> {
-        let r = sim::bench::bench_physics(o.physics_wingbeats, 10)?;
-        eprintln!(
-            "bench sweep: physics {when}: {:.0} wingbeats/s on one core",
-            r.wingbeats_per_s
-        );
-        Ok(r.wingbeats_per_s)
-    };
-    let before = physics("before")?;
     let root = std::env::temp_dir().join(format!(
         "flyloop-bench-sweep-{:016x}",
         flight::procs::new_run_id()
     ));
-    let mut flown = Vec::new();
-    for (tag, mode) in [
-        ("processes", Execution::MultiProcess),
-        ("in-process", Execution::InProcess),
-    ] {
-        eprintln!(
-            "bench sweep: {points} flights of {wingbeats_per_flight} wingbeats, {} job(s), {tag} ...",
-            o.jobs
-        );
-        let out = root.join(tag);
-        let r = fly(&sweep, &out, o.jobs, mode);
-        let r = r.and_then(|(wall_s, bytes)| {
-            Ok((wall_s, flying_wingbeats(&out.join("results.csv"))?, bytes))
-        });
-        let _ = std::fs::remove_dir_all(&out);
-        let (wall_s, wingbeats, bytes) = match r {
-            Ok(v) => v,
-            Err(e) => {
-                let _ = std::fs::remove_dir_all(&root);
-                return Err(e);
-            }
-        };
-        eprintln!(
-            "bench sweep:   {wall_s:.2} s, {:.0} wingbeats/s",
-            wingbeats / wall_s
-        );
-        flown.push((tag, wall_s, wingbeats, bytes));
-    }
+    let r = fly_rounds(o, &sweep, &root, cores_used, wingbeats_per_flight);
     let _ = std::fs::remove_dir_all(&root);
-    let after = physics("after")?;
-    let rate = before.max(after);
-    let modes = flown
-        .iter()
-        .map(|(tag, wall_s, wb, _)| judge_mode(tag, o.jobs, cores_used, *wb, *wall_s, points, rate))
-        .collect();
+    let (rounds, wingbeats, identical) = r?;
+    let mode_rounds = |wall: &dyn Fn(&Round) -> f64| -> Vec<(f64, PhysicsRound)> {
+        rounds
+            .iter()
+            .map(|r| (wall(r), r.physics.clone()))
+            .collect()
+    };
+    let modes = vec![
+        judge_mode(
+            "processes",
+            o.jobs,
+            cores_used,
+            wingbeats,
+            points,
+            &mode_rounds(&|r| r.processes_wall_s),
+        ),
+        judge_mode(
+            "in-process",
+            o.jobs,
+            cores_used,
+            wingbeats,
+            points,
+            &mode_rounds(&|r| r.in_process_wall_s),
+        ),
+    ];
+    let med = |f: &dyn Fn(&PhysicsRound) -> f64| {
+        median(&rounds.iter().map(|r| f(&r.physics)).collect::<Vec<_>>())
+    };
     Ok(SweepBench {
         sweep: format!(
             "{} of the shipped phase diagram (scenarios/sensing-phase-diagram.toml: 1023 points over Ts 0.25-4 x Td 0-4 wingbeats; gyro afferents, the pd-time-delayed circuit, a 30 deg nose-up start)",
@@ -265,14 +387,78 @@ pub fn sweep_bench(o: &SweepBenchOptions) -> anyhow::Result<SweepBench> {
         cores,
         load_before,
         physics: PhysicsRate {
-            wingbeats_per_s: rate,
-            before,
-            after,
+            wingbeats_per_s: med(&|p| p.table_wingbeats_per_s),
+            commanded_wingbeats_per_s: med(&|p| p.commanded_wingbeats_per_s),
+            concurrent_wingbeats_per_s: med(&|p| p.concurrent_wingbeats_per_s),
             wingbeats: o.physics_wingbeats,
         },
-        results_identical: flown.windows(2).all(|w| w[0].3 == w[1].3),
         modes,
+        rounds,
+        results_identical: identical,
     })
+}
+
+/// The rounds, the flying wingbeats of one sweep, and whether every sweep wrote the same
+/// `results.csv`.
+fn fly_rounds(
+    o: &SweepBenchOptions,
+    sweep: &Sweep,
+    root: &Path,
+    cores_used: usize,
+    wingbeats_per_flight: u64,
+) -> anyhow::Result<(Vec<Round>, f64, bool)> {
+    let points = sweep.points.len();
+    let mut rounds = Vec::new();
+    let mut first_bytes: Option<Vec<u8>> = None;
+    let mut identical = true;
+    let mut wingbeats = 0.0;
+    for k in 0..o.rounds {
+        let physics = physics_round(o.physics_wingbeats, cores_used)?;
+        eprintln!(
+            "bench sweep: round {}/{}: physics {:.0} wingbeats/s on one core ({:.0} with commanded poses; {:.0} on {cores_used} cores at once)",
+            k + 1,
+            o.rounds,
+            physics.table_wingbeats_per_s,
+            physics.commanded_wingbeats_per_s,
+            physics.concurrent_wingbeats_per_s
+        );
+        let mut order = [
+            ("processes", Execution::MultiProcess),
+            ("in-process", Execution::InProcess),
+        ];
+        if k % 2 == 1 {
+            order.reverse();
+        }
+        let (mut processes_wall_s, mut in_process_wall_s) = (0.0, 0.0);
+        for (tag, mode) in order {
+            eprintln!(
+                "bench sweep:   {points} flights of {wingbeats_per_flight} wingbeats, {} job(s), {tag} ...",
+                o.jobs
+            );
+            let (wall_s, wb, bytes) = fly_once(sweep, root, tag, o.jobs, mode)?;
+            eprintln!(
+                "bench sweep:   {wall_s:.2} s, {:.0} wingbeats/s",
+                wb / wall_s
+            );
+            wingbeats = wb;
+            match &first_bytes {
+                None => first_bytes = Some(bytes),
+                Some(b) => identical &= *b == bytes,
+            }
+            if tag == "processes" {
+                processes_wall_s = wall_s;
+            } else {
+                in_process_wall_s = wall_s;
+            }
+        }
+        rounds.push(Round {
+            physics,
+            processes_wall_s,
+            in_process_wall_s,
+            first: order[0].0.to_string(),
+        });
+    }
+    Ok((rounds, wingbeats, identical))
 }
 
 #[cfg(test)]
@@ -282,7 +468,12 @@ mod tests {
     #[test]
     fn the_fraction_is_the_rate_over_the_cores_used_times_the_physics() {
         // 9600 wingbeats in 2 s on 2 cores, physics 6000/s: 4800/s = 0.4 of 12000.
-        let m = judge_mode("processes", 2, 2, 9600.0, 2.0, 80, 6000.0);
+        let p = PhysicsRound {
+            table_wingbeats_per_s: 6000.0,
+            commanded_wingbeats_per_s: 4000.0,
+            concurrent_wingbeats_per_s: 9600.0,
+        };
+        let m = judge_mode("processes", 2, 2, 9600.0, 80, &[(2.0, p.clone())]);
         assert_eq!(m.wingbeats_per_s, 4800.0);
         assert!((m.fraction_of_physics - 0.4).abs() < 1e-12);
         assert_eq!(
@@ -290,8 +481,65 @@ mod tests {
             (TARGET_PROCESSES, "NOT met")
         );
         assert_eq!(m.flights_per_minute, 2400.0);
-        let i = judge_mode("in-process", 2, 2, 9600.0, 1.0, 80, 6000.0);
+        // 4800/s against 2 x 4000 commanded, and against 9600 on both cores at once.
+        assert!((m.fraction_of_commanded_physics - 0.6).abs() < 1e-12);
+        assert!((m.fraction_of_concurrent_physics - 0.5).abs() < 1e-12);
+        let i = judge_mode("in-process", 2, 2, 9600.0, 80, &[(1.0, p)]);
         assert_eq!((i.target, i.verdict.as_str()), (TARGET_IN_PROCESS, "met"));
+    }
+
+    #[test]
+    fn each_round_is_judged_against_its_own_physics() {
+        // The machine ran at 6000 wingbeats/s in two rounds and 3000 in one, with the sweep
+        // slower in that round too: the per-round fractions are 0.4, 0.4 and 0.4 (not the
+        // 0.2 a slow sweep against the fastest physics would give).
+        let p = |r: f64| PhysicsRound {
+            table_wingbeats_per_s: r,
+            commanded_wingbeats_per_s: r / 2.0,
+            concurrent_wingbeats_per_s: 2.0 * r,
+        };
+        let m = judge_mode(
+            "in-process",
+            2,
+            2,
+            9600.0,
+            80,
+            &[(2.0, p(6000.0)), (4.0, p(3000.0)), (2.0, p(6000.0))],
+        );
+        for f in &m.fraction_per_round {
+            assert!((f - 0.4).abs() < 1e-12, "{f}");
+        }
+        assert_eq!(m.wall_s, 2.0);
+        assert!((m.fraction_of_commanded_physics - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_median_takes_the_middle() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(&[]).is_nan());
+    }
+
+    #[test]
+    fn the_commanded_flight_computes_poses_off_the_table() {
+        // The commanded benchmark must fly other wing angles than the table's (else it would
+        // time the table's poses again), and stay a flight (finite, near hover).
+        let mut table = sim::FlightSim::new(&sim::FlightSetup::default()).unwrap();
+        table.run_wingbeats(1);
+        let mut commanded = table.clone();
+        table.run_wingbeats(3);
+        fly_commanded(&mut commanded, 3);
+        let (a, b) = (table.sample(), commanded.sample());
+        assert_eq!(a.step, b.step);
+        let moved = (a.wing_angles_rad[0] - b.wing_angles_rad[0]).abs();
+        assert!(moved > 1e-3, "stroke angle moved by {moved} rad only");
+        let (ea, eb) = (table.euler_deg(), commanded.euler_deg());
+        for k in 0..3 {
+            assert!(
+                eb[k].is_finite() && (ea[k] - eb[k]).abs() < 10.0,
+                "{ea:?} {eb:?}"
+            );
+        }
     }
 
     #[test]
@@ -309,6 +557,7 @@ mod tests {
             wingbeats: None,
             jobs: 0,
             physics_wingbeats: 10,
+            rounds: 1,
         };
         assert!(sweep_bench(&o).is_err());
     }

@@ -17,9 +17,13 @@ pub struct BenchSweepArgs {
     /// Points flown at once, in each mode (default: the cores).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Wingbeats of each of the two physics measurements.
+    /// Wingbeats of each physics measurement (every round measures the physics anew).
     #[arg(long, default_value_t = 2000)]
     pub physics_wingbeats: u32,
+    /// Rounds: each measures the physics and flies the sweep in both modes (the order
+    /// alternating), and each sweep is judged against its own round's physics; medians.
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -31,6 +35,7 @@ pub fn sweep(a: &BenchSweepArgs) -> anyhow::Result<()> {
         wingbeats: a.wingbeats,
         jobs: a.jobs.unwrap_or_else(flight::cosim_bench::cores),
         physics_wingbeats: a.physics_wingbeats,
+        rounds: a.rounds,
     })?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&b)?);
@@ -41,11 +46,15 @@ pub fn sweep(a: &BenchSweepArgs) -> anyhow::Result<()> {
             b.points, b.wingbeats_per_flight, b.jobs, b.cores, b.load_before
         );
         println!(
-            "physics (bench physics, one core): {:.0} wingbeats/s ({:.0} before the sweeps, {:.0} after)",
-            b.physics.wingbeats_per_s, b.physics.before, b.physics.after
+            "physics, medians of {} rounds: bench physics {:.0} wingbeats/s on one core; with commanded poses {:.0}; {} table flights at once {:.0} in all",
+            b.rounds.len(),
+            b.physics.wingbeats_per_s,
+            b.physics.commanded_wingbeats_per_s,
+            b.modes.first().map_or(1, |m| m.cores_used),
+            b.physics.concurrent_wingbeats_per_s
         );
         println!(
-            "{:<11} {:>4} {:>5} {:>9} {:>8} {:>11} {:>9} {:>8} {:>6}  verdict",
+            "{:<11} {:>4} {:>5} {:>9} {:>8} {:>11} {:>9} {:>8} {:>6}  verdict  {:>9} {:>10}",
             "mode",
             "jobs",
             "cores",
@@ -54,11 +63,13 @@ pub fn sweep(a: &BenchSweepArgs) -> anyhow::Result<()> {
             "wingbeats/s",
             "flights/m",
             "physics",
-            "target"
+            "target",
+            "commanded",
+            "concurrent"
         );
         for m in &b.modes {
             println!(
-                "{:<11} {:>4} {:>5} {:>9.0} {:>8.2} {:>11.0} {:>9.0} {:>8.3} {:>6.2}  {}",
+                "{:<11} {:>4} {:>5} {:>9.0} {:>8.2} {:>11.0} {:>9.0} {:>8.3} {:>6.2}  {:<7}  {:>9.3} {:>10.3}",
                 m.mode,
                 m.jobs,
                 m.cores_used,
@@ -68,10 +79,12 @@ pub fn sweep(a: &BenchSweepArgs) -> anyhow::Result<()> {
                 m.flights_per_minute,
                 m.fraction_of_physics,
                 m.target,
-                m.verdict
+                m.verdict,
+                m.fraction_of_commanded_physics,
+                m.fraction_of_concurrent_physics
             );
         }
-        println!("(physics: the fraction of the physics per core used = wingbeats/s / (cores x physics); wall time of the whole sweep, start-up included)");
+        println!("(physics: the fraction of the physics per core used = wingbeats/s / (cores x bench physics), each round against its own physics, the median of the rounds; the target is on this one. commanded: the same against the flight with commanded poses; concurrent: against the table flights on all used cores at once. Wall time of the whole sweep, start-up included)");
         println!(
             "results.csv identical in both modes: {}",
             if b.results_identical { "yes" } else { "NO" }
