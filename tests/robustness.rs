@@ -337,17 +337,59 @@ fn a_killed_launcher_takes_its_processes_along_and_flyloop_clean_removes_its_fil
     let out = flyloop(&["clean"], None);
     assert!(out.status.success(), "{}", stderr(&out));
     // Other tests of this file start multi-process runs, and every such run first cleans dead
-    // runs: one of them may hold this dead run's lock while it removes the files, and this
-    // `flyloop clean` then counts the run as alive and leaves it to that cleaner. Either way
-    // the files must go, within moments.
-    let lock = std::env::temp_dir()
+    // runs: one of them may hold this dead run's lock while it removes the files. This
+    // `flyloop clean` waits for it, so when it returns the files are gone.
+    assert!(shm_of(&id).is_empty(), "left: {:?}", shm_of(&id));
+    assert!(!namespace_lock(&id).exists(), "the namespace lock was left");
+    check_finished_as_incomplete(&d);
+}
+
+fn namespace_lock(run_id: &str) -> PathBuf {
+    std::env::temp_dir()
         .join("flyloop-iox2")
-        .join(format!("{id}.lock"));
-    wait_for(
-        "the dead run's shared memory and lock to be removed",
-        Duration::from_secs(10),
-        || shm_of(&id).is_empty() && !lock.exists(),
-    );
+        .join(format!("{run_id}.lock"))
+}
+
+/// Four `flyloop clean` started at once on one dead run: one of them removes it, and every one
+/// that returns has found the files gone, not left them to another. A cleaner that found the
+/// dead run's lock held by another cleaner used to count the run as alive and return at once,
+/// with the files still there.
+#[test]
+fn of_four_cleaners_at_once_each_returns_with_the_dead_runs_files_gone() {
+    let d = scratch("robust-four-cleaners").join("run");
+    let mut left = Leftovers::default();
+    let mut child = start_long_run(&d);
+    let id = kill_launcher_and_check(&d, &mut left, &mut child);
+    let mut cleaners: Vec<Child> = (0..4)
+        .map(|_| {
+            flyloop_cmd(&["clean"], None)
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let t0 = Instant::now();
+    while !cleaners.is_empty() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the cleaners hang");
+        let mut i = 0;
+        while i < cleaners.len() {
+            if cleaners[i].try_wait().unwrap().is_some() {
+                // Looked at the moment it returned, before the others can finish.
+                let (shm, lock) = (shm_of(&id), namespace_lock(&id).exists());
+                let out = cleaners.swap_remove(i).wait_with_output().unwrap();
+                assert!(out.status.success(), "{}", stderr(&out));
+                assert!(
+                    shm.is_empty() && !lock,
+                    "a cleaner returned with the dead run's files there (shared memory {shm:?}, lock {lock}): {}",
+                    stderr(&out)
+                );
+            } else {
+                i += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
     check_finished_as_incomplete(&d);
 }
 

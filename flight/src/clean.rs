@@ -12,7 +12,10 @@
 //! the shared-memory files of every dead run and finishes its run directory as incomplete. A
 //! run is dead when its namespace lock is free and no live process maps its shared memory; a
 //! run with files but no namespace lock (left by an older flyloop) also needs iceoryx2 to list
-//! none of its nodes alive and its files to be older than a minute.
+//! none of its nodes alive and its files to be older than a minute. A namespace lock held by a
+//! process other than the launcher it names is another cleaner's: it is waited for (up to
+//! [`CLEANER_WAIT`]), so that when `clean_dead_runs` returns, the dead runs it found are gone
+//! or named in [`CleanReport::left`].
 
 use anyhow::{bail, Context};
 use iceoryx2::prelude::*;
@@ -46,16 +49,8 @@ impl FileLock {
             .truncate(false)
             .open(path)
             .with_context(|| format!("cannot open the lock file {}", path.display()))?;
-        // SAFETY: flock on a file descriptor we own.
-        let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if r != 0 {
-            let e = std::io::Error::last_os_error();
-            if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
-                let mut text = String::new();
-                let _ = file.read_to_string(&mut text);
-                return Ok(Err(text.trim().to_string()));
-            }
-            return Err(e).with_context(|| format!("cannot lock {}", path.display()));
+        if !try_flock(&file, path)? {
+            return Ok(Err(text_of(&file)));
         }
         if let Some(holder) = holder {
             file.set_len(0)
@@ -70,6 +65,27 @@ impl FileLock {
             remove: false,
         }))
     }
+}
+
+/// Takes an exclusive `flock` on `file` without waiting: false when another holds it.
+fn try_flock(file: &File, path: &Path) -> anyhow::Result<bool> {
+    // SAFETY: flock on a file descriptor we own.
+    let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if r == 0 {
+        return Ok(true);
+    }
+    let e = std::io::Error::last_os_error();
+    if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+        return Ok(false);
+    }
+    Err(e).with_context(|| format!("cannot lock {}", path.display()))
+}
+
+/// What a lock file says of its holder, trimmed (empty when it cannot be read).
+fn text_of(mut file: &File) -> String {
+    let mut text = String::new();
+    let _ = file.rewind().and_then(|_| file.read_to_string(&mut text));
+    text.trim().to_string()
 }
 
 impl Drop for FileLock {
@@ -159,6 +175,110 @@ const UNNAMED_HOLDER_RETRIES: usize = 200;
 /// creating it and locking it, not to a dead run.
 const UNNAMED_LOCK_GRACE: Duration = Duration::from_secs(60);
 
+/// How long a cleaner waits for another cleaner that holds a dead run's namespace lock (it
+/// holds it while it removes the run's files and draws the run's summary and plot).
+const CLEANER_WAIT: Duration = Duration::from_secs(30);
+
+/// A dead run's namespace lock as a cleaner finds it.
+enum Found {
+    /// No lock file any more: the run ended, or another cleaner removed it.
+    Gone,
+    /// Taken by this cleaner.
+    Taken(FileLock),
+    /// Held by the launcher that wrote its name into it (or by one that has not written it yet).
+    Launcher,
+    /// Held, past [`CLEANER_WAIT`], by a process other than the launcher it names.
+    Held { launcher_pid: u64 },
+}
+
+/// The start time of process `pid` in seconds since the epoch, from `/proc` (`None` when it
+/// is not running, is a zombie, or `/proc` cannot tell).
+fn process_start_unix_s(pid: u64) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command name in parentheses: field 3 (the state) onwards.
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    if fields.first() == Some(&"Z") {
+        return None;
+    }
+    let ticks: f64 = fields.get(22 - 3)?.parse().ok()?;
+    let boot: f64 = std::fs::read_to_string("/proc/stat")
+        .ok()?
+        .lines()
+        .find_map(|l| l.strip_prefix("btime "))?
+        .trim()
+        .parse()
+        .ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| boot + ticks / hz as f64)
+}
+
+/// Whether the holder text of a held namespace lock names a live launcher: the process it
+/// names runs and started before it wrote the text (not a later process given the same id).
+/// A text that names no process belongs to a launcher between taking the lock and writing its
+/// name. When `/proc` is not there, every holder is taken for its launcher.
+fn launcher_alive(holder: &str) -> Result<(), u64> {
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(holder) else {
+        return Ok(());
+    };
+    let (Some(pid), Some(started)) = (v["pid"].as_u64(), v["started_unix_s"].as_u64()) else {
+        return Ok(());
+    };
+    if !Path::new("/proc/self/stat").exists() {
+        return Ok(());
+    }
+    // The start time from /proc is rounded to boot-time seconds: allow 2 s.
+    match process_start_unix_s(pid) {
+        Some(t) if t <= started as f64 + 2.0 => Ok(()),
+        _ => Err(pid),
+    }
+}
+
+/// Takes a run's namespace lock for cleaning. A lock held by its live launcher is left at
+/// once; one held by another process (a cleaner: a launcher that died cannot hold it) is
+/// waited for, up to [`CLEANER_WAIT`], so that a dead run is not taken for alive while another
+/// cleaner removes its files. The file is opened, never created: a lock file that another
+/// cleaner removed meanwhile is not made again.
+fn take_for_cleaning(path: &Path) -> anyhow::Result<Found> {
+    let file = match std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)
+    {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Found::Gone),
+        Err(e) => {
+            return Err(e).with_context(|| format!("cannot open the lock file {}", path.display()))
+        }
+    };
+    let deadline = std::time::Instant::now() + CLEANER_WAIT;
+    loop {
+        if try_flock(&file, path)? {
+            // The cleaner that held it may have removed the file before letting go.
+            use std::os::unix::fs::MetadataExt;
+            let same = match (file.metadata(), std::fs::metadata(path)) {
+                (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+                _ => false,
+            };
+            if !same {
+                return Ok(Found::Gone);
+            }
+            return Ok(Found::Taken(FileLock {
+                _file: file,
+                path: path.to_path_buf(),
+                remove: false,
+            }));
+        }
+        match launcher_alive(&text_of(&file)) {
+            Ok(()) => return Ok(Found::Launcher),
+            Err(launcher_pid) if std::time::Instant::now() >= deadline => {
+                return Ok(Found::Held { launcher_pid })
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+}
+
 /// What [`clean_dead_runs`] did.
 #[derive(Debug, Default)]
 pub struct CleanReport {
@@ -170,6 +290,10 @@ pub struct CleanReport {
     pub finished_dirs: Vec<PathBuf>,
     /// Runs still alive (left alone).
     pub alive: usize,
+    /// Dead runs that another cleaner removed while this one waited for it, by run id.
+    pub cleaned_by_another: Vec<String>,
+    /// Dead runs left, each with the reason.
+    pub left: Vec<String>,
 }
 
 /// True when `path` was last modified longer than `age` ago (false when that cannot be told).
@@ -317,9 +441,9 @@ pub fn clean_dead_runs() -> CleanReport {
         let mut run_dir = None;
         let mut held = None;
         if lock_path.exists() {
-            match FileLock::try_take(&lock_path, None) {
+            match take_for_cleaning(&lock_path) {
                 // Its launcher is gone: the lock names the run directory it was writing.
-                Ok(Ok(l)) => {
+                Ok(Found::Taken(l)) => {
                     let text = std::fs::read_to_string(&lock_path).unwrap_or_default();
                     if text.trim().is_empty() && !older_than(&lock_path, UNNAMED_LOCK_GRACE) {
                         // A launcher that has created its lock file and not yet taken it:
@@ -333,8 +457,28 @@ pub fn clean_dead_runs() -> CleanReport {
                         .and_then(|v| v["run_dir"].as_str().map(PathBuf::from));
                     held = Some(l);
                 }
-                Ok(Err(_)) => {
+                Ok(Found::Launcher) => {
                     report.alive += 1;
+                    continue;
+                }
+                Ok(Found::Gone) => {
+                    // Another cleaner removed the run while this one waited, or the run ended.
+                    if ns.leftover_files().is_empty() {
+                        report.cleaned_by_another.push(format!("{id:016x}"));
+                        continue;
+                    }
+                    // Files without a lock: judged as a lockless run's.
+                    if lockless_run_alive(&ns) {
+                        report.alive += 1;
+                        continue;
+                    }
+                }
+                Ok(Found::Held { launcher_pid }) => {
+                    report.left.push(format!(
+                        "run {id:016x}: its lock {} is still held, {} s on, by a process other than its launcher (process {launcher_pid}, gone): another flyloop cleaning it; run `flyloop clean` again when it is done",
+                        lock_path.display(),
+                        CLEANER_WAIT.as_secs()
+                    ));
                     continue;
                 }
                 Err(_) => continue,
@@ -371,12 +515,21 @@ pub fn run_clean() -> anyhow::Result<()> {
             d.display()
         );
     }
+    for id in &r.cleaned_by_another {
+        eprintln!("flyloop clean: dead run {id} was removed by another flyloop while this one waited for it");
+    }
+    for why in &r.left {
+        eprintln!("flyloop clean: left {why}");
+    }
     eprintln!(
         "flyloop clean: removed the shared memory of {} dead run(s) ({} files and folders); {} run(s) alive left alone",
         r.runs.len(),
         r.files,
         r.alive
     );
+    if !r.left.is_empty() {
+        bail!("{} dead run(s) left (see above)", r.left.len());
+    }
     Ok(())
 }
 
@@ -466,5 +619,73 @@ mod tests {
         drop(l);
         let _ = std::fs::remove_file(&path);
         let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// A dead run whose namespace lock another cleaner holds while it removes the run's files
+    /// is not taken for alive: `clean_dead_runs` waits for that cleaner and returns with the
+    /// files gone. It used to count the run as alive and return at once with the files still
+    /// there (`flyloop clean` beside another run's cleaner; seen failing in CI).
+    #[test]
+    fn a_dead_run_that_another_cleaner_holds_is_gone_when_clean_returns() {
+        let id = crate::procs::new_run_id();
+        std::fs::create_dir_all(iox_dir()).unwrap();
+        let d = scratch_dir(id);
+        // The dead launcher: a process that has ended.
+        let mut launcher = std::process::Command::new("true").spawn().unwrap();
+        let pid = launcher.id();
+        launcher.wait().unwrap();
+        let started = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .unwrap()
+            .as_secs();
+        let holder = json!({"pid": pid, "run_dir": d, "run_id": format!("{id:016x}"), "started_unix_s": started});
+        let path = namespace_lock_path(id);
+        std::fs::write(&path, holder.to_string()).unwrap();
+        let shm = PathBuf::from(format!("/dev/shm/{}test", RunNamespace::new(id).prefix()));
+        std::fs::write(&shm, "x").unwrap();
+        // The other cleaner: holds the lock, takes its time, removes the files and the lock.
+        let mut other = FileLock::try_take(&path, None).unwrap().unwrap();
+        let t = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            RunNamespace::new(id).remove_files();
+            other.remove = true;
+            drop(other);
+        });
+        let r = clean_dead_runs();
+        let (lock_left, shm_left) = (path.exists(), shm.exists());
+        t.join().unwrap();
+        let _ = std::fs::remove_file(&shm);
+        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_dir_all(&d);
+        assert!(
+            !lock_left && !shm_left,
+            "clean_dead_runs returned with the dead run's files there (lock {lock_left}, shared memory {shm_left}): {r:?}"
+        );
+        let name = format!("{id:016x}");
+        assert!(
+            r.cleaned_by_another.contains(&name) || r.runs.contains(&name),
+            "{r:?}"
+        );
+    }
+
+    /// The holder text of a namespace lock names a live launcher only when its process runs
+    /// and started before the text was written.
+    #[test]
+    fn a_holder_is_a_live_launcher_only_when_its_process_runs_and_is_old_enough() {
+        let now = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .unwrap()
+            .as_secs();
+        let me = std::process::id();
+        let text = |pid: u32, t: u64| json!({"pid": pid, "started_unix_s": t}).to_string();
+        assert_eq!(launcher_alive(&text(me, now)), Ok(()));
+        // The same process id, given to this process long after the text was written.
+        assert_eq!(launcher_alive(&text(me, 1_000_000)), Err(u64::from(me)));
+        let mut ended = std::process::Command::new("true").spawn().unwrap();
+        let pid = ended.id();
+        ended.wait().unwrap();
+        assert_eq!(launcher_alive(&text(pid, now)), Err(u64::from(pid)));
+        // A launcher that has taken its lock and not yet written its name.
+        assert_eq!(launcher_alive(""), Ok(()));
     }
 }
