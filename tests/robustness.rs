@@ -716,3 +716,34 @@ fn a_run_name_with_a_path_separator_is_refused() {
         .collect();
     assert!(escaped.is_empty(), "wrote outside runs/: {escaped:?}");
 }
+
+/// A run that rejects many commands (out of a mode's limit) says so on stderr once, and once
+/// more at the end with the count; every rejection is still a `command_rejected` event. The
+/// in-process twin used to print one line per rejected command on the terminal (hundreds in
+/// an unstable point of `flyloop bench sweep`).
+#[test]
+fn rejected_commands_are_one_line_and_a_count_on_stderr_and_every_one_an_event() {
+    let d = scratch("robust-rejections").join("run");
+    let out = flyloop(
+        &[
+            "run",
+            "--in-process",
+            "--set",
+            "schedule.delay_wingbeats=4",
+            "--out",
+            s(&d),
+        ],
+        None,
+    );
+    let e = stderr(&out);
+    assert!(out.status.success(), "{e}");
+    let n = events(&d)
+        .iter()
+        .filter(|e| e["event"] == "command_rejected")
+        .count();
+    assert!(n > 5, "{n} rejections: this flight no longer tests it");
+    let lines: Vec<&str> = e.lines().filter(|l| l.contains("rejected")).collect();
+    assert_eq!(lines.len(), 2, "{e}");
+    assert!(lines[0].contains("command for measurement"), "{e}");
+    assert!(lines[1].contains(&format!("{n} commands rejected")), "{e}");
+}

@@ -343,6 +343,8 @@ pub struct SimStage {
     row_segment: u32,
     /// The last accepted amplitudes (what `hold` keeps).
     last_amplitudes: [f64; MAX_MODES],
+    /// Commands rejected so far: stderr gets the first and, at the end, the count.
+    rejected: u64,
     events: Option<File>,
     /// `None` in a headless stage ([`SimStage::fork`]): nothing is written. At
     /// `output.level = "summary"` these two are `None` and `record` holds the rows instead.
@@ -510,6 +512,7 @@ impl SimStage {
             segment_changes: VecDeque::new(),
             row_segment: 0,
             last_amplitudes: [0.0; MAX_MODES],
+            rejected: 0,
             events: None,
             timeseries,
             exchanges,
@@ -592,6 +595,7 @@ impl SimStage {
             segment_changes: VecDeque::new(),
             row_segment: 0,
             last_amplitudes: [0.0; MAX_MODES],
+            rejected: 0,
             events: None,
             timeseries: None,
             exchanges: None,
@@ -629,6 +633,7 @@ impl SimStage {
             segment_changes: self.segment_changes.clone(),
             row_segment: self.row_segment,
             last_amplitudes: self.last_amplitudes,
+            rejected: self.rejected,
             events: None,
             timeseries: None,
             exchanges: None,
@@ -902,12 +907,17 @@ impl SimStage {
                 "command_rejected",
                 serde_json::json!({"measurement": c.measurement_index, "source": source.label(), "mode": m.name(), "value": format!("{v:?}"), "limit": m.limit(), "replaced_by": "the last accepted command"}),
             );
-            eprintln!(
-                "flyloop-sim: command for measurement {} rejected: {} = {v:?} (limit {}); the last accepted command stays",
-                c.measurement_index,
-                m.name(),
-                m.limit()
-            );
+            // Every rejection is an event; stderr gets the first and the count at the end (an
+            // unstable point of a sweep rejects hundreds).
+            if self.rejected == 0 {
+                eprintln!(
+                    "flyloop-sim: command for measurement {} rejected: {} = {v:?} (limit {}); the last accepted command stays (further rejections are counted at the end of the run; each is a command_rejected event)",
+                    c.measurement_index,
+                    m.name(),
+                    m.limit()
+                );
+            }
+            self.rejected += 1;
             c.amplitudes = self.last_amplitudes;
         }
         if self.source != Some(source) {
@@ -1175,6 +1185,13 @@ impl SimStage {
     pub fn finish(mut self) -> anyhow::Result<u64> {
         self.log_exchanges()?;
         self.flush()?;
+        if self.rejected > 1 {
+            eprintln!(
+                "flyloop-sim: {} commands rejected in this run (command_rejected events in {})",
+                self.rejected,
+                self.run_dir.join(rundir::EVENTS).display()
+            );
+        }
         let loop_wall_s = self
             .loop_started
             .map(|t| t.elapsed().as_secs_f64())
