@@ -10,7 +10,7 @@
 //!
 //! Skips with a message when `chromium` is not installed (CI installs it).
 
-use flyloop_tests::{read_csv, run_ok, rundir, scratch};
+use flyloop_tests::{read_csv, run_err, run_ok, rundir, scratch};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -419,4 +419,63 @@ fn long_runs_are_capped_and_keep_their_end() {
     assert_eq!(dec["row_stride"], 2, "{dec}");
     assert_eq!(dec["wingbeat_stride"], 3, "{dec}");
     assert!(dec["frames"].as_u64().unwrap() <= 300, "{dec}");
+}
+
+/// `flyloop view` on a sweep point flown at output.level = "summary" (a sweep's default) is
+/// refused with an error that names the folder, the level and the two ways to get a time
+/// series; the first of them, followed, gives a point the viewer replays. It used to fail with
+/// "cannot read .../timeseries.csv: No such file or directory".
+#[test]
+fn a_summary_level_sweep_point_is_refused_naming_the_level_and_how_to_get_a_time_series() {
+    let d = scratch("view-summary-level");
+    let sweep = d.join("tiny.toml");
+    std::fs::write(
+        &sweep,
+        "[sweep]\nname = \"tiny\"\n[base]\nrun.wingbeats = 4\n\
+         [[axis]]\npath = \"schedule.delay_wingbeats\"\nvalues = [0.0, 0.5]\n",
+    )
+    .unwrap();
+    let out = d.join("out");
+    let (sweep_s, out_s) = (sweep.to_str().unwrap(), out.to_str().unwrap());
+    run_ok(&[
+        "sweep",
+        sweep_s,
+        "--in-process",
+        "--no-plots",
+        "--out",
+        out_s,
+    ]);
+    let point = std::fs::read_dir(out.join("points"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .min()
+        .unwrap();
+    let label = point.file_name().unwrap().to_str().unwrap().to_string();
+    assert!(!point.join(rundir::TIMESERIES).exists());
+    let e = run_err(&["view", point.to_str().unwrap()]);
+    for part in [
+        point.to_str().unwrap(),
+        "output.level = \"summary\"",
+        "no time series",
+        &format!("flyloop sweep {sweep_s} --out {out_s} --keep-runs {label}"),
+        &format!("flyloop run {}", point.join(rundir::SCENARIO).display()),
+        "--set output.level=full",
+    ] {
+        assert!(e.contains(part), "the error does not say {part:?}: {e}");
+    }
+    // Following the first way: the sweep again, keeping that point's run.
+    run_ok(&[
+        "sweep",
+        sweep_s,
+        "--in-process",
+        "--no-plots",
+        "--out",
+        out_s,
+        "--keep-runs",
+        &label,
+    ]);
+    assert!(point.join(rundir::TIMESERIES).is_file());
+    run_ok(&["view", point.to_str().unwrap()]);
+    assert!(point.join(rundir::VIEW).is_file());
 }

@@ -160,6 +160,42 @@ pub struct RunData {
     pub summary: Value,
 }
 
+/// The error for a run directory flown at `output.level = "summary"`: it names the directory,
+/// says why there is nothing to replay and how to fly the point again with its time series (a
+/// sweep point: the sweep again with `--keep-runs` and the point's label, which keeps the
+/// other finished points; any run: `flyloop run` on its `scenario.toml` at level `full`).
+fn no_time_series(dir: &Path) -> anyhow::Error {
+    let label = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "LABEL".into());
+    // A sweep point's folder is <sweep output>/points/<label>, beside the sweep's sweep.json.
+    let sweep_out = dir
+        .parent()
+        .filter(|p| p.file_name().is_some_and(|n| n == "points"))
+        .and_then(Path::parent)
+        .filter(|s| s.join("sweep.json").is_file());
+    let sweep_hint = match sweep_out {
+        Some(out) => {
+            let origin = std::fs::read_to_string(out.join("sweep.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+                .and_then(|v| v["origin"].as_str().map(String::from))
+                .unwrap_or_else(|| "SWEEP_FILE".into());
+            format!(
+                "`flyloop sweep {origin} --out {} --keep-runs {label}` (add the --shard you used, if any; the finished points are kept, not flown again)",
+                out.display()
+            )
+        }
+        None => format!("`flyloop sweep SWEEP_FILE --out SWEEP_DIR --keep-runs {label}`"),
+    };
+    anyhow!(
+        "{} was flown at output.level = \"summary\" (the default of a sweep's points): it keeps summary.json but no time series, so there is nothing to replay. Fly it again with its time series: {sweep_hint}, or `flyloop run {} --set output.level=full --out NEW_DIR`",
+        dir.display(),
+        dir.join(rundir::SCENARIO).display()
+    )
+}
+
 fn read(path: &Path) -> anyhow::Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
 }
@@ -222,6 +258,12 @@ impl RunData {
                 .cloned()
                 .unwrap_or_default()
         };
+        let level = section("output")
+            .get("level")
+            .and_then(|v| v.as_str().map(String::from));
+        if level.as_deref() == Some("summary") && !dir.join(rundir::TIMESERIES).exists() {
+            return Err(no_time_series(dir));
+        }
         let fly_section = section("fly");
         let preset = fly_section
             .get("preset")
