@@ -493,3 +493,40 @@ fn a_slurm_job_array_of_shards_merges_into_the_unsharded_table() {
         "the merged array differs from the unsharded sweep"
     );
 }
+
+/// `sweep sbatch --keep-runs` reaches the tasks: the generated script, run as a task would
+/// run it (here by bash, without Slurm: one task flies the whole sweep), writes the named
+/// point's whole run directory and only that one. A label that is no point of the sweep is
+/// refused before any script is printed. `--keep-runs` used to be dropped from the script.
+#[test]
+fn sbatch_passes_keep_runs_to_its_tasks() {
+    let d = scratch("sweep-sbatch-keep");
+    let f = sweep_file(&d, "keep", 4, "[0.5]", "[0.0, 0.5]", "");
+    let out = d.join("array");
+    let base = ["sweep", "sbatch", s(&f), "--in-process", "--out", s(&out)];
+    let e = run_err(&[&base[..], &["--keep-runs", "no-such-point"]].concat());
+    assert!(e.contains("--keep-runs \"no-such-point\""), "{e}");
+    let script = run_ok(&[&base[..], &["--keep-runs", "0001-Ts0.5-Td0.5"]].concat());
+    assert!(
+        script.contains(" --in-process --keep-runs '0001-Ts0.5-Td0.5'\n"),
+        "{script}"
+    );
+    let sp = d.join("job.sh");
+    std::fs::write(&sp, &script).unwrap();
+    let task = std::process::Command::new("bash")
+        .arg(&sp)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env_remove("SLURM_ARRAY_TASK_COUNT")
+        .output()
+        .unwrap();
+    assert!(
+        task.status.success(),
+        "{}",
+        String::from_utf8_lossy(&task.stderr)
+    );
+    let kept: Vec<bool> = point_dirs(&out)
+        .iter()
+        .map(|p| p.join(rundir::TIMESERIES).is_file())
+        .collect();
+    assert_eq!(kept, [false, true], "{:?}", point_dirs(&out));
+}

@@ -88,6 +88,10 @@ pub struct SbatchArgs {
     /// Each task starts three new processes for every point instead of using trios.
     #[arg(long, conflicts_with = "in_process")]
     pub fresh_processes: bool,
+    /// Every task writes whole run directories for these points (as `flyloop sweep
+    /// --keep-runs`): labels as in sweep.json, separated by commas, or `all`.
+    #[arg(long, value_name = "LABELS|all")]
+    pub keep_runs: Option<String>,
 }
 
 /// Arguments of `flyloop sweep merge`.
@@ -252,6 +256,10 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 
 pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
     let sweep = Sweep::load(&a.file)?;
+    if let Some(k) = &a.keep_runs {
+        // A label that is no point of the sweep is refused now, not in every task.
+        sweep.with_keep_runs(&studies::sweep::KeepRuns::parse(k))?;
+    }
     let n = sweep.points.len();
     let tasks = slurm::tasks_for(n, a.tasks)?;
     if a.cpus_per_task == 0 {
@@ -279,6 +287,7 @@ pub fn sbatch(a: &SbatchArgs) -> anyhow::Result<()> {
             time_limit: a.time.as_deref(),
             in_process: a.in_process,
             fresh_processes: a.fresh_processes,
+            keep_runs: a.keep_runs.as_deref(),
         })
     );
     Ok(())

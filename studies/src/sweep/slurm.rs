@@ -6,7 +6,8 @@
 //! `results.shard-I-of-N.csv`, and `flyloop sweep merge DIR` joins them afterwards.
 //! Through processes a task flies its shard as any sweep does: with `--jobs` =
 //! `SLURM_CPUS_PER_TASK` worker trios (three long-lived processes each), or, with
-//! `--fresh-processes`, three new processes for every point.
+//! `--fresh-processes`, three new processes for every point. `sweep sbatch --in-process`,
+//! `--fresh-processes` and `--keep-runs` are passed to every task's `flyloop sweep`.
 
 use std::path::Path;
 
@@ -26,6 +27,9 @@ pub struct ScriptSpec<'a> {
     pub in_process: bool,
     /// Three new processes for every point instead of trios.
     pub fresh_processes: bool,
+    /// `--keep-runs` for every task: the points (labels, or `all`) that write whole run
+    /// directories.
+    pub keep_runs: Option<&'a str>,
 }
 
 /// The array's task count: `asked`, or one task per 32 points (at most 64); refused unless
@@ -80,7 +84,7 @@ pub fn script(s: &ScriptSpec) -> String {
         "# The shard (SLURM_ARRAY_TASK_ID of SLURM_ARRAY_TASK_COUNT) is read by flyloop itself.\n",
     );
     t.push_str(&format!(
-        "exec {} sweep {} --out {} --jobs \"${{SLURM_CPUS_PER_TASK:-1}}\"{}\n",
+        "exec {} sweep {} --out {} --jobs \"${{SLURM_CPUS_PER_TASK:-1}}\"{}{}\n",
         q(s.flyloop),
         q(s.sweep_file),
         q(s.out),
@@ -90,7 +94,10 @@ pub fn script(s: &ScriptSpec) -> String {
             " --fresh-processes"
         } else {
             ""
-        }
+        },
+        s.keep_runs
+            .map(|k| format!(" --keep-runs {}", sh_quote(k)))
+            .unwrap_or_default()
     ));
     t
 }
@@ -125,10 +132,36 @@ mod tests {
             time_limit: Some("01:00:00"),
             in_process: false,
             fresh_processes: false,
+            keep_runs: None,
         });
         assert!(t.contains("#SBATCH --array=0-3\n"));
         assert!(!t.contains("--fresh-processes"), "trios are the default");
         assert!(t.contains("#SBATCH --time=01:00:00\n"));
         assert!(t.contains("exec '/opt/fly loop/flyloop' sweep '/s/it'\\''s.toml' --out '/o'"));
+        assert!(!t.contains("--keep-runs"));
+    }
+
+    /// `sweep sbatch --keep-runs` reaches every task's command line (it used to be dropped).
+    #[test]
+    fn keep_runs_is_passed_to_every_task() {
+        let t = script(&ScriptSpec {
+            name: "pd",
+            points: 10,
+            tasks: 4,
+            cpus_per_task: 2,
+            flyloop: Path::new("/f"),
+            sweep_file: Path::new("/s.toml"),
+            out: Path::new("/o"),
+            workdir: Path::new("/w"),
+            partition: None,
+            time_limit: None,
+            in_process: false,
+            fresh_processes: true,
+            keep_runs: Some("0001-Td0.5,0007-Td3"),
+        });
+        assert!(
+            t.contains(" --fresh-processes --keep-runs '0001-Td0.5,0007-Td3'\n"),
+            "{t}"
+        );
     }
 }
