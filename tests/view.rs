@@ -423,8 +423,9 @@ fn long_runs_are_capped_and_keep_their_end() {
 
 /// `flyloop view` on a sweep point flown at output.level = "summary" (a sweep's default) is
 /// refused with an error that names the folder, the level and the two ways to get a time
-/// series; the first of them, followed, gives a point the viewer replays. It used to fail with
-/// "cannot read .../timeseries.csv: No such file or directory".
+/// series; the first of them, followed, gives a point the viewer replays; the sweep's folder
+/// (or its points/) is named as such, with a point to view. They used to fail with
+/// "cannot read .../timeseries.csv" (or ".../scenario.toml"): No such file or directory.
 #[test]
 fn a_summary_level_sweep_point_is_refused_naming_the_level_and_how_to_get_a_time_series() {
     let d = scratch("view-summary-level");
@@ -453,6 +454,15 @@ fn a_summary_level_sweep_point_is_refused_naming_the_level_and_how_to_get_a_time
         .unwrap();
     let label = point.file_name().unwrap().to_str().unwrap().to_string();
     assert!(!point.join(rundir::TIMESERIES).exists());
+    // The sweep's folder, or its points/ folder, is named for what it is, with a point to view.
+    for d in [out.clone(), out.join("points")] {
+        let e = run_err(&["view", d.to_str().unwrap()]);
+        assert!(
+            e.contains("the output folder of a sweep")
+                && e.contains(&format!("flyloop view {}", point.display())),
+            "{e}"
+        );
+    }
     let e = run_err(&["view", point.to_str().unwrap()]);
     for part in [
         point.to_str().unwrap(),

@@ -164,6 +164,21 @@ pub fn load_labelled(file: Option<&Path>, sets: &[(String, String)]) -> anyhow::
             std::env::current_dir()?,
         ),
         Some(p) => {
+            if p.is_dir() {
+                let scenario = p.join(protocol::rundir::SCENARIO);
+                bail!(
+                    "{} is a folder, not a scenario file{}",
+                    p.display(),
+                    if scenario.is_file() {
+                        format!(
+                            ": to fly its run's scenario again, give {} (with --out a new folder)",
+                            scenario.display()
+                        )
+                    } else {
+                        String::new()
+                    }
+                );
+            }
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read scenario {}", p.display()))?;
             let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -558,6 +573,25 @@ pub fn default_run_dir(name: &str) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A run directory given where a scenario file goes is named as a folder, with its
+    /// scenario.toml as the way out (it used to say "cannot read scenario ...: Is a
+    /// directory").
+    #[test]
+    fn a_folder_given_as_the_scenario_is_named_with_its_scenario_file() {
+        let d = std::env::temp_dir().join(format!("flyloop-scenario-dir-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let e = load_labelled(Some(&d), &[]).err().unwrap().to_string();
+        assert!(e.contains("is a folder, not a scenario file"), "{e}");
+        std::fs::write(d.join(protocol::rundir::SCENARIO), "").unwrap();
+        let e = load_labelled(Some(&d), &[]).err().unwrap().to_string();
+        let _ = std::fs::remove_dir_all(&d);
+        assert!(e.contains("to fly its run's scenario again, give"), "{e}");
+        assert!(
+            e.contains(&format!("{}", d.join("scenario.toml").display())),
+            "{e}"
+        );
+    }
 
     #[test]
     fn dotted_set_overrides_and_types_values() {

@@ -160,6 +160,45 @@ pub struct RunData {
     pub summary: Value,
 }
 
+/// The error for a folder without `scenario.toml`: a sweep's output folder (or its `points/`)
+/// is named as one, with a point to view instead.
+fn not_a_run_dir(dir: &Path) -> anyhow::Error {
+    let sweep_out = if dir.join("sweep.json").is_file() {
+        Some(dir.to_path_buf())
+    } else {
+        dir.file_name()
+            .filter(|n| *n == "points")
+            .and(dir.parent())
+            .filter(|p| p.join("sweep.json").is_file())
+            .map(Path::to_path_buf)
+    };
+    let Some(out) = sweep_out else {
+        return anyhow!(
+            "{} is not a run directory: it has no {}",
+            dir.display(),
+            rundir::SCENARIO
+        );
+    };
+    let first = std::fs::read_dir(out.join("points"))
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.join(rundir::SCENARIO).is_file())
+                .min()
+        })
+        .ok()
+        .flatten();
+    let example = match first {
+        Some(p) => format!(", e.g. `flyloop view {}`", p.display()),
+        None => String::new(),
+    };
+    anyhow!(
+        "{} is the output folder of a sweep (it has sweep.json), not a run directory: view one of its points, {}/<label>{example}",
+        out.display(),
+        out.join("points").display()
+    )
+}
+
 /// The error for a run directory flown at `output.level = "summary"`: it names the directory,
 /// says why there is nothing to replay and how to fly the point again with its time series (a
 /// sweep point: the sweep again with `--keep-runs` and the point's label, which keeps the
@@ -248,6 +287,9 @@ impl RunData {
     pub fn load(dir: &Path) -> anyhow::Result<RunData> {
         if !dir.is_dir() {
             bail!("{} is not a run directory", dir.display());
+        }
+        if !dir.join(rundir::SCENARIO).is_file() {
+            return Err(not_a_run_dir(dir));
         }
         let scenario: toml::Table = toml::from_str(&read(&dir.join(rundir::SCENARIO))?)
             .with_context(|| format!("{}", dir.join(rundir::SCENARIO).display()))?;
