@@ -337,17 +337,59 @@ fn a_killed_launcher_takes_its_processes_along_and_flyloop_clean_removes_its_fil
     let out = flyloop(&["clean"], None);
     assert!(out.status.success(), "{}", stderr(&out));
     // Other tests of this file start multi-process runs, and every such run first cleans dead
-    // runs: one of them may hold this dead run's lock while it removes the files, and this
-    // `flyloop clean` then counts the run as alive and leaves it to that cleaner. Either way
-    // the files must go, within moments.
-    let lock = std::env::temp_dir()
+    // runs: one of them may hold this dead run's lock while it removes the files. This
+    // `flyloop clean` waits for it, so when it returns the files are gone.
+    assert!(shm_of(&id).is_empty(), "left: {:?}", shm_of(&id));
+    assert!(!namespace_lock(&id).exists(), "the namespace lock was left");
+    check_finished_as_incomplete(&d);
+}
+
+fn namespace_lock(run_id: &str) -> PathBuf {
+    std::env::temp_dir()
         .join("flyloop-iox2")
-        .join(format!("{id}.lock"));
-    wait_for(
-        "the dead run's shared memory and lock to be removed",
-        Duration::from_secs(10),
-        || shm_of(&id).is_empty() && !lock.exists(),
-    );
+        .join(format!("{run_id}.lock"))
+}
+
+/// Four `flyloop clean` started at once on one dead run: one of them removes it, and every one
+/// that returns has found the files gone, not left them to another. A cleaner that found the
+/// dead run's lock held by another cleaner used to count the run as alive and return at once,
+/// with the files still there.
+#[test]
+fn of_four_cleaners_at_once_each_returns_with_the_dead_runs_files_gone() {
+    let d = scratch("robust-four-cleaners").join("run");
+    let mut left = Leftovers::default();
+    let mut child = start_long_run(&d);
+    let id = kill_launcher_and_check(&d, &mut left, &mut child);
+    let mut cleaners: Vec<Child> = (0..4)
+        .map(|_| {
+            flyloop_cmd(&["clean"], None)
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let t0 = Instant::now();
+    while !cleaners.is_empty() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the cleaners hang");
+        let mut i = 0;
+        while i < cleaners.len() {
+            if cleaners[i].try_wait().unwrap().is_some() {
+                // Looked at the moment it returned, before the others can finish.
+                let (shm, lock) = (shm_of(&id), namespace_lock(&id).exists());
+                let out = cleaners.swap_remove(i).wait_with_output().unwrap();
+                assert!(out.status.success(), "{}", stderr(&out));
+                assert!(
+                    shm.is_empty() && !lock,
+                    "a cleaner returned with the dead run's files there (shared memory {shm:?}, lock {lock}): {}",
+                    stderr(&out)
+                );
+            } else {
+                i += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
     check_finished_as_incomplete(&d);
 }
 
@@ -673,4 +715,35 @@ fn a_run_name_with_a_path_separator_is_refused() {
         .filter(|e| e.file_name().to_string_lossy().starts_with("elsewhere"))
         .collect();
     assert!(escaped.is_empty(), "wrote outside runs/: {escaped:?}");
+}
+
+/// A run that rejects many commands (out of a mode's limit) says so on stderr once, and once
+/// more at the end with the count; every rejection is still a `command_rejected` event. The
+/// in-process twin used to print one line per rejected command on the terminal (hundreds in
+/// an unstable point of `flyloop bench sweep`).
+#[test]
+fn rejected_commands_are_one_line_and_a_count_on_stderr_and_every_one_an_event() {
+    let d = scratch("robust-rejections").join("run");
+    let out = flyloop(
+        &[
+            "run",
+            "--in-process",
+            "--set",
+            "schedule.delay_wingbeats=4",
+            "--out",
+            s(&d),
+        ],
+        None,
+    );
+    let e = stderr(&out);
+    assert!(out.status.success(), "{e}");
+    let n = events(&d)
+        .iter()
+        .filter(|e| e["event"] == "command_rejected")
+        .count();
+    assert!(n > 5, "{n} rejections: this flight no longer tests it");
+    let lines: Vec<&str> = e.lines().filter(|l| l.contains("rejected")).collect();
+    assert_eq!(lines.len(), 2, "{e}");
+    assert!(lines[0].contains("command for measurement"), "{e}");
+    assert!(lines[1].contains(&format!("{n} commands rejected")), "{e}");
 }

@@ -160,6 +160,81 @@ pub struct RunData {
     pub summary: Value,
 }
 
+/// The error for a folder without `scenario.toml`: a sweep's output folder (or its `points/`)
+/// is named as one, with a point to view instead.
+fn not_a_run_dir(dir: &Path) -> anyhow::Error {
+    let sweep_out = if dir.join("sweep.json").is_file() {
+        Some(dir.to_path_buf())
+    } else {
+        dir.file_name()
+            .filter(|n| *n == "points")
+            .and(dir.parent())
+            .filter(|p| p.join("sweep.json").is_file())
+            .map(Path::to_path_buf)
+    };
+    let Some(out) = sweep_out else {
+        return anyhow!(
+            "{} is not a run directory: it has no {}",
+            dir.display(),
+            rundir::SCENARIO
+        );
+    };
+    let first = std::fs::read_dir(out.join("points"))
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.join(rundir::SCENARIO).is_file())
+                .min()
+        })
+        .ok()
+        .flatten();
+    let example = match first {
+        Some(p) => format!(", e.g. `flyloop view {}`", p.display()),
+        None => String::new(),
+    };
+    anyhow!(
+        "{} is the output folder of a sweep (it has sweep.json), not a run directory: view one of its points, {}/<label>{example}",
+        out.display(),
+        out.join("points").display()
+    )
+}
+
+/// The error for a run directory flown at `output.level = "summary"`: it names the directory,
+/// says why there is nothing to replay and how to fly the point again with its time series (a
+/// sweep point: the sweep again with `--keep-runs` and the point's label, which keeps the
+/// other finished points; any run: `flyloop run` on its `scenario.toml` at level `full`).
+fn no_time_series(dir: &Path) -> anyhow::Error {
+    let label = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "LABEL".into());
+    // A sweep point's folder is <sweep output>/points/<label>, beside the sweep's sweep.json.
+    let sweep_out = dir
+        .parent()
+        .filter(|p| p.file_name().is_some_and(|n| n == "points"))
+        .and_then(Path::parent)
+        .filter(|s| s.join("sweep.json").is_file());
+    let sweep_hint = match sweep_out {
+        Some(out) => {
+            let origin = std::fs::read_to_string(out.join("sweep.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+                .and_then(|v| v["origin"].as_str().map(String::from))
+                .unwrap_or_else(|| "SWEEP_FILE".into());
+            format!(
+                "`flyloop sweep {origin} --out {} --keep-runs {label}` (add the --shard you used, if any; the finished points are kept, not flown again)",
+                out.display()
+            )
+        }
+        None => format!("`flyloop sweep SWEEP_FILE --out SWEEP_DIR --keep-runs {label}`"),
+    };
+    anyhow!(
+        "{} was flown at output.level = \"summary\" (the default of a sweep's points): it keeps summary.json but no time series, so there is nothing to replay. Fly it again with its time series: {sweep_hint}, or `flyloop run {} --set output.level=full --out NEW_DIR`",
+        dir.display(),
+        dir.join(rundir::SCENARIO).display()
+    )
+}
+
 fn read(path: &Path) -> anyhow::Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
 }
@@ -213,6 +288,9 @@ impl RunData {
         if !dir.is_dir() {
             bail!("{} is not a run directory", dir.display());
         }
+        if !dir.join(rundir::SCENARIO).is_file() {
+            return Err(not_a_run_dir(dir));
+        }
         let scenario: toml::Table = toml::from_str(&read(&dir.join(rundir::SCENARIO))?)
             .with_context(|| format!("{}", dir.join(rundir::SCENARIO).display()))?;
         let section = |name: &str| {
@@ -222,6 +300,12 @@ impl RunData {
                 .cloned()
                 .unwrap_or_default()
         };
+        let level = section("output")
+            .get("level")
+            .and_then(|v| v.as_str().map(String::from));
+        if level.as_deref() == Some("summary") && !dir.join(rundir::TIMESERIES).exists() {
+            return Err(no_time_series(dir));
+        }
         let fly_section = section("fly");
         let preset = fly_section
             .get("preset")
