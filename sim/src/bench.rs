@@ -1,6 +1,8 @@
-//! The physics benchmark: free flight from trimmed hover, one core.
+//! The physics benchmark: free flight from trimmed hover, one core; and the same flight with a
+//! commanded wingstroke (the closed loop's physics without sensors, circuit or recording).
 
 use crate::{FlightSetup, FlightSim, SimError};
+use protocol::modes::{Mode, MAX_MODES};
 use std::time::Instant;
 
 /// What the benchmark measured.
@@ -11,6 +13,13 @@ pub struct BenchResult {
     pub wingbeats_per_s: f64,
     /// Over all timed segments together.
     pub wingbeats_per_s_overall: f64,
+    /// The same flight with a stroke-offset command every half wingbeat
+    /// ([`commanded_stroke_offset_rad`]), blended in as the closed loop blends its commands:
+    /// wingbeats per wall second in the fastest of as many timed segments, measured in the same
+    /// invocation after the baseline flight's.
+    pub commanded_wingbeats_per_s: f64,
+    /// Over all its timed segments together.
+    pub commanded_wingbeats_per_s_overall: f64,
     pub wingbeats: u32,
     pub segments: u32,
     pub wall_s: f64,
@@ -19,9 +28,50 @@ pub struct BenchResult {
     pub fly: String,
 }
 
+/// The stroke offset the commanded flight asks for at its `k`-th half wingbeat, rad: a fixed
+/// small sine sequence (amplitude 0.05 rad, well within the mode's limit of
+/// [`Mode::limit`]).
+pub fn commanded_stroke_offset_rad(k: u64) -> f64 {
+    0.05 * (0.9 * k as f64).sin()
+}
+
+/// Runs `wingbeats` of `sim`, scheduling [`commanded_stroke_offset_rad`] at the start of every
+/// half wingbeat when `commanded`.
+fn fly(sim: &mut FlightSim, wingbeats: u32, commanded: bool) {
+    if !commanded {
+        sim.run_wingbeats(wingbeats);
+        return;
+    }
+    let half = sim.steps_per_wingbeat() as u64 / 2;
+    for _ in 0..2 * wingbeats {
+        let step = sim.step_index();
+        let mut amps = [0.0; MAX_MODES];
+        amps[Mode::StrokeOffset.slot()] = commanded_stroke_offset_rad(step / half);
+        sim.schedule_command(step, &amps);
+        sim.run_steps(half);
+    }
+}
+
+/// The fastest and the total of `segments` timed flights of `per` wingbeats each from `start`.
+fn timed(start: &FlightSim, per: u32, segments: u32, commanded: bool) -> (f64, f64) {
+    let mut best = f64::INFINITY;
+    let mut total = 0.0;
+    for _ in 0..segments {
+        let mut s = start.clone();
+        let t0 = Instant::now();
+        fly(&mut s, per, commanded);
+        let dt = t0.elapsed().as_secs_f64();
+        std::hint::black_box(s.sample());
+        best = best.min(dt);
+        total += dt;
+    }
+    (best, total)
+}
+
 /// Simulates `wingbeats` of free flight from trimmed hover (default setup: the cornell fly,
 /// 100 steps per wingbeat, 10 blade elements per wing, all aerodynamic terms) in `segments`
-/// timed pieces, and reports the fastest piece and the whole.
+/// timed pieces, and reports the fastest piece and the whole; then the same with a commanded
+/// wingstroke.
 pub fn bench_physics(wingbeats: u32, segments: u32) -> Result<BenchResult, SimError> {
     let setup = FlightSetup::default();
     let mut sim = FlightSim::new(&setup)?;
@@ -31,20 +81,13 @@ pub fn bench_physics(wingbeats: u32, segments: u32) -> Result<BenchResult, SimEr
     let start_state = sim.clone();
     let segments = segments.max(1);
     let per = (wingbeats / segments).max(1);
-    let mut best = f64::INFINITY;
-    let mut total = 0.0;
-    for _ in 0..segments {
-        let mut s = start_state.clone();
-        let t0 = Instant::now();
-        s.run_wingbeats(per);
-        let dt = t0.elapsed().as_secs_f64();
-        std::hint::black_box(s.sample());
-        best = best.min(dt);
-        total += dt;
-    }
+    let (best, total) = timed(&start_state, per, segments, false);
+    let (c_best, c_total) = timed(&start_state, per, segments, true);
     Ok(BenchResult {
         wingbeats_per_s: per as f64 / best,
         wingbeats_per_s_overall: (per * segments) as f64 / total,
+        commanded_wingbeats_per_s: per as f64 / c_best,
+        commanded_wingbeats_per_s_overall: (per * segments) as f64 / c_total,
         wingbeats: per * segments,
         segments,
         wall_s: total,

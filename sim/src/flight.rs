@@ -22,10 +22,11 @@
 use crate::aero::{strips, AeroOptions};
 use crate::fly::{Fly, FlySpec};
 use crate::kinematics::{
-    AmplitudeSchedule, AngleState, Kinematics, KinematicsFile, ModeSet, ModeShape, LEFT, RIGHT,
+    live_slots, AmplitudeSchedule, AngleState, Kinematics, KinematicsFile, ModeSet, ModeShape,
+    LEFT, RIGHT,
 };
 use crate::memo::{key_of, Memo};
-use crate::model::{wing_frame, Dynamics, Rates, WingPair};
+use crate::model::{wing_frame, wing_frames_into, AngleTrig, Dynamics, Rates, WingPair};
 use crate::orbit::{find_periodic_orbit, ReturnMap, ShootingOptions};
 use crate::trim::{hover_pitch_for, trim_hover, trim_kinematics_fresh, TrimOptions};
 use crate::SimError;
@@ -244,6 +245,9 @@ struct Shared {
     table: Vec<WingPair>,
     /// Baseline wing angles at the same instants.
     angles: Vec<[[AngleState; 3]; 2]>,
+    /// The sines and cosines of their rotations (a commanded pose keeps them for the angles
+    /// the commands leave alone).
+    trig: Vec<[AngleTrig; 2]>,
     /// Every mode curve at the same instants: (slot, wing, angle, values).
     mode_curves: Vec<(usize, usize, usize, Vec<AngleState>)>,
     torque_pulse: Option<TorquePulse>,
@@ -255,7 +259,8 @@ struct Shared {
 /// What is known at the current step, from one evaluation.
 #[derive(Debug, Clone, Copy, Default)]
 struct Current {
-    /// The wing pose: the baseline table's entry, or `None` for [`FlightSim::blended`].
+    /// The wing pose: the baseline table's entry, or `None` for the current one of
+    /// [`FlightSim::poses`].
     pose: Option<usize>,
     v_b: DVec3,
     omega: DVec3,
@@ -271,8 +276,12 @@ pub struct FlightSim {
     step: u64,
     schedule: AmplitudeSchedule,
     cur: Current,
-    /// The current wing pose when commands move it off the baseline table.
-    blended: WingPair,
+    /// The current wing pose when commands move it off the baseline table (`poses[cur_pose]`),
+    /// and the next one (the end of the step being taken), written in place.
+    poses: [WingPair; 2],
+    cur_pose: usize,
+    /// The pose at the middle of the step being taken, when commands move it.
+    half: WingPair,
     hover_start: HoverStartUsed,
 }
 
@@ -499,6 +508,10 @@ impl FlightSim {
             })
             .collect();
         let mode_curves = tabulate_mode_curves(&modes, spw, f);
+        let trig = angles
+            .iter()
+            .map(|a| [AngleTrig::of(&a[RIGHT]), AngleTrig::of(&a[LEFT])])
+            .collect();
         let table = (0..2 * spw)
             .map(|i| {
                 let frac = i as f64 / (2.0 * spw as f64);
@@ -522,6 +535,7 @@ impl FlightSim {
             reference_pitch_rad,
             table,
             angles,
+            trig,
             mode_curves,
             // Set by `perturbed`, after the hover start is found: the orbit is the unperturbed
             // one.
@@ -542,7 +556,9 @@ impl FlightSim {
             step: 0,
             schedule,
             cur: Current::default(),
-            blended: WingPair::default(),
+            poses: [WingPair::default(); 2],
+            cur_pose: 0,
+            half: WingPair::default(),
             hover_start: HoverStartUsed::HeldBodyMean { reason: None },
         }
     }
@@ -733,8 +749,8 @@ impl FlightSim {
 
     /// Replaces the body state (for shooting methods); the step index stays.
     pub fn set_state(&mut self, body: BodyState) {
-        let blend = self.blended_at(self.step, 0);
-        let pair = self.pose(self.step, 0, &blend);
+        self.cur.pose = self.take_pose(self.step);
+        let pair = self.pair();
         let q = body.attitude.normalize();
         let v_b = q.inverse() * body.velocity_m_s;
         let (p, l) = self
@@ -837,7 +853,7 @@ impl FlightSim {
     fn pair(&self) -> &WingPair {
         match self.cur.pose {
             Some(i) => &self.shared.table[i],
-            None => &self.blended,
+            None => &self.poses[self.cur_pose],
         }
     }
 
@@ -847,59 +863,23 @@ impl FlightSim {
         ((2 * (step % spw) + half as u64) % (2 * spw)) as usize
     }
 
-    /// The wing pose at step `step` plus `half` half-steps: `blend` when commands move it off
-    /// the baseline ([`FlightSim::blended_at`] of the same instant), else the table's.
-    fn pose<'a>(&'a self, step: u64, half: u32, blend: &'a Option<WingPair>) -> &'a WingPair {
-        match blend {
-            Some(p) => p,
-            None => &self.shared.table[self.table_index(step, half)],
-        }
-    }
-
     /// The wing pose at step `step` plus `half` half-steps when the commands move it off the
     /// baseline table; `None` when it is the table's.
+    #[cfg(test)]
     fn blended_at(&self, step: u64, half: u32) -> Option<WingPair> {
-        if self.schedule.is_idle() {
-            return None;
-        }
-        let amps = self.schedule.at(step, half as f64 * 0.5);
-        if amps
-            .iter()
-            .all(|a| a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0)
-        {
-            return None;
-        }
-        // Baseline plus sum_m a_m(t) g_m(t), with the product rule for the derivatives; the
-        // curves are tabulated at the half steps.
-        let sh = &*self.shared;
-        let idx = self.table_index(step, half);
-        let mut angles = sh.angles[idx];
-        for (slot, w, k, values) in &sh.mode_curves {
-            let [a, a1, a2] = amps[*slot];
-            if a == 0.0 && a1 == 0.0 && a2 == 0.0 {
-                continue;
-            }
-            let [g, g1, g2] = values[idx];
-            let out = &mut angles[*w][*k];
-            out[0] += a * g;
-            out[1] += a1 * g + a * g1;
-            out[2] += a2 * g + 2.0 * a1 * g1 + a * g2;
-        }
-        Some(sh.dynamics.pair([
-            wing_frame(&sh.fly, RIGHT, &angles[RIGHT]),
-            wing_frame(&sh.fly, LEFT, &angles[LEFT]),
-        ]))
+        let mut p = WingPair::default();
+        blend_pose(&self.shared, &self.schedule, step, half, &mut p).then_some(p)
     }
 
-    /// Makes the pose at step `step` (half step 0) current: its table index, or `blend`
-    /// kept in [`FlightSim::blended`].
-    fn take_pose(&mut self, step: u64, blend: Option<WingPair>) -> Option<usize> {
-        match blend {
-            Some(p) => {
-                self.blended = p;
-                None
-            }
-            None => Some(self.table_index(step, 0)),
+    /// Makes the pose at step `step` (half step 0) current: its table index, or `None` with
+    /// the pose written into the buffer that was not current, which becomes current.
+    fn take_pose(&mut self, step: u64) -> Option<usize> {
+        let next = 1 - self.cur_pose;
+        if blend_pose(&self.shared, &self.schedule, step, 0, &mut self.poses[next]) {
+            self.cur_pose = next;
+            None
+        } else {
+            Some(self.table_index(step, 0))
         }
     }
 
@@ -994,8 +974,7 @@ impl FlightSim {
 
     /// Re-evaluates everything at the current step and state.
     fn refresh(&mut self) {
-        let blend = self.blended_at(self.step, 0);
-        let pose = self.take_pose(self.step, blend);
+        let pose = self.take_pose(self.step);
         let ext = self.external(self.step, 0);
         self.set_current(pose, ext);
     }
@@ -1043,13 +1022,23 @@ impl FlightSim {
             Some(d) => d,
             None => self.deriv(self.pair(), &s0, self.external(j, 0)).0,
         };
-        // Poses are borrowed from the table unless commands move them.
-        let (half_blend, end_blend) = (self.blended_at(j, 1), self.blended_at(j, 2));
-        let w_half = self.pose(j, 1, &half_blend);
+        // Poses are borrowed from the table unless commands move them; then they are written
+        // in place, the end's into the buffer that is not the current pose's.
+        let next = 1 - self.cur_pose;
+        let sh = &*self.shared;
+        let half_moved = blend_pose(sh, &self.schedule, j, 1, &mut self.half);
+        let end_moved = blend_pose(sh, &self.schedule, j, 2, &mut self.poses[next]);
+        let w_half = match half_moved {
+            true => &self.half,
+            false => &sh.table[self.table_index(j, 1)],
+        };
         let t_half = self.external(j, 1);
         let (k2, ..) = self.deriv(w_half, &add(&s0, &k1, 0.5 * dt), t_half);
         let (k3, ..) = self.deriv(w_half, &add(&s0, &k2, 0.5 * dt), t_half);
-        let w_end = self.pose(j, 2, &end_blend);
+        let w_end = match end_moved {
+            true => &self.poses[next],
+            false => &sh.table[self.table_index(j, 2)],
+        };
         let (k4, ..) = self.deriv(w_end, &add(&s0, &k3, dt), self.external(j, 2));
         let h6 = dt / 6.0;
         let comb = |a: DVec3, b: DVec3, c: DVec3, d: DVec3| (a + (b + c) * 2.0 + d) * h6;
@@ -1065,12 +1054,16 @@ impl FlightSim {
         // Half step 2 of step j is the table's half step 0 of step j + 1, and the schedule
         // gives the same amplitudes at both (its time is `(step - start) + frac`, exact
         // integers either way) unless a finished blend was just folded into its base.
-        let blend = if self.schedule.is_idle() || !retired {
-            end_blend
+        let pose = if self.schedule.is_idle() || !retired {
+            if end_moved {
+                self.cur_pose = next;
+                None
+            } else {
+                Some(self.table_index(self.step, 0))
+            }
         } else {
-            self.blended_at(self.step, 0)
+            self.take_pose(self.step)
         };
-        let pose = self.take_pose(self.step, blend);
         let ext = self.external(self.step, 0);
         self.set_current(pose, ext);
     }
@@ -1086,6 +1079,47 @@ impl FlightSim {
     pub fn run_wingbeats(&mut self, n: u32) {
         self.run_steps(n as u64 * self.shared.steps_per_wingbeat as u64);
     }
+}
+
+/// The wing pose at step `step` plus `half` half-steps when `schedule`'s commands move it off
+/// the baseline table, written into `out` (returns `true`); `false`, with `out` untouched,
+/// when it is the table's.
+///
+/// Baseline plus `sum_m a_m(t) g_m(t)`, with the product rule for the derivatives; the curves
+/// are tabulated at the half steps. An angle no command moves keeps the baseline's bits, and
+/// with them the baseline's tabulated sine and cosine ([`wing_frames_into`]).
+fn blend_pose(
+    sh: &Shared,
+    schedule: &AmplitudeSchedule,
+    step: u64,
+    half: u32,
+    out: &mut WingPair,
+) -> bool {
+    let mut amps = [[0.0; 3]; MAX_MODES];
+    let live = schedule.at_live(step, half as f64 * 0.5, &mut amps);
+    if live_slots(live).all(|i| amps[i] == [0.0; 3]) {
+        return false;
+    }
+    let spw = sh.steps_per_wingbeat as u64;
+    let idx = ((2 * (step % spw) + half as u64) % (2 * spw)) as usize;
+    let mut angles = sh.angles[idx];
+    for (slot, w, k, values) in &sh.mode_curves {
+        if live & (1 << *slot) == 0 {
+            continue;
+        }
+        let [a, a1, a2] = amps[*slot];
+        if a == 0.0 && a1 == 0.0 && a2 == 0.0 {
+            continue;
+        }
+        let [g, g1, g2] = values[idx];
+        let out = &mut angles[*w][*k];
+        out[0] += a * g;
+        out[1] += a1 * g + a * g1;
+        out[2] += a2 * g + 2.0 * a1 * g1 + a * g2;
+    }
+    wing_frames_into(&sh.fly, &angles, Some(&sh.trig[idx]), &mut out.wings);
+    sh.dynamics.pair_in(out);
+    true
 }
 
 /// `[pitch, roll, yaw]`, rad, of a body-to-world attitude.
@@ -1321,5 +1355,125 @@ mod tests {
             };
             assert_eq!(rbits(ra), rbits(rb), "rates, case {i}");
         }
+    }
+
+    /// The commanded pose as computed before the shortcuts (the whole amplitude table, every
+    /// rotation from its angle, each wing on its own, by value): the reference.
+    fn blended_general(sim: &FlightSim, step: u64, half: u32) -> Option<WingPair> {
+        if sim.schedule.is_idle() {
+            return None;
+        }
+        let amps = sim.schedule.at(step, half as f64 * 0.5);
+        if amps
+            .iter()
+            .all(|a| a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0)
+        {
+            return None;
+        }
+        let sh = &*sim.shared;
+        let idx = sim.table_index(step, half);
+        let mut angles = sh.angles[idx];
+        for (slot, w, k, values) in &sh.mode_curves {
+            let [a, a1, a2] = amps[*slot];
+            if a == 0.0 && a1 == 0.0 && a2 == 0.0 {
+                continue;
+            }
+            let [g, g1, g2] = values[idx];
+            let out = &mut angles[*w][*k];
+            out[0] += a * g;
+            out[1] += a1 * g + a * g1;
+            out[2] += a2 * g + 2.0 * a1 * g1 + a * g2;
+        }
+        Some(sh.dynamics.pair([
+            wing_frame(&sh.fly, RIGHT, &angles[RIGHT]),
+            wing_frame(&sh.fly, LEFT, &angles[LEFT]),
+        ]))
+    }
+
+    fn pair_bits(p: &WingPair) -> Vec<u64> {
+        let mut v: Vec<f64> = Vec::new();
+        for f in &p.wings {
+            v.extend(f.rot.to_cols_array());
+            for x in [f.omega_rel, f.omega_rel_dot, f.hinge, f.d, f.d1, f.d2] {
+                v.extend(x.to_array());
+            }
+            v.extend(f.inertia.to_cols_array());
+            v.extend(f.angles);
+        }
+        for x in [p.s, p.com, p.p_rel, p.h_rel] {
+            v.extend(x.to_array());
+        }
+        v.extend(p.k_inv.to_cols_array());
+        v.into_iter().map(f64::to_bits).collect()
+    }
+
+    /// The commanded poses the flight flies (tabulated sines and cosines of the untouched
+    /// angles, one pre-mirror computation for a symmetric pose, the live slots only, written
+    /// in place) have the bits of the general path, for symmetric and asymmetric commands that
+    /// touch the stroke, the deviation or the pitch; and so does the current pose after each
+    /// step.
+    #[test]
+    fn commanded_poses_match_the_general_path_bit_for_bit() {
+        use protocol::modes::Mode;
+        let setup = FlightSetup {
+            hover_start: HoverStart::HeldBodyMean,
+            ..FlightSetup::default()
+        };
+        let base = FlightSim::new(&setup).unwrap();
+        let commands: [&[(Mode, f64)]; 5] = [
+            &[(Mode::StrokeOffset, 0.05)],
+            &[(Mode::StrokeOffsetRight, -0.04)],
+            &[(Mode::WingPitchAsymmetry, 0.03)],
+            &[
+                (Mode::AmplitudeAsymmetry, 0.02),
+                (Mode::StrokeOffset, -0.03),
+            ],
+            &[
+                (Mode::AmplitudeSymmetric, 0.1),
+                (Mode::StrokeOffsetLeft, 0.02),
+            ],
+        ];
+        let (mut moved, mut symmetric) = (0, 0);
+        for (c, cmd) in commands.iter().enumerate() {
+            let mut sim = base.clone();
+            for round in 0..3u64 {
+                let mut amps = [0.0; MAX_MODES];
+                for &(m, a) in *cmd {
+                    // The last round takes the command back: the blend returns to the table.
+                    amps[m.slot()] = if round == 2 {
+                        0.0
+                    } else {
+                        a * (1 + round) as f64
+                    };
+                }
+                let at = sim.step_index() + 3;
+                sim.schedule_command(at, &amps);
+                for _ in 0..40 {
+                    let j = sim.step_index();
+                    for half in 0..3 {
+                        let got = sim.blended_at(j, half);
+                        let want = blended_general(&sim, j, half);
+                        assert_eq!(
+                            got.as_ref().map(pair_bits),
+                            want.as_ref().map(pair_bits),
+                            "command {c}, round {round}, step {j}, half {half}"
+                        );
+                        if let Some(p) = want {
+                            moved += 1;
+                            symmetric += usize::from(p.wings[0].angles == p.wings[1].angles);
+                        }
+                    }
+                    sim.step();
+                    let want = blended_general(&sim, sim.step_index(), 0)
+                        .unwrap_or(sim.shared.table[sim.table_index(sim.step_index(), 0)]);
+                    assert_eq!(
+                        pair_bits(sim.pair()),
+                        pair_bits(&want),
+                        "command {c}, after step"
+                    );
+                }
+            }
+        }
+        assert!(moved > 1000 && symmetric > 100, "{moved} {symmetric}");
     }
 }

@@ -672,6 +672,17 @@ pub struct AmplitudeSchedule {
     /// Blend duration, s.
     tau_s: f64,
     dt_s: f64,
+    /// Bit `i` set: slot `i`'s base amplitude is not zero or a blend moves it (the other slots
+    /// are `[0, 0, 0]` at every time).
+    live: u16,
+}
+
+// The live slots fit the mask.
+const _: () = assert!(MAX_MODES <= 16);
+
+/// The slots of a [`AmplitudeSchedule::at_live`] mask, in increasing order.
+pub fn live_slots(mask: u16) -> impl Iterator<Item = usize> {
+    (0..MAX_MODES).filter(move |i| mask & (1 << i) != 0)
 }
 
 impl AmplitudeSchedule {
@@ -682,7 +693,19 @@ impl AmplitudeSchedule {
             blends: Vec::new(),
             tau_s,
             dt_s,
+            live: 0,
         }
+    }
+
+    /// Recomputes [`AmplitudeSchedule::live`] after a change.
+    fn update_live(&mut self) {
+        let mut mask = 0u16;
+        for i in 0..MAX_MODES {
+            if self.base[i] != 0.0 || self.blends.iter().any(|b| b.delta[i] != 0.0) {
+                mask |= 1 << i;
+            }
+        }
+        self.live = mask;
     }
 
     pub fn schedule(&mut self, step: u64, target: &[f64; MAX_MODES]) {
@@ -692,6 +715,7 @@ impl AmplitudeSchedule {
         }
         self.last_target = *target;
         self.blends.push(Blend { step, delta });
+        self.update_live();
     }
 
     /// Folds the blends that have finished by global step `step` into the base amplitudes.
@@ -708,6 +732,7 @@ impl AmplitudeSchedule {
             }
         }
         self.blends.retain(|b| !done(b));
+        self.update_live();
         true
     }
 
@@ -740,6 +765,36 @@ impl AmplitudeSchedule {
         out
     }
 
+    /// [`AmplitudeSchedule::at`] for the slots that can be non-zero only, the same bits: they
+    /// are written into `out` and returned as a mask (bit `i` for slot `i`). Every other slot
+    /// is `[0, 0, 0]` in [`AmplitudeSchedule::at`] and is left as it was in `out`.
+    pub fn at_live(&self, step: u64, frac: f64, out: &mut [[f64; 3]; MAX_MODES]) -> u16 {
+        let live = self.live;
+        if live == 0 {
+            return 0;
+        }
+        for i in live_slots(live) {
+            out[i] = [self.base[i], 0.0, 0.0];
+        }
+        if self.blends.is_empty() {
+            return live;
+        }
+        let (k1, k2) = (1.0 / self.tau_s, 1.0 / (self.tau_s * self.tau_s));
+        for b in &self.blends {
+            let x = ((step as f64 - b.step as f64) + frac) * self.dt_s / self.tau_s;
+            let [s, s1, s2] = smoothstep5(x);
+            for i in live_slots(live) {
+                let (o, d) = (&mut out[i], b.delta[i]);
+                if d != 0.0 {
+                    o[0] += d * s;
+                    o[1] += d * s1 * k1;
+                    o[2] += d * s2 * k2;
+                }
+            }
+        }
+        live
+    }
+
     /// The amplitude of `slot` held by the finished blends, then the level each blend still
     /// in progress or to come moves it to, in order (the last is the latest target).
     pub fn levels(&self, slot: usize) -> Vec<f64> {
@@ -762,6 +817,7 @@ impl AmplitudeSchedule {
             Some(b) => b.delta[slot] -= h,
             None => self.last_target[slot] += h,
         }
+        self.update_live();
     }
 
     /// Whether any amplitude can be non-zero or changing.
@@ -940,6 +996,47 @@ mod tests {
             assert_eq!(bits(s.at(j, 1.0)), bits(s.at(j + 1, 0.0)), "step {j}");
         }
         assert!(s.at(10, 0.5)[0][0] != 0.0);
+    }
+
+    /// The live slots of the schedule get [`AmplitudeSchedule::at`]'s bits from
+    /// [`AmplitudeSchedule::at_live`], and every other slot is zero in `at`: through
+    /// overlapping blends, their retirement, a level shift and a command that moves nothing.
+    #[test]
+    fn live_amplitudes_have_the_bits_of_all_amplitudes() {
+        let dt = 1.0 / 25_000.0;
+        let mut s = AmplitudeSchedule::new(0.1 * 100.0 * dt, dt);
+        let mut a = [0.0; MAX_MODES];
+        let mut seen = 0u16;
+        for j in 0..80u64 {
+            match j {
+                3 => a[0] = 0.37,
+                7 => a[4] = -1.3,
+                12 => a[0] = 0.0,
+                30 => s.shift_level(0, 9, 0.25),
+                _ => {}
+            }
+            if [3, 7, 12, 20].contains(&j) {
+                s.schedule(j, &a);
+            }
+            s.retire(j);
+            for frac in [0.0, 0.5, 1.0] {
+                let all = s.at(j, frac);
+                let mut out = [[f64::NAN; 3]; MAX_MODES];
+                let live = s.at_live(j, frac, &mut out);
+                seen |= live;
+                for i in 0..MAX_MODES {
+                    if live & (1 << i) != 0 {
+                        assert_eq!(out[i].map(f64::to_bits), all[i].map(f64::to_bits));
+                    } else {
+                        assert_eq!(all[i], [0.0; 3], "slot {i} at step {j}");
+                        assert!(out[i][0].is_nan(), "slot {i} untouched");
+                    }
+                }
+            }
+        }
+        assert_eq!(seen, 1 | (1 << 4) | (1 << 9));
+        // Slot 0 went back to zero once its blends were retired.
+        assert_eq!(s.at_live(79, 0.0, &mut [[0.0; 3]; MAX_MODES]) & 1, 0);
     }
 
     #[test]

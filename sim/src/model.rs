@@ -45,19 +45,98 @@ pub struct WingFrame {
     pub angles: [f64; 3],
 }
 
-fn rz(a: f64) -> DMat3 {
-    DMat3::from_rotation_z(a)
+/// The sines and cosines of the arguments of a wing pose's three rotations (`phi + pi`,
+/// `-theta` and `psi`), taken from the matrices glam builds of them: a pose whose angle has
+/// the same bits gets from them the very matrix [`wing_frame`] builds, without the `sin_cos`
+/// call (the flight tabulates them for its baseline angles).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AngleTrig {
+    /// The `[stroke, deviation, pitch]` angles the values belong to, rad.
+    pub angles: [f64; 3],
+    /// `[sin, cos]` of `phi + pi`, `-theta` and `psi`.
+    pub sc: [[f64; 2]; 3],
 }
 
-/// Pose and motion of wing `wing` (0 right, 1 left) from its angles (value and two
-/// derivatives each). The right wing is `R = P Rz(phi + pi) Ry(-theta) Rx(psi)` in the body
-/// frame, with `P` the stroke-plane frame; the left wing is its mirror image through the
-/// body's x-z plane.
-pub fn wing_frame(fly: &Fly, wing: usize, angles: &[AngleState; 3]) -> WingFrame {
+impl AngleTrig {
+    pub fn of(angles: &[AngleState; 3]) -> Self {
+        let z = DMat3::from_rotation_z(angles[0][0] + std::f64::consts::PI);
+        let y = DMat3::from_rotation_y(-angles[1][0]);
+        let x = DMat3::from_rotation_x(angles[2][0]);
+        AngleTrig {
+            angles: [angles[0][0], angles[1][0], angles[2][0]],
+            sc: [
+                [z.x_axis.y, z.x_axis.x],
+                [y.z_axis.x, y.x_axis.x],
+                [x.y_axis.z, x.y_axis.y],
+            ],
+        }
+    }
+}
+
+// The rotation matrices from a sine and cosine, laid out as glam's `from_rotation_*` lay them
+// out (tested bit for bit against them).
+#[inline(always)]
+fn rot_z_sc([sina, cosa]: [f64; 2]) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(cosa, sina, 0.0),
+        DVec3::new(-sina, cosa, 0.0),
+        DVec3::Z,
+    )
+}
+
+#[inline(always)]
+fn rot_y_sc([sina, cosa]: [f64; 2]) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(cosa, 0.0, -sina),
+        DVec3::Y,
+        DVec3::new(sina, 0.0, cosa),
+    )
+}
+
+#[inline(always)]
+fn rot_x_sc([sina, cosa]: [f64; 2]) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::X,
+        DVec3::new(0.0, cosa, sina),
+        DVec3::new(0.0, -sina, cosa),
+    )
+}
+
+/// [`AngleTrig`]'s rebuilt matrices are glam's, bit for bit (for the tests).
+#[doc(hidden)]
+pub fn rotations_of_trig(t: &AngleTrig) -> [DMat3; 3] {
+    [rot_z_sc(t.sc[0]), rot_y_sc(t.sc[1]), rot_x_sc(t.sc[2])]
+}
+
+/// A wing's rotation, angular velocity and angular acceleration in the body frame before the
+/// left wing's mirror: `P R`, `P w`, `P w'`.
+#[derive(Debug, Clone, Copy)]
+struct Unmirrored {
+    rot: DMat3,
+    omega: DVec3,
+    omega_dot: DVec3,
+}
+
+/// The part of [`wing_frame`] before the mirror. A rotation whose angle has the bits of
+/// `base`'s takes `base`'s sine and cosine, otherwise glam computes it, as [`wing_frame`].
+#[inline(always)]
+fn unmirrored(fly: &Fly, angles: &[AngleState; 3], base: Option<&AngleTrig>) -> Unmirrored {
     let [phi, theta, psi] = *angles;
-    let a = rz(phi[0] + std::f64::consts::PI);
-    let b = a * DMat3::from_rotation_y(-theta[0]);
-    let r = b * DMat3::from_rotation_x(psi[0]);
+    let kept = |k: usize| base.filter(|b| b.angles[k].to_bits() == angles[k][0].to_bits());
+    let a = match kept(0) {
+        Some(b) => rot_z_sc(b.sc[0]),
+        None => DMat3::from_rotation_z(phi[0] + std::f64::consts::PI),
+    };
+    let ry = match kept(1) {
+        Some(b) => rot_y_sc(b.sc[1]),
+        None => DMat3::from_rotation_y(-theta[0]),
+    };
+    let rx = match kept(2) {
+        Some(b) => rot_x_sc(b.sc[2]),
+        None => DMat3::from_rotation_x(psi[0]),
+    };
+    let b = a * ry;
+    let r = b * rx;
     let w1 = DVec3::Z * phi[1];
     let th_axis = a * DVec3::new(0.0, -1.0, 0.0);
     let w2 = w1 + th_axis * theta[1];
@@ -69,7 +148,24 @@ pub fn wing_frame(fly: &Fly, wing: usize, angles: &[AngleState; 3]) -> WingFrame
         + ps_axis * psi[2]
         + w2.cross(ps_axis * psi[1]);
     let p = fly.stroke_plane;
-    let (mut rot, mut omega, mut omega_dot) = (p * r, p * w, p * wd);
+    Unmirrored {
+        rot: p * r,
+        omega: p * w,
+        omega_dot: p * wd,
+    }
+}
+
+/// The rest of [`wing_frame`]: the left wing's mirror, the centre of mass and the inertia,
+/// written into `out`.
+#[inline(always)]
+fn finish_frame(
+    fly: &Fly,
+    wing: usize,
+    u: Unmirrored,
+    angles: &[AngleState; 3],
+    out: &mut WingFrame,
+) {
+    let (mut rot, mut omega, mut omega_dot) = (u.rot, u.omega, u.omega_dot);
     if wing == LEFT {
         let m = DMat3::from_diagonal(DVec3::new(1.0, -1.0, 1.0));
         rot = m * rot * DMat3::from_diagonal(DVec3::new(1.0, 1.0, -1.0));
@@ -81,7 +177,7 @@ pub fn wing_frame(fly: &Fly, wing: usize, angles: &[AngleState; 3]) -> WingFrame
     let rho = rot * g.com_wing_m;
     let d1 = omega.cross(rho);
     let d2 = omega_dot.cross(rho) + omega.cross(d1);
-    WingFrame {
+    *out = WingFrame {
         rot,
         omega_rel: omega,
         omega_rel_dot: omega_dot,
@@ -90,8 +186,45 @@ pub fn wing_frame(fly: &Fly, wing: usize, angles: &[AngleState; 3]) -> WingFrame
         d1,
         d2,
         inertia: rot * g.inertia_wing * rot.transpose(),
-        angles: [phi[0], theta[0], psi[0]],
-    }
+        angles: [angles[0][0], angles[1][0], angles[2][0]],
+    };
+}
+
+/// Pose and motion of wing `wing` (0 right, 1 left) from its angles (value and two
+/// derivatives each). The right wing is `R = P Rz(phi + pi) Ry(-theta) Rx(psi)` in the body
+/// frame, with `P` the stroke-plane frame; the left wing is its mirror image through the
+/// body's x-z plane.
+pub fn wing_frame(fly: &Fly, wing: usize, angles: &[AngleState; 3]) -> WingFrame {
+    let mut out = WingFrame::default();
+    finish_frame(fly, wing, unmirrored(fly, angles, None), angles, &mut out);
+    out
+}
+
+fn same_bits(a: &[AngleState; 3], b: &[AngleState; 3]) -> bool {
+    a.iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// Both wings' [`wing_frame`]s, the same bits, written into `out`, with less work: a rotation
+/// whose angle has the bits of `base`'s (the baseline's at that instant) takes its tabulated
+/// sine and cosine, and when the left wing's angles have the right wing's bits (a symmetric
+/// pose) the part before the mirror is computed once.
+pub fn wing_frames_into(
+    fly: &Fly,
+    angles: &[[AngleState; 3]; 2],
+    base: Option<&[AngleTrig; 2]>,
+    out: &mut [WingFrame; 2],
+) {
+    let right = unmirrored(fly, &angles[RIGHT], base.map(|b| &b[RIGHT]));
+    let left = if same_bits(&angles[LEFT], &angles[RIGHT]) {
+        right
+    } else {
+        unmirrored(fly, &angles[LEFT], base.map(|b| &b[LEFT]))
+    };
+    finish_frame(fly, RIGHT, right, &angles[RIGHT], &mut out[RIGHT]);
+    finish_frame(fly, LEFT, left, &angles[LEFT], &mut out[LEFT]);
 }
 
 impl WingFrame {
@@ -226,13 +359,24 @@ impl Dynamics {
 
     /// The mass-distribution terms of a wing pose.
     pub fn pair(&self, wings: [WingFrame; 2]) -> WingPair {
+        let mut out = WingPair {
+            wings,
+            ..WingPair::default()
+        };
+        self.pair_in(&mut out);
+        out
+    }
+
+    /// [`Dynamics::pair`] in place: the mass-distribution terms of `pair.wings` into `pair`.
+    pub fn pair_in(&self, pair: &mut WingPair) {
+        let wings = &pair.wings;
         let m = self.wing_mass_kg;
         let big_m = self.total_mass_kg;
         let s = (wings[0].d + wings[1].d) * m;
         let mut it = self.body_inertia;
         let mut p_rel = DVec3::ZERO;
         let mut h0 = DVec3::ZERO;
-        for w in &wings {
+        for w in wings {
             let dd = skew(w.d);
             it += w.inertia - dd * dd * m;
             p_rel += w.d1 * m;
@@ -241,14 +385,11 @@ impl Dynamics {
         let ss = skew(s);
         let k = it + ss * ss * (1.0 / big_m);
         let com = s / big_m;
-        WingPair {
-            wings,
-            s,
-            com,
-            k_inv: k.inverse(),
-            p_rel,
-            h_rel: h0 - com.cross(p_rel),
-        }
+        pair.s = s;
+        pair.com = com;
+        pair.k_inv = k.inverse();
+        pair.p_rel = p_rel;
+        pair.h_rel = h0 - com.cross(p_rel);
     }
 
     /// Solves `[M 1, -[s]x; [s]x, I~] [a; b] = [r1; r2]` exactly (Schur complement).

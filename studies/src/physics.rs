@@ -262,12 +262,18 @@ pub fn bench_physics(args: &BenchPhysics, out: &mut dyn Write) -> anyhow::Result
             r.wingbeats_per_s, r.segments, r.wingbeats_per_s_overall, r.wingbeats, r.fly, r.steps_per_wingbeat, r.blade_elements_per_wing
         )?;
         writeln!(out, "{}", physics_verdict(r.wingbeats_per_s))?;
+        writeln!(
+            out,
+            "{:.0} commanded wingbeats/s (fastest of {} segments; {:.0} over all): the same flight with a stroke-offset command every half wingbeat, the closed loop's physics without sensors, circuit or recording",
+            r.commanded_wingbeats_per_s, r.segments, r.commanded_wingbeats_per_s_overall
+        )?;
     }
     Ok(())
 }
 
-/// One `bench physics --json` of an executable, as a child process: its fastest-segment rate.
-fn child_physics_rate(exe: &std::path::Path, wingbeats: u32) -> anyhow::Result<f64> {
+/// One `bench physics --json` of an executable, as a child process: its fastest-segment rate,
+/// and its commanded one (`None` from a build that does not measure it).
+fn child_physics_rate(exe: &std::path::Path, wingbeats: u32) -> anyhow::Result<(f64, Option<f64>)> {
     let out = std::process::Command::new(exe)
         .args(["bench", "physics", "--json", "--wingbeats"])
         .arg(wingbeats.to_string())
@@ -288,9 +294,20 @@ fn child_physics_rate(exe: &std::path::Path, wingbeats: u32) -> anyhow::Result<f
             exe.display()
         )
     })?;
-    v.get("wingbeats_per_s")
+    let rate = v
+        .get("wingbeats_per_s")
         .and_then(serde_json::Value::as_f64)
-        .with_context(|| format!("{}: no wingbeats_per_s in its JSON", exe.display()))
+        .with_context(|| format!("{}: no wingbeats_per_s in its JSON", exe.display()))?;
+    let commanded = v
+        .get("commanded_wingbeats_per_s")
+        .and_then(serde_json::Value::as_f64);
+    Ok((rate, commanded))
+}
+
+/// The median of the commanded rates when every round has one.
+fn commanded_median(v: &[Option<f64>]) -> Option<f64> {
+    let all: Option<Vec<f64>> = v.iter().copied().collect();
+    all.filter(|a| !a.is_empty()).map(|a| median(&a))
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -317,6 +334,7 @@ fn bench_physics_against(
     }
     let rounds = args.rounds.max(1);
     let (mut new, mut old) = (Vec::new(), Vec::new());
+    let (mut new_c, mut old_c) = (Vec::new(), Vec::new());
     let mut err = std::io::stderr().lock();
     for k in 0..rounds {
         let order: [bool; 2] = if k.is_multiple_of(2) {
@@ -326,9 +344,13 @@ fn bench_physics_against(
         };
         for is_new in order {
             if is_new {
-                new.push(child_physics_rate(&this, args.wingbeats)?);
+                let (r, c) = child_physics_rate(&this, args.wingbeats)?;
+                new.push(r);
+                new_c.push(c);
             } else {
-                old.push(child_physics_rate(base, args.wingbeats)?);
+                let (r, c) = child_physics_rate(base, args.wingbeats)?;
+                old.push(r);
+                old_c.push(c);
             }
         }
         writeln!(
@@ -345,6 +367,8 @@ fn bench_physics_against(
     let lo = paired.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = paired.iter().copied().fold(0.0, f64::max);
     let pass = ratio >= PHYSICS_SPEEDUP_TARGET;
+    let (this_c, base_c) = (commanded_median(&new_c), commanded_median(&old_c));
+    let commanded_ratio = this_c.zip(base_c).map(|(a, b)| a / b);
     if args.json {
         let j = serde_json::json!({
             "this": this.display().to_string(),
@@ -360,6 +384,11 @@ fn bench_physics_against(
             "ratio_per_round_max": hi,
             "target": PHYSICS_SPEEDUP_TARGET,
             "pass": pass,
+            "this_commanded_wingbeats_per_s": new_c,
+            "baseline_commanded_wingbeats_per_s": old_c,
+            "this_commanded_median": this_c,
+            "baseline_commanded_median": base_c,
+            "commanded_ratio": commanded_ratio,
         });
         writeln!(out, "{}", serde_json::to_string_pretty(&j)?)?;
     } else {
@@ -377,6 +406,18 @@ fn bench_physics_against(
             PHYSICS_SPEEDUP_TARGET,
             if pass { "met" } else { "NOT met" }
         )?;
+        match (this_c, base_c) {
+            (Some(a), Some(b)) => writeln!(
+                out,
+                "commanded wingstroke: this build {a:.0} wingbeats/s, baseline {b:.0} wingbeats/s; ratio {:.3}",
+                a / b
+            )?,
+            (Some(a), None) => writeln!(
+                out,
+                "commanded wingstroke: this build {a:.0} wingbeats/s; the baseline prints no commanded rate"
+            )?,
+            _ => {}
+        }
     }
     Ok(())
 }
