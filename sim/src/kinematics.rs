@@ -672,6 +672,11 @@ pub struct AmplitudeSchedule {
     /// Blend duration, s.
     tau_s: f64,
     dt_s: f64,
+    /// The chain-rule factors `1 / tau` and `1 / tau^2`, and the steps a blend lasts, computed
+    /// once (the same operations on the same values as per call).
+    k1: f64,
+    k2: f64,
+    steps_per_blend: u64,
     /// Bit `i` set: slot `i`'s base amplitude is not zero or a blend moves it (the other slots
     /// are `[0, 0, 0]` at every time).
     live: u16,
@@ -682,7 +687,15 @@ const _: () = assert!(MAX_MODES <= 16);
 
 /// The slots of a [`AmplitudeSchedule::at_live`] mask, in increasing order.
 pub fn live_slots(mask: u16) -> impl Iterator<Item = usize> {
-    (0..MAX_MODES).filter(move |i| mask & (1 << i) != 0)
+    let mut m = mask;
+    std::iter::from_fn(move || {
+        if m == 0 {
+            return None;
+        }
+        let i = m.trailing_zeros() as usize;
+        m &= m - 1;
+        Some(i)
+    })
 }
 
 impl AmplitudeSchedule {
@@ -693,6 +706,9 @@ impl AmplitudeSchedule {
             blends: Vec::new(),
             tau_s,
             dt_s,
+            k1: 1.0 / tau_s,
+            k2: 1.0 / (tau_s * tau_s),
+            steps_per_blend: (tau_s / dt_s).ceil() as u64 + 1,
             live: 0,
         }
     }
@@ -721,7 +737,7 @@ impl AmplitudeSchedule {
     /// Folds the blends that have finished by global step `step` into the base amplitudes.
     /// Returns whether there were any (otherwise the schedule is unchanged).
     pub fn retire(&mut self, step: u64) -> bool {
-        let steps_per_blend = (self.tau_s / self.dt_s).ceil() as u64 + 1;
+        let steps_per_blend = self.steps_per_blend;
         let done = |b: &Blend| b.step + steps_per_blend <= step;
         if !self.blends.iter().any(done) {
             return false;
@@ -779,7 +795,7 @@ impl AmplitudeSchedule {
         if self.blends.is_empty() {
             return live;
         }
-        let (k1, k2) = (1.0 / self.tau_s, 1.0 / (self.tau_s * self.tau_s));
+        let (k1, k2) = (self.k1, self.k2);
         for b in &self.blends {
             let x = ((step as f64 - b.step as f64) + frac) * self.dt_s / self.tau_s;
             let [s, s1, s2] = smoothstep5(x);
