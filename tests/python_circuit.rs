@@ -263,11 +263,13 @@ fn python_messages_have_the_rust_layouts_and_constants() {
         ("TookOver", StatusKind::TookOver),
         ("Refused", StatusKind::Refused),
         ("Failed", StatusKind::Failed),
+        ("PointDone", StatusKind::PointDone),
+        ("Progress", StatusKind::Progress),
     ] {
         assert_eq!(report["status_kinds"][name], k as u32, "StatusKind::{name}");
     }
     assert_eq!(report["control_kinds"].as_object().unwrap().len(), 4);
-    assert_eq!(report["status_kinds"].as_object().unwrap().len(), 5);
+    assert_eq!(report["status_kinds"].as_object().unwrap().len(), 7);
 }
 
 #[test]

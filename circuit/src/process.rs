@@ -5,6 +5,11 @@
 //! the hand-over of a hot swap (see [`protocol::control`]): as the old circuit it answers up to
 //! the agreed interval and hands over; started with `--standby` it waits for the hand-over,
 //! optionally restores the old circuit's snapshot, and answers from there on.
+//!
+//! As a trio worker (`flyloop-circuit worker`) it publishes no snapshot per interval (a trio
+//! has no swaps, and the JSON text of a snapshot costs more than the interval's update): its
+//! sign of progress for the launcher is a [`StatusKind::Progress`] report at most every
+//! [`PROGRESS_EVERY`] of wall time while it answers.
 
 use crate::{CircuitConfig, CircuitStage, Snapshot};
 use anyhow::{anyhow, bail, Context};
@@ -125,6 +130,9 @@ fn parse_fault(arg: Option<&str>, instance: u64) -> anyhow::Result<Fault> {
     }
 }
 
+/// How often, at most, a trio's circuit reports [`StatusKind::Progress`] while it answers.
+pub const PROGRESS_EVERY: Duration = Duration::from_millis(100);
+
 fn iox<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
     move |e| anyhow!("iceoryx2: cannot {what}: {e:?}")
 }
@@ -212,6 +220,8 @@ pub fn worker(args: &WorkerArgs) -> anyhow::Result<()> {
             .map_err(|e| anyhow!("FLYLOOP_TRIO_FAULT: {e}"))?;
         let mut p = Process::new(ns, circuit, &table, fault)?;
         p.drop_foreign = true;
+        p.snapshot_every_interval = false;
+        p.progress_every = Some(PROGRESS_EVERY);
         p.serve(&ports, &waitset)
             .map_err(|e| anyhow!("point {label}: {e:#}"))?;
         let served = p.last_answered.map_or(0, |l| l + 1);
@@ -263,6 +273,12 @@ struct Process {
     status_seq: u64,
     /// A trio worker: measurements of another run (an earlier point) are dropped unanswered.
     drop_foreign: bool,
+    /// Publish a snapshot after every interval answered (a run of its own: what a swap's
+    /// successor and a restarted circuit inherit). A hand-over publishes one regardless.
+    snapshot_every_interval: bool,
+    /// A trio worker: report [`StatusKind::Progress`] at most this often while answering.
+    progress_every: Option<Duration>,
+    last_progress: Instant,
 }
 
 struct Ports {
@@ -357,6 +373,9 @@ impl Process {
             fault,
             status_seq: 0,
             drop_foreign: false,
+            snapshot_every_interval: true,
+            progress_every: None,
+            last_progress: Instant::now(),
         })
     }
 
@@ -430,24 +449,14 @@ impl Process {
                 self.take_over(ports)?;
                 progressed = true;
             }
-            // Measurements, one batch at a time.
+            // Measurements, one batch at a time, each answered where it lies in shared memory.
             loop {
                 let got = ports
                     .measurements
-                    .receive_one(|b: &MeasurementBatch| Box::new(*b))?;
-                let Some(batch) = got else { break };
+                    .receive_one(|b: &MeasurementBatch| self.take_batch(ports, b, waitset))?;
+                let Some(next) = got else { break };
                 progressed = true;
-                if self.drop_foreign && batch.header.run_id != self.circuit.run_id {
-                    continue;
-                }
-                if !self.active {
-                    self.pending.push_back(batch);
-                    while self.pending.len() > protocol::services::QUEUE_DEPTH {
-                        self.pending.pop_front();
-                    }
-                    continue;
-                }
-                if let Next::Finished = self.on_batch(ports, &batch, waitset)? {
+                if let Next::Finished = next? {
                     return Ok(());
                 }
             }
@@ -488,6 +497,26 @@ impl Process {
                 }
             }
         }
+    }
+
+    /// One received batch: dropped (another run's), kept for later (a standby), or answered.
+    fn take_batch(
+        &mut self,
+        ports: &Ports,
+        b: &MeasurementBatch,
+        waitset: &WaitSet<Ipc>,
+    ) -> anyhow::Result<Next> {
+        if self.drop_foreign && b.header.run_id != self.circuit.run_id {
+            return Ok(Next::Continue);
+        }
+        if !self.active {
+            self.pending.push_back(Box::new(*b));
+            while self.pending.len() > protocol::services::QUEUE_DEPTH {
+                self.pending.pop_front();
+            }
+            return Ok(Next::Continue);
+        }
+        self.on_batch(ports, b, waitset)
     }
 
     fn drain_controls(&mut self, ports: &Ports) -> anyhow::Result<Vec<Control>> {
@@ -639,7 +668,7 @@ impl Process {
         let fault = self.fault;
         let circuit = &mut self.circuit;
         let mut err = None;
-        ports.commands.send_with(|out| {
+        ports.commands.send_reused(|out| {
             if let Err(e) = circuit.answer(b, out) {
                 err = Some(e);
             }
@@ -660,7 +689,15 @@ impl Process {
             return Err(e.into());
         }
         self.last_answered = Some(k);
-        self.publish_snapshot(ports, k)?;
+        if self.snapshot_every_interval {
+            self.publish_snapshot(ports, k)?;
+        }
+        if let Some(every) = self.progress_every {
+            if self.last_progress.elapsed() >= every {
+                self.status(ports, StatusKind::Progress, k)?;
+                self.last_progress = Instant::now();
+            }
+        }
         if k + 1 >= self.intervals {
             return Ok(Next::Finished);
         }
@@ -697,6 +734,47 @@ impl Process {
                 ports.control.drain_wakeups();
                 ports.measurements.drain_wakeups();
             });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::header::Reusable;
+    use protocol::sensors_to_circuit::{Afferent, Measurement};
+
+    #[test]
+    fn commands_written_into_a_reused_slot_read_the_same_as_into_a_zeroed_one() {
+        let table = toml::Table::new();
+        let here = std::path::Path::new(".");
+        let mut fresh = FramedCircuit::from_table(&table, here, 7, 3).unwrap();
+        let mut reused = FramedCircuit::from_table(&table, here, 7, 3).unwrap();
+        for k in 0..6u64 {
+            let mut batch = Box::new(MeasurementBatch::empty(Header::new(7, 2, k, 0, k)));
+            batch.n = 3;
+            for i in 0..3 {
+                let mut m = Measurement {
+                    index: 3 * k + i,
+                    sample_step: 10 * (3 * k + i),
+                    t_s: 0.001 * (3 * k + i) as f64,
+                    ..Measurement::default()
+                };
+                m.afferents[Afferent::Pitch.slot()] = 0.05 * (k as f64 - 2.0);
+                m.afferents[Afferent::PitchRate.slot()] = 0.3 * i as f64;
+                batch.items[i as usize] = m;
+            }
+            let mut zeroed = Box::new(CommandBatch::empty(Header::default()));
+            fresh.answer(&batch, &mut zeroed).unwrap();
+            let mut slot = Box::new(CommandBatch::empty(Header::default()));
+            // SAFETY: integers and floats only: any bit pattern is a valid value.
+            unsafe { std::ptr::write_bytes(&mut *slot as *mut CommandBatch, 0x5A, 1) };
+            slot.reset();
+            reused.answer(&batch, &mut slot).unwrap();
+            assert_eq!(slot.header, zeroed.header);
+            assert_eq!((slot.n, slot.reserved), (zeroed.n, zeroed.reserved));
+            assert_eq!(slot.items(), zeroed.items());
+            assert_eq!(zeroed.items().len(), 3);
         }
     }
 }

@@ -82,12 +82,56 @@ pub fn terminate_child(child: &mut Child) {
 
 /// CPU 0 alone.
 fn cpu0() -> libc::cpu_set_t {
-    // SAFETY: cpu_set_t is a plain bit set; CPU_ZERO/CPU_SET only write inside it.
+    cpu_set(0)
+}
+
+fn cpu_set(cpu: usize) -> libc::cpu_set_t {
+    // SAFETY: cpu_set_t is a plain bit set; CPU_ZERO/CPU_SET only write inside it (CPU_SET
+    // ignores a CPU beyond the set's size).
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_ZERO(&mut set);
-        libc::CPU_SET(0, &mut set);
+        libc::CPU_SET(cpu, &mut set);
         set
+    }
+}
+
+/// Runs `f` with the calling thread on CPU `cpu` alone, then gives the thread back the CPUs it
+/// had (a pinned trio's launcher thread while it flies a point).
+pub fn on_cpu<R>(cpu: usize, f: impl FnOnce() -> R) -> R {
+    let size = std::mem::size_of::<libc::cpu_set_t>();
+    // SAFETY: valid cpu_set_t buffers of `size` bytes for the calling thread; a failure leaves
+    // the affinity unchanged.
+    let before = unsafe {
+        let mut now: libc::cpu_set_t = std::mem::zeroed();
+        (libc::sched_getaffinity(0, size, &mut now) == 0).then_some(now)
+    };
+    if let Some(before) = before {
+        let set = cpu_set(cpu);
+        // SAFETY: as above.
+        unsafe { libc::sched_setaffinity(0, size, &set) };
+        let r = f();
+        // SAFETY: as above.
+        unsafe { libc::sched_setaffinity(0, size, &before) };
+        r
+    } else {
+        f()
+    }
+}
+
+/// Puts a process to be started on CPU `cpu` alone (a trio's workers, see
+/// [`crate::trio::TrioPin`]). A CPU the process may not use makes its start fail.
+pub fn pin_command_to(cmd: &mut Command, cpu: usize) {
+    use std::os::unix::process::CommandExt;
+    let set = cpu_set(cpu);
+    // SAFETY: sched_setaffinity is async-signal-safe, as pre_exec requires.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
     }
 }
 

@@ -11,20 +11,20 @@
 //! Failure: a worker that ends during a point (crash, kill, an error it reports on stderr), or
 //! a point that makes no progress for the hang limit, fails that point; the trio is then killed
 //! and its namespace removed, and the next point starts a new trio ([`TrioSlot`]). Progress is
-//! an interval answered by the circuit (its snapshot, which it publishes after every interval)
-//! or a worker's report; the hang limit is `max(floor, 10 x the longest point this slot has
+//! a worker's report about the point: the circuit's [`StatusKind::Progress`] (at most every
+//! 100 ms while it answers intervals), a `Ready` or a `PointDone`; the hang limit is `max(floor, 10 x the longest point this slot has
 //! flown)`, the floor being 30 s (`FLYLOOP_TRIO_HANG_S` sets another floor).
 //!
 //! Process instance ids are those of a run of its own: sim 1, sensors 2, circuit 3, so a
 //! point's files are the same bytes whichever way it was flown.
 
 use crate::clean::FileLock;
-use crate::procs::{die_with_launcher, executable, new_run_id, EventLog};
+use crate::procs::{die_with_launcher, executable, new_run_id, pin_command_to, EventLog};
 use crate::run::{run_in_dir, Outcome};
 use crate::scenario::Resolved;
 use anyhow::{anyhow, bail, Context};
-use protocol::control::{BeginPoint, Control, ControlKind, SnapshotMsg, Status, StatusKind};
-use protocol::services::{Inbox, Ipc, Outbox, RunNamespace, Topic, TransportError};
+use protocol::control::{BeginPoint, Control, ControlKind, Status, StatusKind};
+use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, TransportError};
 use protocol::Header;
 use serde_json::json;
 use std::collections::VecDeque;
@@ -35,11 +35,50 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// Whether a sweep's trios run on a CPU each (`FLYLOOP_TRIO_PIN`): trio `j`'s three workers
+/// on CPU `j mod cores`, when there are no more jobs than cores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrioPin {
+    /// The workers run on any CPU.
+    Off,
+    /// Each trio's three workers share one CPU.
+    Workers,
+    /// And the launcher's thread that serves the trio shares it while a point flies.
+    All,
+}
+
+impl TrioPin {
+    /// `FLYLOOP_TRIO_PIN`: `off`, `workers` or `all`; not set: [`TrioPin::DEFAULT`].
+    pub fn from_env() -> anyhow::Result<TrioPin> {
+        match std::env::var("FLYLOOP_TRIO_PIN") {
+            Err(_) => Ok(Self::DEFAULT),
+            Ok(v) => match v.trim() {
+                "off" => Ok(TrioPin::Off),
+                "workers" => Ok(TrioPin::Workers),
+                "all" => Ok(TrioPin::All),
+                _ => bail!("FLYLOOP_TRIO_PIN = {v:?}: allowed \"off\", \"workers\" or \"all\""),
+            },
+        }
+    }
+
+    pub const DEFAULT: TrioPin = TrioPin::Off;
+
+    /// The CPU of job `job` of `jobs`, if its trio is pinned.
+    pub fn cpu_of(self, job: usize, jobs: usize) -> Option<usize> {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        (self != TrioPin::Off && jobs <= cores).then_some(job % cores)
+    }
+}
+
 /// The hang limit's floor when `FLYLOOP_TRIO_HANG_S` does not set one.
 pub const HANG_FLOOR_S: f64 = 30.0;
 
 /// Hang limit (longest time without progress) = max(floor, this x the longest point flown).
 pub const HANG_FACTOR: u32 = 10;
+
+/// Longest sleep of the launcher between looks at a trio's workers (ended? a signal?) while it
+/// waits for their reports.
+const CHECK_EVERY: Duration = Duration::from_millis(20);
 
 /// The three workers: (label, executable, instance).
 const WORKERS: [(&str, u64); 3] = [
@@ -143,9 +182,8 @@ struct Worker {
 struct Links {
     points: Outbox<BeginPoint>,
     control: Outbox<Control>,
+    /// The workers' reports: `Ready`, `PointDone`, and the circuit's `Progress`.
     status: Inbox<Status>,
-    /// The circuit's snapshots: the sign that the point progresses.
-    snapshots: Inbox<SnapshotMsg>,
     _node: iceoryx2::node::Node<Ipc>,
 }
 
@@ -178,8 +216,9 @@ fn slot_events(dir: &Path) -> anyhow::Result<EventLog> {
 }
 
 impl Trio {
-    /// Starts a trio whose logs and events go into `dir`, and waits until its workers listen.
-    pub fn start(dir: &Path) -> anyhow::Result<Trio> {
+    /// Starts a trio whose logs and events go into `dir` (its workers on CPU `pin` alone, if
+    /// given), and waits until its workers listen.
+    pub fn start(dir: &Path, pin: Option<usize>) -> anyhow::Result<Trio> {
         for (n, _) in WORKERS {
             executable(n)?;
         }
@@ -194,7 +233,6 @@ impl Trio {
             points: Outbox::open(&node, &ns, Topic::Points)?,
             control: Outbox::open(&node, &ns, Topic::Control)?,
             status: Inbox::open(&node, &ns, Topic::Status)?,
-            snapshots: Inbox::open(&node, &ns, Topic::Snapshots)?,
             _node: node,
         };
         let mut trio = Trio {
@@ -207,7 +245,7 @@ impl Trio {
             _lock: Some(lock),
         };
         for (label, instance) in WORKERS {
-            trio.spawn(dir, label, instance)?;
+            trio.spawn(dir, label, instance, pin)?;
         }
         let pids: Vec<_> = trio
             .workers
@@ -216,14 +254,20 @@ impl Trio {
             .collect();
         trio.events.log(
             "trio_started",
-            json!({"trio": format!("{id:016x}"), "workers": pids}),
+            json!({"trio": format!("{id:016x}"), "workers": pids, "cpu": pin}),
         );
         trio.await_status(StatusKind::Ready, id, Duration::from_secs(30))
             .context("starting the trio")?;
         Ok(trio)
     }
 
-    fn spawn(&mut self, dir: &Path, label: &'static str, instance: u64) -> anyhow::Result<()> {
+    fn spawn(
+        &mut self,
+        dir: &Path,
+        label: &'static str,
+        instance: u64,
+        pin: Option<usize>,
+    ) -> anyhow::Result<()> {
         let exe = executable(label)?;
         let log = std::fs::OpenOptions::new()
             .create(true)
@@ -241,6 +285,9 @@ impl Trio {
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
         die_with_launcher(&mut cmd);
+        if let Some(cpu) = pin {
+            pin_command_to(&mut cmd, cpu);
+        }
         let mut child = cmd
             .spawn()
             .with_context(|| format!("cannot start {}", exe.display()))?;
@@ -268,8 +315,8 @@ impl Trio {
     }
 
     /// A worker that has ended: why, in words.
-    fn ended(&mut self) -> Option<String> {
-        for w in &mut self.workers {
+    fn ended(workers: &mut [Worker]) -> Option<String> {
+        for w in workers {
             if let Ok(Some(st)) = w.child.try_wait() {
                 return Some(format!(
                     "the trio's {} (pid {}) ended with {st}: {}",
@@ -283,27 +330,33 @@ impl Trio {
     }
 
     /// Waits until every worker has sent a `kind` status about run `run_id`, a worker ends, a
-    /// signal arrives, or `limit` passes without progress (a report or an interval answered).
+    /// signal arrives, or `limit` passes without progress (a report about the run). It sleeps
+    /// on the status topic's listener, waking at least every [`CHECK_EVERY`] to look for ended
+    /// workers and signals.
     fn await_status(
         &mut self,
         kind: StatusKind,
         run_id: u64,
         limit: Duration,
     ) -> anyhow::Result<()> {
+        let links = self
+            .links
+            .as_ref()
+            .ok_or_else(|| anyhow!("the trio is stopped"))?;
+        let workers = &mut self.workers;
+        // Signals are the launcher's own (`crate::supervise::catch_termination`): a WaitSet
+        // that handled them would install iceoryx2's handler in their place.
+        let waitset = iceoryx2::prelude::WaitSetBuilder::new()
+            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| anyhow!("iceoryx2: cannot create a WaitSet: {e:?}"))?;
+        let _guard = waitset
+            .attach_notification(links.status.listener())
+            .map_err(|e| anyhow!("iceoryx2: cannot attach to the WaitSet: {e:?}"))?;
         let mut progress = Instant::now();
         let mut heard: Vec<u64> = Vec::new();
         loop {
-            let links = self
-                .links
-                .as_ref()
-                .ok_or_else(|| anyhow!("the trio is stopped"))?;
             let mut moved = false;
-            links
-                .snapshots
-                .receive_each(|m: &SnapshotMsg| -> Result<(), TransportError> {
-                    moved |= m.header.run_id == run_id;
-                    Ok(())
-                })?;
             links
                 .status
                 .receive_each(|s: &Status| -> Result<(), TransportError> {
@@ -322,7 +375,7 @@ impl Trio {
             if WORKERS.iter().all(|(_, i)| heard.contains(i)) {
                 return Ok(());
             }
-            if let Some(why) = self.ended() {
+            if let Some(why) = Self::ended(workers) {
                 bail!("{why}");
             }
             if crate::supervise::interrupted() {
@@ -340,7 +393,8 @@ impl Trio {
                     missing.join(" ")
                 );
             }
-            std::thread::sleep(Duration::from_millis(1));
+            // A signal only ends the wait early; `interrupted` above decides.
+            wait_once(&waitset, CHECK_EVERY, || links.status.drain_wakeups())?;
         }
     }
 
@@ -470,6 +524,10 @@ pub struct TrioSlot {
     trio: Option<Trio>,
     floor: Duration,
     longest: Duration,
+    /// The CPU of the slot's trios, if pinned.
+    pin: Option<usize>,
+    /// The launcher's thread joins the trio's CPU while a point flies.
+    pin_thread: bool,
     /// Trios started so far.
     pub started: usize,
 }
@@ -482,8 +540,18 @@ impl TrioSlot {
             trio: None,
             floor: hang_floor()?,
             longest: Duration::ZERO,
+            pin: None,
+            pin_thread: false,
             started: 0,
         })
+    }
+
+    /// The slot's trios run on CPU `cpu` alone (`None`: on any), with the launcher's thread
+    /// while a point flies if `thread`.
+    pub fn pinned(mut self, cpu: Option<usize>, thread: bool) -> Self {
+        self.pin = cpu;
+        self.pin_thread = thread && cpu.is_some();
+        self
     }
 
     /// The hang limit for the next point: the longest time it may go without progress.
@@ -500,12 +568,17 @@ impl TrioSlot {
         }
         if self.trio.is_none() {
             self.started += 1;
-            self.trio = Some(Trio::start(&self.dir)?);
+            self.trio = Some(Trio::start(&self.dir, self.pin)?);
         }
         let limit = self.limit();
         let trio = self.trio.as_mut().expect("started above");
         let t0 = Instant::now();
-        let r = trio.run_point(resolved, run_dir, limit);
+        let r = match self.pin {
+            Some(cpu) if self.pin_thread => {
+                crate::procs::on_cpu(cpu, || trio.run_point(resolved, run_dir, limit))
+            }
+            _ => trio.run_point(resolved, run_dir, limit),
+        };
         if trio.links.is_none() {
             // It failed the point and was killed: the next point gets a new trio.
             self.trio = None;

@@ -50,6 +50,14 @@ impl crate::header::Framed for CommandBatch {
     }
 }
 
+impl crate::header::Reusable for CommandBatch {
+    fn reset(&mut self) {
+        self.header = Header::default();
+        self.n = 0;
+        self.reserved = 0;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -27,6 +27,9 @@
 //!    kept) and drops every message whose header names another run. The sensors and the
 //!    circuit report [`StatusKind::Ready`] with the point's run id; the sim starts the first
 //!    interval when both have.
+//!    While it answers, the circuit reports [`StatusKind::Progress`] at most every 100 ms of
+//!    wall time (it publishes no snapshot per interval in a trio): the launcher's sign of
+//!    progress for the hang limit.
 //! 3. At the end of its part of the point each worker reports [`StatusKind::PointDone`] and
 //!    waits for the next `BeginPoint` or a [`ControlKind::Stop`]. A worker that fails a point
 //!    says why on stderr and ends; the launcher fails the point and starts a new trio.
@@ -104,6 +107,9 @@ pub enum StatusKind {
     /// A trio worker finished its part of the point `header.run_id`; `interval` is how many
     /// intervals it served.
     PointDone = 6,
+    /// A trio's circuit answers the point `header.run_id`: it has answered `interval` (sent
+    /// at most every 100 ms of wall time; the launcher's sign that the point is not hung).
+    Progress = 7,
 }
 
 impl StatusKind {
@@ -115,6 +121,7 @@ impl StatusKind {
             Self::Refused,
             Self::Failed,
             Self::PointDone,
+            Self::Progress,
         ]
         .into_iter()
         .find(|k| *k as u32 == v)

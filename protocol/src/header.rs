@@ -70,6 +70,18 @@ pub trait Framed {
     fn header(&self) -> &Header;
 }
 
+/// A large message whose writer sets every field a reader reads, so that a shared-memory
+/// slot can be reused without zeroing it whole first
+/// ([`crate::services::Outbox::send_reused`]).
+///
+/// [`Reusable::reset`] sets the header and every scalar field (counts, reserved words, per
+/// batch values) to zero; the arrays keep what an earlier message left in them. A writer then
+/// fills whole elements `..n` of each array, and readers read only the elements in use (the
+/// types' slice accessors), so the bytes a reader sees are those of a zeroed slot.
+pub trait Reusable: Framed {
+    fn reset(&mut self);
+}
+
 impl Framed for Header {
     fn header(&self) -> &Header {
         self
@@ -114,5 +126,54 @@ mod tests {
         assert!(matches!(h.check(8), Err(HeaderError::Run { .. })));
         h.protocol_version = PROTOCOL_VERSION + 1;
         assert!(matches!(h.check(7), Err(HeaderError::Version { .. })));
+    }
+}
+
+#[cfg(test)]
+mod reuse_tests {
+    use super::Reusable;
+    use crate::circuit_to_sim::CommandBatch;
+    use crate::sensors_to_circuit::MeasurementBatch;
+    use crate::sim_to_sensors::IntervalRecord;
+    use std::mem::{offset_of, size_of};
+
+    /// Fills a `T` with 0xFF bytes, resets it, and returns its bytes.
+    fn reset_bytes<T: Reusable>(msg: &mut T) -> Vec<u8> {
+        let p = msg as *mut T;
+        // SAFETY: flyloop messages are integers and floats: any bit pattern is a valid value.
+        unsafe { std::ptr::write_bytes(p, 0xFF, 1) };
+        msg.reset();
+        // SAFETY: reads the `size_of::<T>()` initialised bytes of the box.
+        unsafe { std::slice::from_raw_parts(p as *const u8, size_of::<T>()).to_vec() }
+    }
+
+    fn zero(bytes: &[u8], from: usize, to: usize, what: &str) {
+        let bad = (from..to).find(|i| bytes[*i] != 0);
+        assert_eq!(bad, None, "{what}: byte {bad:?} of {from}..{to} not reset");
+    }
+
+    #[test]
+    fn reset_zeroes_the_header_and_every_field_outside_the_arrays() {
+        let r = reset_bytes(&mut *IntervalRecord::boxed_zeroed());
+        zero(&r, 0, offset_of!(IntervalRecord, samples), "IntervalRecord");
+        assert_eq!(
+            r[offset_of!(IntervalRecord, samples)],
+            0xFF,
+            "arrays are kept"
+        );
+        let empty = crate::Header::default();
+        let m = reset_bytes(&mut *Box::new(MeasurementBatch::empty(empty)));
+        zero(
+            &m,
+            0,
+            offset_of!(MeasurementBatch, items),
+            "MeasurementBatch",
+        );
+        let tail = offset_of!(MeasurementBatch, first_step);
+        let phases = offset_of!(MeasurementBatch, wingbeat_phase);
+        zero(&m, tail, phases, "MeasurementBatch");
+        assert_eq!(m[phases], 0xFF, "arrays are kept");
+        let c = reset_bytes(&mut *Box::new(CommandBatch::empty(empty)));
+        zero(&c, 0, offset_of!(CommandBatch, items), "CommandBatch");
     }
 }

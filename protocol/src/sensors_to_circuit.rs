@@ -210,6 +210,20 @@ impl crate::header::Framed for MeasurementBatch {
     }
 }
 
+impl crate::header::Reusable for MeasurementBatch {
+    fn reset(&mut self) {
+        self.header = Header::default();
+        self.n = 0;
+        self.reserved = 0;
+        self.first_step = 0;
+        self.n_steps = 0;
+        self.n_spikes = 0;
+        self.dropped_spikes = 0;
+        self.reserved2 = 0;
+        self.dt_s = 0.0;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

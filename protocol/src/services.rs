@@ -10,6 +10,7 @@
 //! publisher `send` wakes nobody, so every send is followed by a `notify`, and receivers sleep in
 //! a `WaitSet` on the paired listener.
 
+use crate::header::Reusable;
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -306,6 +307,30 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
         self.notifier.notify().map_err(iox("notify"))?;
         Ok(())
     }
+
+    /// [`Outbox::send_with`] for a large message: the slot is not zeroed whole (for an
+    /// interval record that is about 117 KiB per interval), only [`Reusable::reset`], so
+    /// `fill` must write whole elements of every array up to the counts it sets.
+    pub fn send_reused(&self, fill: impl FnOnce(&mut T)) -> Result<(), TransportError>
+    where
+        T: Reusable,
+    {
+        let mut sample = self.publisher.loan_uninit().map_err(iox("loan a sample"))?;
+        let slot = sample.payload_mut();
+        // SAFETY: the slot's bytes are initialised: iceoryx2's data segment is a shared-memory
+        // file, zero when created, and each slot then holds zeros or an earlier message of
+        // this type. flyloop messages are plain `repr(C)` structs of integers and floats, for
+        // which every bit pattern is a valid value, so the slot is a valid `T`.
+        let sample = unsafe {
+            let msg = &mut *slot.as_mut_ptr();
+            msg.reset();
+            fill(msg);
+            sample.assume_init()
+        };
+        sample.send().map_err(iox("send a sample"))?;
+        self.notifier.notify().map_err(iox("notify"))?;
+        Ok(())
+    }
 }
 
 /// The receiving end of a topic: a subscriber and its paired listener.
@@ -430,7 +455,7 @@ pub fn run_relay<In, Out, E>(
 ) -> Result<(), RelayError<E>>
 where
     In: Debug + ZeroCopySend + crate::header::Framed + 'static,
-    Out: Debug + ZeroCopySend + 'static,
+    Out: Debug + ZeroCopySend + Reusable + 'static,
     E: std::error::Error + 'static,
 {
     let node = ns.node(s.node_name)?;
@@ -485,7 +510,7 @@ pub fn relay_run<In, Out, E>(
 ) -> Result<(), RelayError<E>>
 where
     In: Debug + ZeroCopySend + crate::header::Framed + 'static,
-    Out: Debug + ZeroCopySend + 'static,
+    Out: Debug + ZeroCopySend + Reusable + 'static,
     E: std::error::Error + 'static,
 {
     let mut done = 0u64;
@@ -498,7 +523,7 @@ where
                 return Ok(());
             }
             if failure.is_none() && !finished {
-                outbox.send_with(|out| {
+                outbox.send_reused(|out| {
                     if let Err(e) = answer(msg, out) {
                         failure = Some(e);
                     }

@@ -117,6 +117,17 @@ impl crate::header::Framed for IntervalRecord {
     }
 }
 
+impl crate::header::Reusable for IntervalRecord {
+    fn reset(&mut self) {
+        self.header = Header::default();
+        self.n_samples = 0;
+        self.n_applied = 0;
+        self.wingbeat_frequency_hz = 0.0;
+        self.dt_s = 0.0;
+        self.reference_pitch_rad = 0.0;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -358,7 +358,7 @@ impl Ports {
 /// Runs the next interval, taking the exchanges that arrive meanwhile, and publishes its record.
 fn run_interval(ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
     let mut err = None;
-    ports.records.send_with(|rec| {
+    ports.records.send_reused(|rec| {
         let mut take = |st: &mut SimStage| -> anyhow::Result<()> {
             ports.take_measurements(st)?;
             ports.take_commands(st)?;

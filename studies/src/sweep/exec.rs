@@ -133,8 +133,9 @@ fn clear_unfinished(dir: &Path) -> anyhow::Result<()> {
 /// How a worker will fly its points (what is handed to its thread).
 enum FlyerSpec {
     Fresh(Execution),
-    /// A trio slot keeping its logs in this folder.
-    Trio(PathBuf),
+    /// A trio slot keeping its logs in this folder, its trios on this CPU if pinned (with
+    /// the launcher's thread if true).
+    Trio(PathBuf, Option<usize>, bool),
 }
 
 /// How a worker flies its points.
@@ -502,6 +503,11 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         start: Instant::now(),
     });
     let trios = opts.mode == Execution::MultiProcess && !opts.fresh_processes;
+    let pin = if trios {
+        flight::trio::TrioPin::from_env()?
+    } else {
+        flight::trio::TrioPin::Off
+    };
     let mut flyers = Vec::new();
     for j in 0..jobs {
         flyers.push(if trios {
@@ -513,7 +519,7 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
             // Checked here, before any point flies (the slot is made by its worker thread:
             // iceoryx2 ports stay on the thread that opened them).
             TrioSlot::new(&dir)?;
-            FlyerSpec::Trio(dir)
+            FlyerSpec::Trio(dir, pin.cpu_of(j, jobs), pin == flight::trio::TrioPin::All)
         } else {
             FlyerSpec::Fresh(opts.mode)
         });
@@ -523,16 +529,18 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
     }
     let fates: Mutex<Vec<Option<Fate>>> = Mutex::new(vec![None; mine.len()]);
     let next = AtomicUsize::new(0);
-    let finished_all = std::sync::atomic::AtomicBool::new(false);
+    // Dropping `finished_all` wakes the progress thread at once: the sweep's scope does not
+    // wait out a progress tick after the last point.
+    let (finished_all, finished) = std::sync::mpsc::channel::<()>();
     let tty = is_tty();
     std::thread::scope(|scope| {
         if opts.progress {
             let progress = Arc::clone(&progress);
-            let finished_all = &finished_all;
             scope.spawn(move || {
                 let mut last_plain = Instant::now();
-                while !finished_all.load(Ordering::Acquire) {
-                    std::thread::sleep(Duration::from_millis(200));
+                while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                    finished.recv_timeout(Duration::from_millis(200))
+                {
                     if tty {
                         eprint!("\r{}\x1b[K", progress.line());
                     } else if last_plain.elapsed() > Duration::from_secs(10) {
@@ -549,8 +557,8 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
                 scope.spawn(move || {
                     let mut flyer = match spec {
                         FlyerSpec::Fresh(m) => Flyer::Fresh(m),
-                        FlyerSpec::Trio(dir) => match TrioSlot::new(&dir) {
-                            Ok(s) => Flyer::Trio(Box::new(s)),
+                        FlyerSpec::Trio(dir, cpu, thread) => match TrioSlot::new(&dir) {
+                            Ok(s) => Flyer::Trio(Box::new(s.pinned(cpu, thread))),
                             Err(_) => Flyer::Fresh(Execution::MultiProcess),
                         },
                     };
@@ -561,7 +569,7 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         for w in workers {
             let _ = w.join();
         }
-        finished_all.store(true, Ordering::Release);
+        drop(finished_all);
     });
     if opts.progress {
         if tty {
