@@ -96,3 +96,33 @@ pub fn bench_physics(wingbeats: u32, segments: u32) -> Result<BenchResult, SimEr
         fly: setup.fly.label(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The commanded flight schedules its stroke offset at every half wingbeat (the last
+    /// command is the sequence's term for the last half wingbeat flown) and flies off the
+    /// baseline flight; the uncommanded one schedules nothing.
+    #[test]
+    fn the_commanded_flight_commands_every_half_wingbeat() {
+        let setup = FlightSetup {
+            hover_start: crate::HoverStart::HeldBodyMean,
+            ..FlightSetup::default()
+        };
+        let start = FlightSim::new(&setup).unwrap();
+        let (mut plain, mut commanded) = (start.clone(), start.clone());
+        fly(&mut plain, 2, false);
+        fly(&mut commanded, 2, true);
+        assert_eq!(plain.step_index(), commanded.step_index());
+        let slot = Mode::StrokeOffset.slot();
+        assert_eq!(plain.command_levels(slot), vec![0.0]);
+        let levels = commanded.command_levels(slot);
+        assert_eq!(*levels.last().unwrap(), commanded_stroke_offset_rad(3));
+        assert!(commanded_stroke_offset_rad(3).abs() > 0.01);
+        assert!(commanded_stroke_offset_rad(3).abs() <= Mode::StrokeOffset.limit());
+        let (a, b) = (plain.sample(), commanded.sample());
+        assert_ne!(a.wing_angles_rad, b.wing_angles_rad);
+        assert_ne!(a.position_m, b.position_m);
+    }
+}

@@ -435,4 +435,16 @@ mod tests {
         );
         assert!(physics_verdict(4000.0).contains("NOT met (0.80x"));
     }
+
+    /// A baseline that prints no commanded rate (an older build) gives no commanded median,
+    /// and so no commanded ratio; with every round's rate it is the median.
+    #[test]
+    fn a_missing_commanded_rate_gives_no_commanded_median() {
+        assert_eq!(commanded_median(&[Some(1.0), None, Some(3.0)]), None);
+        assert_eq!(commanded_median(&[]), None);
+        assert_eq!(
+            commanded_median(&[Some(1.0), Some(5.0), Some(3.0)]),
+            Some(3.0)
+        );
+    }
 }
