@@ -11,6 +11,7 @@ use crate::scenario::{self, Resolved};
 use crate::summary;
 use anyhow::{bail, Context};
 use protocol::circuit_to_sim::CommandBatch;
+use protocol::header::Reusable;
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::sim_to_sensors::IntervalRecord;
 use serde_json::json;
@@ -230,14 +231,17 @@ pub fn run_twin(
     let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
     let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
     while !sim.finished() {
-        // The same zeroed buffers the shared-memory loans are.
-        rec.clear();
+        // Reused as the processes reuse their shared-memory slots (`Outbox::send_reused`):
+        // the header and scalars reset, the arrays written up to their counts and read no
+        // further, so the bytes read are those of a zeroed buffer (no 117 KiB memset per
+        // interval).
+        rec.reset();
         sim.run_interval(&mut rec)?;
-        *meas = MeasurementBatch::empty(protocol::Header::default());
+        meas.reset();
         sensors.answer(&rec, &mut meas)?;
         sim.accept_measurements(&meas)?;
         swaps.hand_over(meas.header.interval, &mut circuit, run_id)?;
-        *cmds = CommandBatch::empty(protocol::Header::default());
+        cmds.reset();
         circuit.answer(&meas, &mut cmds)?;
         sim.accept_commands(&cmds)?;
     }

@@ -241,8 +241,9 @@ fn fly(sweep: &Sweep, out: &Path, jobs: usize, mode: Execution) -> anyhow::Resul
 /// The physics of one round: `bench physics`, the commanded-pose flight and `threads` table
 /// flights at once.
 fn physics_round(wingbeats: u32, threads: usize) -> anyhow::Result<PhysicsRound> {
-    let table = sim::bench::bench_physics(wingbeats, 10)?.wingbeats_per_s;
-    let commanded = commanded_physics(wingbeats, 10)?;
+    // Both the table flight and the commanded one, side by side (sim::bench).
+    let one = sim::bench::bench_physics(wingbeats, 10)?;
+    let (table, commanded) = (one.wingbeats_per_s, one.commanded_wingbeats_per_s);
     let barrier = std::sync::Barrier::new(threads);
     let rates = std::thread::scope(|s| {
         let hs: Vec<_> = (0..threads)
@@ -262,40 +263,6 @@ fn physics_round(wingbeats: u32, threads: usize) -> anyhow::Result<PhysicsRound>
         commanded_wingbeats_per_s: commanded,
         concurrent_wingbeats_per_s: rates.iter().sum(),
     })
-}
-
-/// `bench physics`' flight with the wingstroke under command: a stroke-offset command
-/// scheduled every half wingbeat (small steps of a fixed sequence, well inside the mode's
-/// limit), blended as the sim blends a circuit's commands, so that every wing pose is computed
-/// as in a closed-loop flight. Wingbeats per wall second in the fastest of `segments` timed
-/// pieces, each from the same hover state.
-pub fn commanded_physics(wingbeats: u32, segments: u32) -> anyhow::Result<f64> {
-    let mut start = sim::FlightSim::new(&sim::FlightSetup::default())?;
-    start.run_wingbeats(1);
-    let segments = segments.max(1);
-    let per = (wingbeats / segments).max(1);
-    let mut best = f64::INFINITY;
-    for _ in 0..segments {
-        let mut s = start.clone();
-        let t0 = Instant::now();
-        fly_commanded(&mut s, per);
-        best = best.min(t0.elapsed().as_secs_f64());
-        std::hint::black_box(s.sample());
-    }
-    Ok(per as f64 / best)
-}
-
-/// Flies `wingbeats` with a new stroke-offset command at every half wingbeat.
-fn fly_commanded(s: &mut sim::FlightSim, wingbeats: u32) {
-    use protocol::modes::{Mode, MAX_MODES};
-    let half = u64::from(s.steps_per_wingbeat() / 2);
-    for k in 0..2 * u64::from(wingbeats) {
-        let mut amps = [0.0; MAX_MODES];
-        // 0.02 rad at most: a gentle pitch command, far from the mode's 0.8 rad limit.
-        amps[Mode::StrokeOffset.slot()] = 0.02 * ((k % 7) as f64 / 3.0 - 1.0);
-        s.schedule_command(s.step_index(), &amps);
-        s.run_steps(half);
-    }
 }
 
 /// Flies the sweep in `mode` into a fresh folder under `root` (removed afterwards): its wall
@@ -518,28 +485,6 @@ mod tests {
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
         assert!(median(&[]).is_nan());
-    }
-
-    #[test]
-    fn the_commanded_flight_computes_poses_off_the_table() {
-        // The commanded benchmark must fly other wing angles than the table's (else it would
-        // time the table's poses again), and stay a flight (finite, near hover).
-        let mut table = sim::FlightSim::new(&sim::FlightSetup::default()).unwrap();
-        table.run_wingbeats(1);
-        let mut commanded = table.clone();
-        table.run_wingbeats(3);
-        fly_commanded(&mut commanded, 3);
-        let (a, b) = (table.sample(), commanded.sample());
-        assert_eq!(a.step, b.step);
-        let moved = (a.wing_angles_rad[0] - b.wing_angles_rad[0]).abs();
-        assert!(moved > 1e-3, "stroke angle moved by {moved} rad only");
-        let (ea, eb) = (table.euler_deg(), commanded.euler_deg());
-        for k in 0..3 {
-            assert!(
-                eb[k].is_finite() && (ea[k] - eb[k]).abs() < 10.0,
-                "{ea:?} {eb:?}"
-            );
-        }
     }
 
     #[test]
