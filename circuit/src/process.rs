@@ -19,7 +19,7 @@ use protocol::control::{Control, ControlKind, SnapshotMsg, Status, StatusKind, A
 use protocol::scenario::{section, FallbackConfig, RunConfig};
 use protocol::schedule::{Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic};
+use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
 use protocol::Header;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
@@ -420,6 +420,7 @@ impl Process {
         self.status(ports, StatusKind::Ready, 0)?;
         wait_for_sim(ports, startup)?;
         let mut last_heard = Instant::now();
+        let mut said_silent: Option<Instant> = None;
         loop {
             let mut progressed = false;
             for c in self.drain_controls(ports)? {
@@ -464,7 +465,7 @@ impl Process {
                 last_heard = Instant::now();
                 continue;
             }
-            let w = wait_once(waitset, self.silent_after, || {
+            let w = wait_once(waitset, self.silent_after.min(RECHECK_EVERY), || {
                 ports.measurements.drain_wakeups();
                 ports.control.drain_wakeups();
                 ports.status_in.drain_wakeups();
@@ -484,11 +485,15 @@ impl Process {
                 if ports.node.wait(Duration::ZERO).is_err() && self.fault != Fault::IgnoreSigterm {
                     bail!("terminated by a signal");
                 }
-                eprintln!(
-                    "flyloop-circuit {instance}: no measurements for {:.1} s after interval {:?}",
-                    last_heard.elapsed().as_secs_f64(),
-                    self.last_answered
-                );
+                // Said once per silence limit (the wait wakes every RECHECK_EVERY).
+                if said_silent.is_none_or(|t| t.elapsed() >= self.silent_after) {
+                    said_silent = Some(Instant::now());
+                    eprintln!(
+                        "flyloop-circuit {instance}: no measurements for {:.1} s after interval {:?}",
+                        last_heard.elapsed().as_secs_f64(),
+                        self.last_answered
+                    );
+                }
                 if last_heard.elapsed() >= self.silent_after * 30 {
                     bail!(
                         "no measurements for {:.0} s: the sensor process is gone",

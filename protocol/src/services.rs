@@ -88,6 +88,13 @@ fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> TransportError {
     }
 }
 
+/// Longest sleep of a process waiting in a `WaitSet` for its next input: after it the process
+/// looks at its inboxes again, notified or not. Silence is still judged by its own limit
+/// (`fallback.silent_after_s`); this only bounds what a lost wake-up can cost. Through trios, a
+/// 10 s stall at a point's first interval was seen about once in 1000 points (a wait that
+/// slept its whole silence limit, cause not found); with this it costs at most 50 ms.
+pub const RECHECK_EVERY: std::time::Duration = std::time::Duration::from_millis(50);
+
 /// What one wait in a `WaitSet` saw ([`wait_once`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Wakeup {
@@ -516,6 +523,8 @@ where
     let mut done = 0u64;
     let mut finished = false;
     let mut last_heard = std::time::Instant::now();
+    // Inputs found after a wait that timed out: wake-ups that never came.
+    let (mut rechecking, mut missed) = (false, 0u64);
     while !finished {
         let mut failure = None;
         let got = inbox.receive_each(|msg: &In| -> Result<(), TransportError> {
@@ -537,11 +546,17 @@ where
             return Err(RelayError::Stage(e));
         }
         if got > 0 {
+            if rechecking {
+                missed += 1;
+            }
             last_heard = std::time::Instant::now();
             continue;
         }
-        let w = wait_once(waitset, s.silent_after, || inbox.drain_wakeups())?;
+        let w = wait_once(waitset, s.silent_after.min(RECHECK_EVERY), || {
+            inbox.drain_wakeups()
+        })?;
         let woke = w.notified;
+        rechecking = !woke;
         if w.terminate {
             return Err(RelayError::Terminated {
                 done,
@@ -559,6 +574,14 @@ where
                 total: s.intervals,
             });
         }
+    }
+    if missed > 0 {
+        eprintln!(
+            "{}: {missed} input(s) of the {} topic found only by the {} ms recheck (a wake-up that never came)",
+            s.node_name,
+            s.input.name(),
+            RECHECK_EVERY.as_millis()
+        );
     }
     Ok(())
 }

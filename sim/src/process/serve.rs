@@ -7,7 +7,7 @@ use protocol::circuit_to_sim::CommandBatch;
 use protocol::control::{Control, ControlKind, Status, StatusKind};
 use protocol::scenario::{section, FallbackConfig, FallbackPolicy};
 use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic};
+use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
 use protocol::sim_to_sensors::IntervalRecord;
 use protocol::worker::{report, Next, PointInbox};
 use protocol::Header;
@@ -429,13 +429,15 @@ impl Watch {
                 stage.fill_from_fallback(self.policy)?;
                 return Ok(());
             }
-            let w =
-                wait_once(waitset, self.silent_after, || ports.drain_all()).with_context(|| {
-                    format!(
-                        "waiting for the commands of interval {}",
-                        stage.next_interval()
-                    )
-                })?;
+            let w = wait_once(waitset, self.silent_after.min(RECHECK_EVERY), || {
+                ports.drain_all()
+            })
+            .with_context(|| {
+                format!(
+                    "waiting for the commands of interval {}",
+                    stage.next_interval()
+                )
+            })?;
             let woke = w.notified;
             if w.terminate {
                 bail!(
