@@ -96,6 +96,20 @@ fn cpu_set(cpu: usize) -> libc::cpu_set_t {
     }
 }
 
+/// The CPUs the calling thread may run on (empty if they cannot be read).
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a valid cpu_set_t buffer of its own size; CPU_ISSET reads inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|c| libc::CPU_ISSET(*c, &set))
+            .collect()
+    }
+}
+
 /// Runs `f` with the calling thread on CPU `cpu` alone, then gives the thread back the CPUs it
 /// had (a pinned trio's launcher thread while it flies a point).
 pub fn on_cpu<R>(cpu: usize, f: impl FnOnce() -> R) -> R {
@@ -120,16 +134,15 @@ pub fn on_cpu<R>(cpu: usize, f: impl FnOnce() -> R) -> R {
 }
 
 /// Puts a process to be started on CPU `cpu` alone (a trio's workers, see
-/// [`crate::trio::TrioPin`]). A CPU the process may not use makes its start fail.
+/// [`crate::trio::TrioPin`]). A pin is only for speed: if the CPU cannot be set, the process
+/// starts unpinned.
 pub fn pin_command_to(cmd: &mut Command, cpu: usize) {
     use std::os::unix::process::CommandExt;
     let set = cpu_set(cpu);
     // SAFETY: sched_setaffinity is async-signal-safe, as pre_exec requires.
     unsafe {
         cmd.pre_exec(move || {
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
             Ok(())
         });
     }

@@ -36,7 +36,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Whether a sweep's trios run on a CPU each (`FLYLOOP_TRIO_PIN`): trio `j`'s three workers
-/// on CPU `j mod cores`, when there are no more jobs than cores.
+/// on the `j mod n`-th of the `n` CPUs the launcher may use, when there are no more jobs than
+/// those CPUs. A trio's loop is sequential (at a delay below one exchange interval), so it
+/// loses no parallelism on one CPU, and its wake-ups stay on that CPU instead of waking an
+/// idle virtual CPU (docs/design.md, "Worker trios").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TrioPin {
     /// The workers run on any CPU.
@@ -61,12 +64,13 @@ impl TrioPin {
         }
     }
 
-    pub const DEFAULT: TrioPin = TrioPin::Off;
+    pub const DEFAULT: TrioPin = TrioPin::All;
 
     /// The CPU of job `job` of `jobs`, if its trio is pinned.
     pub fn cpu_of(self, job: usize, jobs: usize) -> Option<usize> {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        (self != TrioPin::Off && jobs <= cores).then_some(job % cores)
+        let cpus = crate::procs::allowed_cpus();
+        (self != TrioPin::Off && !cpus.is_empty() && jobs <= cpus.len())
+            .then(|| cpus[job % cpus.len()])
     }
 }
 
@@ -607,6 +611,19 @@ mod tests {
         let mut s = r.clone();
         s.scenario.processes.circuit = Some(vec!["python3".into()]);
         assert!(cannot_serve(&s).unwrap().contains("processes.circuit"));
+    }
+
+    #[test]
+    fn pinned_trios_use_the_cpus_the_launcher_may_use_one_each() {
+        let cpus = crate::procs::allowed_cpus();
+        assert!(!cpus.is_empty());
+        assert_eq!(TrioPin::Off.cpu_of(0, 1), None);
+        for job in 0..cpus.len() {
+            assert_eq!(TrioPin::All.cpu_of(job, cpus.len()), Some(cpus[job]));
+            assert_eq!(TrioPin::Workers.cpu_of(job, cpus.len()), Some(cpus[job]));
+        }
+        // More jobs than CPUs: nobody is pinned.
+        assert_eq!(TrioPin::All.cpu_of(0, cpus.len() + 1), None);
     }
 
     #[test]
