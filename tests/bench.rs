@@ -150,14 +150,18 @@ fn bench_cosim_json_reports_the_floor_beside_each_delay() {
     assert_eq!(delays, [0.0, 1.0, 2.0]);
     assert_eq!(runs[0]["verdict"], "no target");
     assert!(runs[0]["target_ratio"].is_null());
-    for r in &runs[1..] {
+    // One interval of delay is sequential by the schedule (the default scenario senses at
+    // every interval's start), two leave one interval to spare.
+    let ahead: Vec<u64> = runs
+        .iter()
+        .map(|r| r["ahead_intervals"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ahead, [0, 0, 1], "{b}");
+    for (r, start) in runs[1..].iter().zip(["sequential", "pipelined"]) {
         let ratio = num(r, "ratio_multi_over_in");
         let verdict = if ratio <= 1.1 { "met" } else { "NOT met" };
         assert_eq!(r["verdict"], verdict, "{r}");
-        assert!(
-            r["reason"].as_str().unwrap().starts_with("pipelined"),
-            "{r}"
-        );
+        assert!(r["reason"].as_str().unwrap().starts_with(start), "{r}");
     }
     // Unpinned after the pinned ring: the machine's cores are all there.
     let cores = b["machine"]["cores"].as_u64().unwrap() as usize;

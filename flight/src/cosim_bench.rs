@@ -34,6 +34,9 @@ const RING_ROUNDS: u64 = 2000;
 pub struct DelayRow {
     pub delay_wingbeats: f64,
     pub delay_intervals: f64,
+    /// Intervals the schedule lets the sim integrate while a round trip is on its way
+    /// ([`ahead_intervals`]): 0 is sequential.
+    pub ahead_intervals: u64,
     pub in_process_s: f64,
     pub multi_process_s: f64,
     pub multi_process_pinned_s: f64,
@@ -89,6 +92,25 @@ pub struct Measured {
     pub multi_process_pinned_s: f64,
     pub ratio_multi_over_in: f64,
     pub ratio_pinned_over_in: f64,
+    /// Intervals the sim may integrate between publishing a measurement and needing its
+    /// command ([`ahead_intervals`]): 0 is a sequential loop, 1 or more a pipeline.
+    pub ahead_intervals: u64,
+}
+
+/// How many intervals the sim can integrate, under `cfg`, while a measurement's round trip is
+/// on its way: the fewest, over the first measurements, of the intervals between the one that
+/// publishes a measurement and the one before which its command must be held, less one. A
+/// measurement at an interval's start (step `kS`) is published with interval `k`; with a delay
+/// of exactly one interval its command acts at the boundary `(k+1)S`, so the sim must hold it
+/// before integrating interval `k+1`: no interval to spare, the round trip is on the critical
+/// path (docs/design.md §2). A pipeline needs more than one interval of delay there.
+pub fn ahead_intervals(cfg: &protocol::schedule::ScheduleConfig) -> anyhow::Result<u64> {
+    let s = protocol::schedule::Schedule::new(cfg)?;
+    let per = u64::from(s.steps_per_wingbeat()) / u64::from(cfg.exchanges_per_wingbeat);
+    Ok((0..32)
+        .map(|m| (s.action(m).step / per).saturating_sub(s.interval_of(m) + 1))
+        .min()
+        .unwrap_or(0))
 }
 
 /// The verdict of one delay, from its medians, the ring's floor and the machine.
@@ -97,27 +119,43 @@ pub fn judge(m: &Measured, floor: &RingFloor, machine: &Machine) -> DelayRow {
     let interval = us(m.in_process_s);
     let overhead = us(m.multi_process_s - m.in_process_s);
     let delay_intervals = m.delay_wingbeats * m.exchanges_per_wingbeat as f64;
-    let pipelined = delay_intervals >= 1.0 - 1e-9;
+    // The target is the issue's: 1.1x from a delay of one interval on. Whether the loop can
+    // overlap is the schedule's to say (ahead_intervals).
+    let targeted = delay_intervals >= 1.0 - 1e-9;
+    let pipelined = m.ahead_intervals >= 1;
     let (rt, send) = (floor.round_trip_s * 1e6, floor.send_s * 1e6);
     let floor_ratio = 1.0 + if pipelined { send } else { rt } / interval;
     let ratio = m.ratio_multi_over_in;
-    let (target_ratio, verdict) = if !pipelined {
+    let (target_ratio, verdict) = if !targeted {
         (None, "no target".to_string())
     } else if ratio <= PIPELINED_TARGET_RATIO {
         (Some(PIPELINED_TARGET_RATIO), "met".to_string())
     } else {
         (Some(PIPELINED_TARGET_RATIO), "NOT met".to_string())
     };
-    let reason = if !pipelined {
+    let sequential = format!(
+        "sequential: each exchange waits for a three-hop round trip, {rt:.1} us in the bare ring (floor {floor_ratio:.3}x); the loop pays {overhead:.1} us per exchange over the twin's {interval:.1} us interval"
+    );
+    let reason = if !targeted {
+        sequential
+    } else if !pipelined {
+        let verdict = if ratio <= PIPELINED_TARGET_RATIO {
+            "met all the same".to_string()
+        } else {
+            format!(
+                "the {PIPELINED_TARGET_RATIO}x target is impossible here: the floor alone is {floor_ratio:.3}x"
+            )
+        };
         format!(
-            "sequential: each exchange waits for a three-hop round trip, {rt:.1} us in the bare ring (floor {floor_ratio:.3}x); the loop pays {overhead:.1} us per exchange over the twin's {interval:.1} us interval"
+            "{sequential}. The schedule makes this delay sequential: a measurement at an interval's start is published with that interval, and {delay_intervals:.0} interval(s) later its command acts at the next boundary, before which the sim must hold it, so no interval is left to overlap with the round trip; {verdict} (a pipeline needs a delay of more than one interval)"
         )
     } else {
-        pipelined_reason(ratio, delay_intervals, interval, overhead, floor, machine)
+        pipelined_reason(ratio, m.ahead_intervals, interval, overhead, floor, machine)
     };
     DelayRow {
         delay_wingbeats: m.delay_wingbeats,
         delay_intervals,
+        ahead_intervals: m.ahead_intervals,
         in_process_s: m.in_process_s,
         multi_process_s: m.multi_process_s,
         multi_process_pinned_s: m.multi_process_pinned_s,
@@ -137,17 +175,17 @@ pub fn judge(m: &Measured, floor: &RingFloor, machine: &Machine) -> DelayRow {
 /// send cost, or the cores.
 fn pipelined_reason(
     ratio: f64,
-    delay_intervals: f64,
+    ahead_intervals: u64,
     interval_us: f64,
     overhead_us: f64,
     floor: &RingFloor,
     machine: &Machine,
 ) -> String {
     let (rt, send) = (floor.round_trip_s * 1e6, floor.send_s * 1e6);
-    let window = delay_intervals * interval_us;
+    let window = ahead_intervals as f64 * interval_us;
     let allowed = (PIPELINED_TARGET_RATIO - 1.0) * interval_us;
     let head = format!(
-        "pipelined: the sim runs {delay_intervals:.0} interval(s) ({window:.0} us) ahead; the bare ring's send costs it {send:.1} us per exchange (floor {:.3}x) and its round trip ({rt:.1} us) {} the window; the loop pays {overhead_us:.1} us per exchange, {allowed:.1} us allowed",
+        "pipelined: the sim runs {ahead_intervals} interval(s) ({window:.0} us) ahead; the bare ring's send costs it {send:.1} us per exchange (floor {:.3}x) and its round trip ({rt:.1} us) {} the window; the loop pays {overhead_us:.1} us per exchange, {allowed:.1} us allowed",
         1.0 + send / interval_us,
         if rt < window { "fits in" } else { "exceeds" }
     );
@@ -162,15 +200,21 @@ fn pipelined_reason(
         "the target is impossible here: this VM's wake-up latency makes the round trip longer than the delay window, so the sim waits for its commands".to_string()
     } else if send >= allowed {
         "the target is impossible here: the transport's own send already costs more than the allowance".to_string()
+    } else if machine.cores < 3 {
+        // Fewer cores than processes is the structural reason; the load is said beside it.
+        format!(
+            "the transport is not the cost (its floor is {share:.0} % of the allowance): three processes share {} cores, so the sensors and the circuit take turns on the sim's core{}",
+            machine.cores,
+            if loaded {
+                format!(" (and the load average was {:.1} before the bench)", machine.load_before)
+            } else {
+                String::new()
+            }
+        )
     } else if loaded {
         format!(
             "the transport is not the cost (its floor is {share:.0} % of the allowance): the machine was loaded (load average {:.1} before the bench, on {} cores), so the three processes did not get a core each and the sensors and the circuit took the sim's; measure on a quiet machine",
             machine.load_before, machine.cores
-        )
-    } else if machine.cores < 3 {
-        format!(
-            "the transport is not the cost (its floor is {share:.0} % of the allowance): three processes share {} cores, so the sensors and the circuit take turns on the sim's core",
-            machine.cores
         )
     } else {
         format!(
@@ -285,7 +329,9 @@ fn measure_delay(
         r_pinned.push(p / i);
     }
     let per_wb = resolved.scenario.schedule.exchanges_per_wingbeat;
+    let ahead = ahead_intervals(&resolved.scenario.schedule)?;
     Ok(Measured {
+        ahead_intervals: ahead,
         delay_wingbeats: delay,
         exchanges_per_wingbeat: per_wb,
         exchanges: (wingbeats * per_wb as u64) as f64,
@@ -303,6 +349,8 @@ mod tests {
 
     fn measured(delay_wb: f64, ip: f64, mp: f64) -> Measured {
         Measured {
+            // Measurements at interval starts: one interval of delay leaves none to spare.
+            ahead_intervals: ((delay_wb * 2.0).round() as u64).saturating_sub(1),
             delay_wingbeats: delay_wb,
             exchanges_per_wingbeat: 2,
             exchanges: 2000.0,
@@ -337,14 +385,18 @@ mod tests {
 
     #[test]
     fn a_pipelined_delay_is_judged_against_the_target() {
-        let met = judge(&measured(0.5, 1.0, 1.08), &FLOOR, &QUIET);
-        assert_eq!((met.verdict.as_str(), met.delay_intervals), ("met", 1.0));
+        // Two intervals of delay: one to spare, the floor is the send's.
+        let met = judge(&measured(1.0, 1.0, 1.008), &FLOOR, &QUIET);
+        assert_eq!((met.verdict.as_str(), met.delay_intervals), ("met", 2.0));
         assert_eq!(met.target_ratio, Some(PIPELINED_TARGET_RATIO));
         assert!(
             (met.floor_ratio - 1.016).abs() < 1e-12,
             "{}",
             met.floor_ratio
         );
+        assert!(met
+            .reason
+            .starts_with("pipelined: the sim runs 1 interval(s)"));
         let missed = judge(&measured(1.0, 1.0, 1.2), &FLOOR, &QUIET);
         assert_eq!(
             (missed.verdict.as_str(), missed.delay_intervals),
@@ -354,28 +406,77 @@ mod tests {
         let two = Machine { cores: 2, ..QUIET };
         let r = judge(&measured(1.0, 1.0, 1.2), &FLOOR, &two);
         assert!(r.reason.contains("share 2 cores"), "{}", r.reason);
+        // Fewer cores than processes is said first even when the load is up as well.
+        let busy = Machine {
+            cores: 2,
+            load_before: 0.7,
+            ..QUIET
+        };
+        let r = judge(&measured(1.0, 1.0, 1.2), &FLOOR, &busy);
+        assert!(
+            r.reason.contains("share 2 cores") && r.reason.contains("load average was 0.7"),
+            "{}",
+            r.reason
+        );
+    }
+
+    #[test]
+    fn one_interval_of_delay_is_sequential_by_the_schedule() {
+        // Measured on the 2-core AMD VM: 1.33x at Td = 1 interval with a round-trip floor of
+        // 1.33x. The target stays, the floor is the round trip's and the reason says why.
+        let r = judge(&measured(0.5, 1.0, 1.2), &FLOOR, &QUIET);
+        assert_eq!((r.verdict.as_str(), r.target_ratio), ("NOT met", Some(1.1)));
+        assert!((r.floor_ratio - 1.18).abs() < 1e-12, "{}", r.floor_ratio);
+        assert!(
+            r.reason
+                .contains("The schedule makes this delay sequential")
+                && r.reason
+                    .contains("impossible here: the floor alone is 1.180x"),
+            "{}",
+            r.reason
+        );
+    }
+
+    #[test]
+    fn the_schedule_leaves_an_interval_to_spare_only_beyond_one_interval_of_delay() {
+        let cfg = |delay: f64, ts: f64, phase: f64| protocol::schedule::ScheduleConfig {
+            delay_wingbeats: delay,
+            sensing_interval_wingbeats: ts,
+            sensing_phase_wingbeats: phase,
+            ..Default::default()
+        };
+        // Half-wingbeat intervals, sensing at every interval's start (the default scenario).
+        assert_eq!(ahead_intervals(&cfg(0.0, 0.5, 0.0)).unwrap(), 0);
+        assert_eq!(ahead_intervals(&cfg(0.5, 0.5, 0.0)).unwrap(), 0);
+        assert_eq!(ahead_intervals(&cfg(1.0, 0.5, 0.0)).unwrap(), 1);
+        assert_eq!(ahead_intervals(&cfg(1.5, 0.5, 0.0)).unwrap(), 2);
+        // Sensing late in an interval: one interval of delay reaches past the next boundary
+        // but one, so the sim has an interval to spare.
+        assert_eq!(ahead_intervals(&cfg(0.5, 0.5, 0.4)).unwrap(), 0);
+        assert_eq!(ahead_intervals(&cfg(0.75, 0.5, 0.4)).unwrap(), 1);
     }
 
     #[test]
     fn a_missed_target_names_its_reason() {
-        // A 600 us round trip does not fit in one 500 us interval: the sim waits.
+        // A 600 us round trip does not fit in the one 500 us interval the sim has to spare
+        // at two intervals of delay: the sim waits.
         let slow = RingFloor {
             round_trip_s: 600e-6,
             send_s: 8e-6,
         };
-        let r = judge(&measured(0.5, 1.0, 1.3), &slow, &QUIET);
+        let r = judge(&measured(1.0, 1.0, 1.3), &slow, &QUIET);
         assert!(
             r.reason.contains("exceeds the window") && r.reason.contains("impossible"),
             "{}",
             r.reason
         );
-        // Loaded: the floor is small, the cores are taken.
+        // Loaded, on enough cores: the floor is small, the cores are taken.
         let loaded = Machine {
-            cores: 2,
+            cores: 4,
             load_before: 6.0,
             load_after: 6.0,
         };
-        let r = judge(&measured(0.5, 1.0, 1.3), &FLOOR, &loaded);
+        let r = judge(&measured(1.0, 1.0, 1.3), &FLOOR, &loaded);
         assert!(
             r.reason.contains("load average 6.0") && r.reason.contains("not the cost"),
             "{}",
