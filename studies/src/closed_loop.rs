@@ -20,6 +20,7 @@
 //! direction of the gyro loop: an offset of the sensed pitch moves the whole controlled flight
 //! to another steady state, a multiplier of exactly 1 that says nothing about stability.
 
+use crate::bounds::{above, number, whole};
 use anyhow::{bail, Context};
 use circuit::process::FramedCircuit;
 use flight::scenario::set_dotted;
@@ -545,7 +546,7 @@ pub struct ClosedLoopArgs {
     pub json: bool,
     /// Refuse a Ts whose period with the wingbeat (the least common multiple: p wingbeats for
     /// Ts = p/q) is longer than this, wingbeats.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = whole(1, 100_000).parser::<u64>())]
     pub max_period_wingbeats: u64,
     /// Also find the largest stable delay Td for the scenario's Ts (scan, then bisection on
     /// the largest multiplier's modulus).
@@ -555,13 +556,13 @@ pub struct ClosedLoopArgs {
     #[arg(long, value_name = "FROM:TO:STEP")]
     pub sweep_ts: Option<String>,
     /// Largest delay searched, wingbeats.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 4.0, value_parser = above(0.0, flight::settings::MAX_DELAY_WINGBEATS).parser::<f64>())]
     pub max_delay_wingbeats: f64,
     /// Step of the delay scan before bisection, wingbeats.
-    #[arg(long, default_value_t = 0.125)]
+    #[arg(long, default_value_t = 0.125, value_parser = number(1e-4, flight::settings::MAX_DELAY_WINGBEATS).parser::<f64>())]
     pub delay_scan_step: f64,
     /// Bisection stops when the bracket is this narrow, wingbeats.
-    #[arg(long, default_value_t = 1.0 / 256.0)]
+    #[arg(long, default_value_t = 1.0 / 256.0, value_parser = number(1e-9, 1.0).parser::<f64>())]
     pub delay_tolerance: f64,
     /// Choose the gains: the (K_THETA, K_OMEGA) of the grid (--k-theta, --k-omega) whose pitch
     /// modes (every multiplier but the heave mode's) have the smallest largest modulus at the
@@ -571,7 +572,7 @@ pub struct ClosedLoopArgs {
     pub tune_gains: bool,
     /// The gain rule's bound on the controlled orbit's steady pitch offset (its mean pitch
     /// minus the uncontrolled hover orbit's), degrees.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = above(0.0, 90.0).parser::<f64>())]
     pub max_offset_deg: f64,
     /// Grid of K_THETA for --tune-gains, FROM:TO:STEP (rad per rad).
     #[arg(long, default_value = "-1.0:-0.05:0.05", allow_hyphen_values = true)]
@@ -583,17 +584,17 @@ pub struct ClosedLoopArgs {
     #[arg(long, default_value = "runs/analysis/closed-loop")]
     pub out: PathBuf,
     /// Threads (default: every core); results do not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = whole(1, 1024).parser::<usize>())]
     pub jobs: Option<usize>,
     /// Relative finite-difference step of the monodromy matrix.
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = 1e-5, value_parser = above(0.0, 0.1).parser::<f64>())]
     pub fd_eps: f64,
     /// With --sweep-ts: at every Ts and every delay of FROM:TO:STEP, compare the linear
     /// verdict with a nonlinear flight from a 5-degree pitch-up start (agreement.csv).
     #[arg(long, value_name = "FROM:TO:STEP")]
     pub agreement_delays: Option<String>,
     /// Length of those flights, wingbeats.
-    #[arg(long, default_value_t = 240)]
+    #[arg(long, default_value_t = 240, value_parser = whole(1, 100_000).parser::<u64>())]
     pub flight_wingbeats: u64,
 }
 

@@ -12,6 +12,7 @@ pub mod b1_gains;
 pub mod b1_study;
 pub mod basis_tools;
 pub mod bench;
+pub mod bounds;
 pub mod circuit_tools;
 pub mod closed_loop;
 pub mod physics;

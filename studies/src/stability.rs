@@ -254,19 +254,9 @@ fn speeds(args: &Floquet) -> anyhow::Result<Vec<f64>> {
     let Some(s) = &args.sweep else {
         return Ok(args.vertical_speed_m_s.clone());
     };
-    let p: Vec<f64> = s
-        .split(':')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--sweep {s}: want FROM:TO:STEP"))?;
-    if p.len() != 3 || p[2].is_nan() || p[2] <= 0.0 || p[1] < p[0] {
-        anyhow::bail!("--sweep {s}: want FROM:TO:STEP with STEP > 0 and TO >= FROM");
-    }
-    let n = ((p[1] - p[0]) / p[2] + 1e-9).floor() as usize;
-    // Rounded to 1e-9 so that the speeds print as given.
-    Ok((0..=n)
-        .map(|i| ((p[0] + i as f64 * p[2]) * 1e9).round() / 1e9)
-        .collect())
+    // The grid the closed-loop analysis reads its FROM:TO:STEP options with: finite ends, a
+    // positive step, at most 100000 points, rounded to 1e-9 so that the speeds print as given.
+    crate::closed_loop::grid(s, "--sweep")
 }
 
 fn multipliers_json(a: &FloquetAnalysis) -> Vec<Value> {

@@ -4,25 +4,26 @@
 use anyhow::bail;
 use clap::Args;
 use studies::bench::{sweep_bench, SweepBenchOptions};
+use studies::bounds::whole;
 
 /// Arguments of `flyloop bench sweep`.
 #[derive(Debug, Clone, Args)]
 pub struct BenchSweepArgs {
     /// Fly one point in K of the phase diagram (1: all 1023 of it).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 16, value_parser = whole(1, 1023).parser::<usize>())]
     pub every: usize,
     /// Wingbeats per flight (default: the phase diagram's own, 120).
-    #[arg(long)]
+    #[arg(long, value_parser = whole(1, 100_000).parser::<u64>())]
     pub wingbeats: Option<u64>,
     /// Points flown at once, in each mode (default: the cores).
-    #[arg(long)]
+    #[arg(long, value_parser = whole(1, 1024).parser::<usize>())]
     pub jobs: Option<usize>,
     /// Wingbeats of each physics measurement (every round measures the physics anew).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = whole(1, 10_000_000).parser::<u32>())]
     pub physics_wingbeats: u32,
     /// Rounds: each measures the physics and flies the sweep in both modes (the order
     /// alternating), and each sweep is judged against its own round's physics; medians.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = whole(1, 1000).parser::<usize>())]
     pub rounds: usize,
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -100,10 +101,10 @@ pub fn sweep(a: &BenchSweepArgs) -> anyhow::Result<()> {
 #[derive(Debug, Clone, Args)]
 pub struct BenchCosimArgs {
     /// Wingbeats per run.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = whole(1, 100_000).parser::<u64>())]
     pub wingbeats: u64,
     /// Rounds (in-process, multi-process, multi-process on one core) per delay.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = whole(1, 1000).parser::<u32>())]
     pub repeats: u32,
     #[arg(long)]
     pub json: bool,

@@ -3,6 +3,7 @@
 
 use clap::Args;
 use std::path::PathBuf;
+use studies::bounds::whole;
 use studies::circuit_tools::{self as tools, Drawing};
 
 /// Arguments of `flyloop circuit draw`.
@@ -19,13 +20,13 @@ pub struct DrawArgs {
 #[derive(Debug, Clone, Args)]
 pub struct BenchCircuitArgs {
     /// Neurons in the random sparse circuit.
-    #[arg(long, default_value_t = 5000)]
+    #[arg(long, default_value_t = 5000, value_parser = whole(1, 10_000_000).parser::<usize>())]
     pub neurons: usize,
     /// Incoming edges per neuron.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = whole(1, 1000).parser::<usize>())]
     pub fan_in: usize,
     /// Updates to time.
-    #[arg(long, default_value_t = 20000)]
+    #[arg(long, default_value_t = 20000, value_parser = whole(1, 1_000_000_000).parser::<usize>())]
     pub updates: usize,
 }
 

@@ -4,6 +4,7 @@
 use super::flags::{load_fly, FlyAirArgs};
 use clap::Args;
 use std::path::PathBuf;
+use studies::bounds::whole;
 use studies::physics;
 
 /// Arguments of `flyloop tethered`.
@@ -50,7 +51,7 @@ pub struct BenchPhysicsArgs {
     #[arg(long)]
     pub json: bool,
     /// Wingbeats to time.
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = whole(1, 10_000_000).parser::<u32>())]
     pub wingbeats: u32,
     /// Another `flyloop` executable (say a build of an earlier commit) to measure beside this
     /// one: both run `bench physics` as child processes, alternately, and the ratio of their
@@ -59,7 +60,7 @@ pub struct BenchPhysicsArgs {
     pub baseline: Option<PathBuf>,
     /// Rounds of the side-by-side measurement (each runs both executables once, the order
     /// swapped every round).
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 6, value_parser = whole(1, 1000).parser::<u32>())]
     pub rounds: u32,
 }
 

@@ -165,12 +165,23 @@ pub fn rational(x: f64, max_den: u64) -> Option<(u64, u64)> {
     None
 }
 
+/// The most points [`critical_value`]'s scan evaluates.
+pub const MAX_SCAN_POINTS: usize = 100_000;
+
+/// The most halvings of [`critical_value`]'s bisection: past about 60 a bracket of doubles
+/// stops narrowing, so a tolerance finer than the numbers can hold ends here.
+pub const MAX_BISECTIONS: usize = 64;
+
 /// Largest stable parameter value by a scan and bisection: `modulus(d)` is the largest
 /// multiplier's modulus at `d`. The scan walks `lo, lo + step, ...` up to `hi` and finds the
 /// last grid point that is stable before the first unstable one following it (the first
 /// stable-to-unstable crossing from `lo` up); bisection then narrows it to `tol`. Returns
 /// `None` when `lo` itself is unstable, `Some(hi)` when every grid point is stable.
 /// Values on the scan are returned in `trace` (parameter, modulus), in evaluation order.
+///
+/// A scan of more than [`MAX_SCAN_POINTS`] points or a tolerance that is not positive is
+/// refused (a step of 0 used to scan forever, a tolerance of 0 to bisect forever), and the
+/// bisection stops after [`MAX_BISECTIONS`] halvings whatever the tolerance.
 pub fn critical_value(
     lo: f64,
     hi: f64,
@@ -179,6 +190,18 @@ pub fn critical_value(
     modulus: &mut dyn FnMut(f64) -> anyhow::Result<f64>,
     trace: &mut Vec<(f64, f64)>,
 ) -> anyhow::Result<Option<f64>> {
+    if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+        anyhow::bail!("the scan from {lo} to {hi}: allowed finite ends, the upper one larger");
+    }
+    if !(step.is_finite() && step > 0.0 && (hi - lo) / step <= MAX_SCAN_POINTS as f64) {
+        anyhow::bail!(
+            "scan step {step}: allowed a finite number of at least {} (the scan from {lo} to {hi} in at most {MAX_SCAN_POINTS} points)",
+            (hi - lo) / MAX_SCAN_POINTS as f64
+        );
+    }
+    if !(tol.is_finite() && tol > 0.0) {
+        anyhow::bail!("tolerance {tol}: allowed a finite number more than 0");
+    }
     let mut eval = |d: f64, trace: &mut Vec<(f64, f64)>| -> anyhow::Result<f64> {
         let m = modulus(d)?;
         trace.push((d, m));
@@ -200,7 +223,10 @@ pub fn critical_value(
     let Some(mut b) = b else {
         return Ok(Some(hi));
     };
-    while b - a > tol {
+    for _ in 0..MAX_BISECTIONS {
+        if b - a <= tol {
+            break;
+        }
         let mid = 0.5 * (a + b);
         if eval(mid, trace)? >= 1.0 {
             b = mid;
@@ -414,6 +440,28 @@ mod tests {
             critical_value(0.0, 2.0, 0.25, 1e-6, &mut g, &mut trace).unwrap(),
             None
         );
+    }
+
+    /// Issue 32, item 12: a scan step of 0 scanned forever and a tolerance of 0 bisected
+    /// forever (at 100 % CPU); both are refused now, and a tolerance finer than a double can
+    /// hold ends after the bisection's cap.
+    #[test]
+    fn a_zero_step_or_tolerance_is_refused_instead_of_looping() {
+        let mut f = |d: f64| Ok(0.5 + d);
+        let mut trace = Vec::new();
+        for step in [0.0, -0.1, f64::NAN, 1e-9] {
+            let e = critical_value(0.0, 2.0, step, 1e-6, &mut f, &mut trace).unwrap_err();
+            assert!(e.to_string().starts_with("scan step"), "{e}");
+        }
+        for tol in [0.0, -1.0, f64::NAN] {
+            let e = critical_value(0.0, 2.0, 0.25, tol, &mut f, &mut trace).unwrap_err();
+            assert!(e.to_string().starts_with("tolerance"), "{e}");
+        }
+        trace.clear();
+        let c = critical_value(0.0, 2.0, 0.25, 1e-300, &mut f, &mut trace)
+            .unwrap()
+            .unwrap();
+        assert!((c - 0.5).abs() < 1e-12 && trace.len() <= 2 + 8 + MAX_BISECTIONS);
     }
 
     #[test]
