@@ -185,7 +185,9 @@ fn corpus(out_root: &std::path::Path) -> Vec<Case> {
                 "--set".into(),
                 set.into(),
             ],
-            run: vec![
+            // Five wingbeats if it were accepted (unless the case is about the wingbeats: a
+            // path given twice is refused).
+            run: [
                 "run".into(),
                 default.clone(),
                 "--set".into(),
@@ -194,7 +196,12 @@ fn corpus(out_root: &std::path::Path) -> Vec<Case> {
                 set.into(),
                 "--out".into(),
                 out,
-            ],
+            ]
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| !(set.starts_with("run.wingbeats=") && (*k == 2 || *k == 3)))
+            .map(|(_, a)| a)
+            .collect(),
             expect: vec![expect.to_string(), format!("--set {set}")],
             sweep: false,
         });

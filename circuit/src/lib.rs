@@ -59,7 +59,7 @@ pub mod synth;
 pub use build::build;
 pub use engine::{Activation, Circuit, NodeKind};
 pub use error::{CircuitError, Problem};
-pub use shipped::{load, load_spec, validate_file};
+pub use shipped::{load, load_reporting_all, load_spec, validate_file, CircuitProblems};
 pub use snapshot::{RestoreReport, Snapshot};
 pub use spec::{parse, Spec};
 pub use stage::{CircuitConfig, CircuitStage};

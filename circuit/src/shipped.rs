@@ -7,7 +7,7 @@
 use crate::build::build;
 use crate::engine::Circuit;
 use crate::error::CircuitError;
-use crate::spec::{parse, Spec};
+use crate::spec::{parse_reporting_all, Refused, Spec};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -47,14 +47,27 @@ fn is_bare_name(file: &str) -> bool {
 
 /// Resolves `file` (a shipped name or a path relative to `base_dir`) and parses it.
 pub fn load_spec(file: &str, base_dir: &Path) -> Result<Spec, CircuitError> {
+    let (spec, refused) = load_spec_reporting_all(file, base_dir)?;
+    match refused.into_iter().next() {
+        None => Ok(spec),
+        Some(first) => Err(first.error),
+    }
+}
+
+/// [`load_spec`], going on past a parameter, node or edge that is refused
+/// ([`crate::spec::parse_reporting_all`]).
+fn load_spec_reporting_all(
+    file: &str,
+    base_dir: &Path,
+) -> Result<(Spec, Vec<Refused>), CircuitError> {
     if is_bare_name(file) {
         if let Some(text) = shipped(file) {
-            return parse(text, &format!("circuits/{file}.toml"));
+            return parse_reporting_all(text, &format!("circuits/{file}.toml"));
         }
     }
     let path = base_dir.join(file);
-    match std::fs::read_to_string(&path) {
-        Ok(text) => parse(&text, &path.display().to_string()),
+    match protocol::scenario::read_input_file(&path) {
+        Ok(text) => parse_reporting_all(&text, &path.display().to_string()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound && is_bare_name(file) => {
             Err(CircuitError::NotFound {
                 name: file.to_string(),
@@ -75,13 +88,120 @@ pub fn load(
     build(&load_spec(file, base_dir)?, overrides)
 }
 
-/// Validates a circuit file on disk (or a shipped name) and returns its one-line summary.
-pub fn validate_file(path: &Path) -> Result<String, CircuitError> {
-    let file = path.to_string_lossy();
+/// Validates a circuit file on disk (or a shipped name) and returns its one-line summary, or
+/// every problem it has, each with its file and line.
+///
+/// The circuit is built; at a problem, the node or edge it points at is set aside (a node with
+/// the edges that name it) and the rest built again, so that one pass reports the problems of
+/// every node and edge. A problem that only follows from what was set aside (it names a node
+/// taken out) is not reported; a problem of the `[params]` table, of the file's syntax or of
+/// its shape ends the search.
+pub fn validate_file(path: &Path) -> Result<String, CircuitProblems> {
     // An empty base leaves a relative path relative to the working directory, as given.
-    let circuit = load(&file, Path::new(""), &BTreeMap::new())?;
+    let circuit = load_reporting_all(&path.to_string_lossy(), Path::new(""), &BTreeMap::new())?;
     Ok(format!("{} OK: {}", circuit.source(), circuit.summary()))
 }
+
+/// [`load`], reporting every problem as [`validate_file`] does.
+pub fn load_reporting_all(
+    file: &str,
+    base_dir: &Path,
+    overrides: &BTreeMap<String, f64>,
+) -> Result<Circuit, CircuitProblems> {
+    let (mut spec, refused) =
+        load_spec_reporting_all(file, base_dir).map_err(|e| CircuitProblems(vec![e]))?;
+    let mut all = Vec::new();
+    // Quoted, as messages name them: a later problem that names one only follows from it.
+    let mut set_aside: Vec<String> = Vec::new();
+    for r in refused {
+        if let Some(n) = r.name {
+            spec.edges.retain(|e| e.from.value != n && e.to.value != n);
+            set_aside.push(format!("{n:?}"));
+        }
+        all.push(r.error);
+    }
+    while all.len() < MAX_REPORTED {
+        let e = match build(&spec, overrides) {
+            Ok(circuit) if all.is_empty() => return Ok(circuit),
+            Ok(_) => break,
+            Err(e @ CircuitError::Invalid { .. }) => e,
+            Err(e) => {
+                all.push(e);
+                break;
+            }
+        };
+        let line = e.line();
+        let text = e.to_string();
+        if !set_aside.iter().any(|n| text.contains(n.as_str())) {
+            all.push(e);
+        }
+        match line.and_then(|l| set_aside_item_at(&mut spec, l)) {
+            Some(name) => set_aside.push(format!("{name:?}")),
+            None => break,
+        }
+    }
+    Err(CircuitProblems(all))
+}
+
+/// The most problems [`validate_file`] reports.
+const MAX_REPORTED: usize = 100;
+
+/// Takes out of `spec` the node or edge whose table holds `line` (a node with every edge that
+/// names it) and returns its name; `None` when the line is not in a node's or an edge's table.
+fn set_aside_item_at(spec: &mut Spec, line: usize) -> Option<String> {
+    let node = spec
+        .nodes
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| n.line <= line)
+        .max_by_key(|(_, n)| n.line);
+    let edge = spec
+        .edges
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.line <= line)
+        .max_by_key(|(_, e)| e.line);
+    let param_after = |start: usize| spec.params.iter().any(|p| p.line > start && p.line <= line);
+    match (node, edge) {
+        (Some((i, n)), e) if e.is_none_or(|(_, e)| e.line < n.line) => {
+            if param_after(n.line) {
+                return None;
+            }
+            let name = spec.nodes.remove(i).name;
+            spec.edges
+                .retain(|e| e.from.value != name && e.to.value != name);
+            Some(name)
+        }
+        (_, Some((i, e))) => {
+            if param_after(e.line) {
+                return None;
+            }
+            Some(spec.edges.remove(i).name)
+        }
+        _ => None,
+    }
+}
+
+/// Every problem [`validate_file`] found, in the order found.
+#[derive(Debug)]
+pub struct CircuitProblems(pub Vec<CircuitError>);
+
+impl std::fmt::Display for CircuitProblems {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0.as_slice() {
+            [one] => write!(f, "{one}"),
+            all => {
+                write!(f, "{} problems:", all.len())?;
+                for e in all {
+                    write!(f, "\n  {e}")?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+impl std::error::Error for CircuitProblems {}
 
 #[cfg(test)]
 mod tests {

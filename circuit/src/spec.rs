@@ -389,6 +389,27 @@ impl Ctx<'_> {
 
 /// Parses circuit-file text. `file` labels the text in error messages.
 pub fn parse(text: &str, file: &str) -> Result<Spec, CircuitError> {
+    let (spec, problems) = parse_reporting_all(text, file)?;
+    match problems.into_iter().next() {
+        None => Ok(spec),
+        Some(first) => Err(first.error),
+    }
+}
+
+/// A parameter, node or edge [`parse_reporting_all`] refused: the problem, and the name of the
+/// parameter or node it left out (whose uses then name nothing), if it was one of those.
+#[derive(Debug)]
+pub struct Refused {
+    pub error: CircuitError,
+    pub name: Option<String>,
+}
+
+/// [`parse`], going on past a parameter, node or edge that is refused: the circuit of
+/// everything else, and each refusal in file order within parameters, nodes and edges (the
+/// first is what [`parse`] returns). A file that is not TOML, or not of the circuit file's
+/// shape, is refused whole.
+pub fn parse_reporting_all(text: &str, file: &str) -> Result<(Spec, Vec<Refused>), CircuitError> {
+    let mut refused = Vec::new();
     let ctx = Ctx {
         file,
         lines: Lines::new(text),
@@ -413,13 +434,17 @@ pub fn parse(text: &str, file: &str) -> Result<Spec, CircuitError> {
             toml::Value::Integer(i) => *i as f64,
             toml::Value::Float(f) => *f,
             other => {
-                return Err(ctx.err(
-                    line,
-                    Problem::BadValue {
-                        what: format!("parameter {name:?}"),
-                        reason: format!("expected a number, found a {}", other.type_str()),
-                    },
-                ))
+                refused.push(Refused {
+                    error: ctx.err(
+                        line,
+                        Problem::BadValue {
+                            what: format!("parameter {name:?}"),
+                            reason: format!("expected a number, found a {}", other.type_str()),
+                        },
+                    ),
+                    name: Some(name.clone()),
+                });
+                continue;
             }
         };
         params.push(ParamSpec {
@@ -432,22 +457,38 @@ pub fn parse(text: &str, file: &str) -> Result<Spec, CircuitError> {
 
     let mut nodes = Vec::with_capacity(raw.nodes.len());
     for n in &raw.nodes {
-        nodes.push(node(&ctx, n)?);
+        match node(&ctx, n) {
+            Ok(spec) => nodes.push(spec),
+            Err(error) => refused.push(Refused {
+                error,
+                name: Some(n.name.get_ref().clone()),
+            }),
+        }
     }
 
     let mut edges = Vec::with_capacity(raw.edges.len());
     let mut edge_lines: HashMap<String, usize> = HashMap::new();
     for e in &raw.edges {
-        let edge = edge(&ctx, e)?;
+        let edge = match edge(&ctx, e) {
+            Ok(edge) => edge,
+            Err(error) => {
+                refused.push(Refused { error, name: None });
+                continue;
+            }
+        };
         if let Some(&first_line) = edge_lines.get(&edge.name) {
             let line = e.name.as_ref().map_or(edge.line, |n| ctx.line(n));
-            return Err(ctx.err(
-                line,
-                Problem::DuplicateEdge {
-                    name: edge.name,
-                    first_line,
-                },
-            ));
+            refused.push(Refused {
+                error: ctx.err(
+                    line,
+                    Problem::DuplicateEdge {
+                        name: edge.name,
+                        first_line,
+                    },
+                ),
+                name: None,
+            });
+            continue;
         }
         edge_lines.insert(edge.name.clone(), edge.line);
         edges.push(edge);
@@ -458,14 +499,15 @@ pub fn parse(text: &str, file: &str) -> Result<Spec, CircuitError> {
         .and_then(|s| s.to_str())
         .unwrap_or(file)
         .to_string();
-    Ok(Spec {
+    let spec = Spec {
         name: raw.circuit.name.unwrap_or(stem),
         description: raw.circuit.description.unwrap_or_default(),
         source: file.to_string(),
         params,
         nodes,
         edges,
-    })
+    };
+    Ok((spec, refused))
 }
 
 fn node(ctx: &Ctx, n: &RawNode) -> Result<NodeSpec, CircuitError> {

@@ -406,6 +406,16 @@ fn run_title(run_dir: &Path) -> String {
     if !pert.is_empty() {
         parts.push(pert.join(", "));
     }
+    // An open-loop flight used neither circuit nor sensors nor the sensing schedule.
+    let open_loop = protocol::rundir::read_json(&run_dir.join(protocol::rundir::MANIFEST))
+        .is_ok_and(|m| {
+            let open = crate::run::Execution::OpenLoop.name();
+            m["mode"] == open || m["execution"] == open
+        });
+    if open_loop {
+        parts.push("open loop (trimmed wingstroke, no sensors, no circuit)".to_string());
+        return format!("{name}: {}", parts.join(", "));
+    }
     if let Some(c) = text("circuit", "file") {
         let c = Path::new(&c)
             .file_stem()

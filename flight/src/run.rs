@@ -31,7 +31,7 @@ pub enum Execution {
 }
 
 impl Execution {
-    fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Execution::MultiProcess => "multi-process",
             Execution::InProcess => "in-process",
@@ -48,17 +48,26 @@ pub struct Outcome {
     pub wall_s: f64,
 }
 
+/// What an open-loop flight (`flyloop fly --open-loop`) did not use of its scenario: written
+/// under the heading of its `scenario.toml` and in its manifest (`open_loop`), and what its
+/// plot's title says instead of a circuit, sensors and schedule.
+pub const OPEN_LOOP_NOTE: &str = "open loop: the trimmed wingstroke, no sensors and no circuit; \
+the [sensors], [circuit], [fallback], [restart] and [[swap]] sections and the schedule's \
+sensing and delay were not used";
+
 /// Checks `run.name`, which names the run's folder under `runs/`: a plain file name, so a
 /// run never writes outside `runs/`.
 pub fn check_run_name(name: &str) -> anyhow::Result<()> {
     let bad = name.is_empty()
         || name == "."
         || name == ".."
-        || name.chars().any(|c| c == '/' || c == '\\' || c == '\0');
+        || name.chars().any(|c| c == '/' || c == '\\' || c == '\0')
+        || name.len() > crate::settings::MAX_LABEL_BYTES;
     if bad {
         bail!(
-            "run.name = {name:?}: allowed a plain name without path separators (it names the \
-             run's folder under runs/; use --out to write elsewhere)"
+            "run.name = {name:?}: allowed a plain name of at most {} bytes without path \
+             separators (it names the run's folder under runs/; use --out to write elsewhere)",
+            crate::settings::MAX_LABEL_BYTES
         );
     }
     Ok(())
@@ -111,7 +120,10 @@ pub fn run_with(
         ),
     };
     let own_namespace = mode == Execution::MultiProcess;
-    let manifest_extra = json!({"pinned_to_one_core": opts.pin_one_core});
+    let mut manifest_extra = json!({"pinned_to_one_core": opts.pin_one_core});
+    if mode == Execution::OpenLoop {
+        manifest_extra["open_loop"] = json!(OPEN_LOOP_NOTE);
+    }
     run_in_dir(
         resolved,
         run_dir,
@@ -155,7 +167,8 @@ pub fn run_in_dir(
         None
     };
     let scenario_path = run_dir.join("scenario.toml");
-    scenario::write_resolved(resolved, &scenario_path)?;
+    let note = (mode_name == Execution::OpenLoop.name()).then_some(OPEN_LOOP_NOTE);
+    scenario::write_resolved_noted(resolved, &scenario_path, note)?;
     let mut events = EventLog::create(run_dir)?;
     events.log(
         "run_started",
@@ -345,10 +358,11 @@ mod tests {
         for ok in ["default", "pitch-recovery", "a.b"] {
             assert!(check_run_name(ok).is_ok(), "{ok}");
         }
-        for bad in ["", ".", "..", "a/b", "a\\b", "../x"] {
+        let long = "n".repeat(300);
+        for bad in ["", ".", "..", "a/b", "a\\b", "../x", long.as_str()] {
             let e = check_run_name(bad).unwrap_err().to_string();
             assert!(
-                e.contains("allowed a plain name without path separators"),
+                e.contains("allowed a plain name of at most 128 bytes without path separators"),
                 "{bad}: {e}"
             );
         }

@@ -132,6 +132,19 @@ pub fn parse_set(s: &str) -> anyhow::Result<(String, String)> {
     Ok((k.trim().to_string(), v.trim().to_string()))
 }
 
+/// Refuses a dotted path that two `--set` overrides give: one of them would be dropped without
+/// a word (the last used to win), so the command line is refused, naming the path and both.
+pub fn refuse_repeated_sets<'a>(sets: impl IntoIterator<Item = &'a str>) -> anyhow::Result<()> {
+    let mut seen: std::collections::BTreeMap<String, &str> = Default::default();
+    for s in sets {
+        let Ok((k, _)) = parse_set(s) else { continue };
+        if let Some(first) = seen.insert(k.clone(), s) {
+            bail!("--set {k} is given twice (--set {first} and --set {s}): give each path once");
+        }
+    }
+    Ok(())
+}
+
 /// Whether a scenario value names a file (and so is taken relative to the file that names it):
 /// it has a path separator or ends in `.toml` or `.json`; otherwise it is a built-in name.
 pub fn is_file_ref(s: &str) -> bool {
@@ -179,7 +192,7 @@ pub fn load_labelled(file: Option<&Path>, sets: &[(String, String)]) -> anyhow::
                     }
                 );
             }
-            let text = std::fs::read_to_string(p)
+            let text = protocol::scenario::read_input_file(p)
                 .with_context(|| format!("cannot read scenario {}", p.display()))?;
             let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
             let base = if base.as_os_str().is_empty() {
@@ -190,6 +203,11 @@ pub fn load_labelled(file: Option<&Path>, sets: &[(String, String)]) -> anyhow::
             (text, p.display().to_string(), base)
         }
     };
+    refuse_repeated_sets(
+        sets.iter()
+            .filter(|(_, l)| l.starts_with("--set "))
+            .map(|(s, _)| s.as_str()),
+    )?;
     let mut sources = Origin::file(&origin, &text);
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| anyhow!("{origin}: {e}"))?;
     for (s, label) in sets {
@@ -197,12 +215,50 @@ pub fn load_labelled(file: Option<&Path>, sets: &[(String, String)]) -> anyhow::
         set_dotted(&mut table, &k, &v).with_context(|| label.clone())?;
         sources.add_override(&k, label.clone());
     }
-    let found = settings::check_table(&table, true);
+    // Every problem in one pass: the fields' own checks, then the checks that tie fields
+    // together and the files they name, over the fields that passed (a field refused by its
+    // own check is left out, so it takes its default there and is not reported twice).
+    let mut found = settings::check_table(&table, true);
+    let checked = if found.is_empty() {
+        table.clone()
+    } else {
+        let mut rest = table.clone();
+        for p in &found {
+            remove_dotted(&mut rest, &p.path);
+        }
+        rest
+    };
+    let scenario = match into_scenario(checked, &base, &origin) {
+        Ok(s) => s,
+        Err(e) if found.is_empty() => return Err(e),
+        // What is left does not make a scenario (a table missing a required field): the
+        // fields' own problems are all there is to report.
+        Err(_) => bail!("{}", sources.report(&found)),
+    };
+    let own = found.len();
+    for p in problems(&scenario) {
+        if !found[..own].iter().any(|q| q.path == p.path) {
+            found.push(p);
+        }
+    }
     if !found.is_empty() {
         bail!("{}", sources.report(&found));
     }
-    // The table passed the settings' own checks, so this can only fail on a field the table
-    // of settings does not describe yet.
+    let table =
+        toml::Table::try_from(&scenario).context("cannot serialize the resolved scenario")?;
+    Ok(Resolved {
+        scenario,
+        table,
+        origin,
+        sources,
+    })
+}
+
+/// The scenario a checked table describes, with its file paths made absolute against `base`
+/// (the scenario's folder).
+fn into_scenario(table: toml::Table, base: &Path, origin: &str) -> anyhow::Result<Scenario> {
+    // Every field left passed the settings' own checks, so this fails only on a field the
+    // table of settings does not describe yet, or on a table a refused field was taken from.
     let mut scenario: Scenario = toml::Value::Table(table)
         .try_into()
         .map_err(|e: toml::de::Error| anyhow!("{origin}: {}", e.message()))?;
@@ -220,22 +276,22 @@ pub fn load_labelled(file: Option<&Path>, sets: &[(String, String)]) -> anyhow::
             .into_owned();
     }
     if let Some(b) = scenario.fly.basis.as_mut() {
-        absolutize(&base, b);
+        absolutize(base, b);
     }
     if let Some(k) = scenario.fly.kinematics.as_mut() {
-        absolutize(&base, k);
+        absolutize(base, k);
     }
     if let Some(h) = scenario.sensors.haltere_file.as_mut() {
-        absolutize(&base, h);
+        absolutize(base, h);
     }
     if let Some(h) = scenario.sensors.sensilla_file.as_mut() {
-        absolutize(&base, h);
+        absolutize(base, h);
     }
-    absolutize(&base, &mut scenario.circuit.file);
+    absolutize(base, &mut scenario.circuit.file);
     for w in scenario.swap.iter_mut() {
-        absolutize(&base, &mut w.circuit);
+        absolutize(base, &mut w.circuit);
         if let Some(b) = w.binary.as_mut() {
-            absolutize(&base, b);
+            absolutize(base, b);
         }
     }
     for cmd in [
@@ -246,21 +302,34 @@ pub fn load_labelled(file: Option<&Path>, sets: &[(String, String)]) -> anyhow::
     .flatten()
     {
         for part in cmd.iter_mut() {
-            absolutize(&base, part);
+            absolutize(base, part);
         }
     }
-    let found = problems(&scenario);
-    if !found.is_empty() {
-        bail!("{}", sources.report(&found));
+    Ok(scenario)
+}
+
+/// Removes the field at a dotted path (`swap[1].circuit` included) from `table`, if it is there.
+fn remove_dotted(table: &mut toml::Table, path: &str) {
+    let parts: Vec<&str> = path.split('.').collect();
+    let Some((last, head)) = parts.split_last() else {
+        return;
+    };
+    let mut t = table;
+    for p in head {
+        let next = match p.split_once('[') {
+            Some((name, index)) => index
+                .trim_end_matches(']')
+                .parse::<usize>()
+                .ok()
+                .and_then(|i| t.get_mut(name)?.as_array_mut()?.get_mut(i)),
+            None => t.get_mut(*p),
+        };
+        match next.and_then(toml::Value::as_table_mut) {
+            Some(inner) => t = inner,
+            None => return,
+        }
     }
-    let table =
-        toml::Table::try_from(&scenario).context("cannot serialize the resolved scenario")?;
-    Ok(Resolved {
-        scenario,
-        table,
-        origin,
-        sources,
-    })
+    t.remove(*last);
 }
 
 /// Adds a scripted swap (the `flyloop run --swap-at-wingbeat` shorthand) and checks it.
@@ -464,11 +533,18 @@ fn circuit_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
         if matches!(e, circuit::CircuitError::UnknownOverride { .. }) {
             out.push(Problem::new("circuit.params", None, e.to_string()));
         } else {
-            out.push(Problem::new(
-                "circuit.file",
-                quoted(&s.circuit.file),
-                e.to_string(),
-            ));
+            // Every problem of the circuit file, as `flyloop validate` of the file reports them.
+            let all = match circuit::load_reporting_all(&s.circuit.file, here, &s.circuit.params) {
+                Err(all) => all.0,
+                Ok(_) => vec![e],
+            };
+            for e in all {
+                out.push(Problem::new(
+                    "circuit.file",
+                    quoted(&s.circuit.file),
+                    e.to_string(),
+                ));
+            }
         }
     }
     for (role, cmd) in [
@@ -554,20 +630,55 @@ fn sim_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
 
 /// Writes the resolved scenario to `path`.
 pub fn write_resolved(r: &Resolved, path: &Path) -> anyhow::Result<()> {
+    write_resolved_noted(r, path, None)
+}
+
+/// [`write_resolved`] with a note under the heading (comment lines): what of it the run did not
+/// use.
+pub fn write_resolved_noted(r: &Resolved, path: &Path, note: Option<&str>) -> anyhow::Result<()> {
+    let note: String = note
+        .map(|n| n.lines().map(|l| format!("# {l}\n")).collect())
+        .unwrap_or_default();
     let text = format!(
-        "# Resolved scenario (from {}), as every process of this run read it.\n{}",
+        "# Resolved scenario (from {}), as every process of this run read it.\n{note}{}",
         r.origin,
         toml::to_string(&r.table)?
     );
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// The default run directory: `runs/<name>-<utc time>`.
+/// The default run directory: `runs/<name>-<UTC time>`, the time in ISO 8601's basic form to
+/// the millisecond (`default-20251224T130034.500Z`): readable, free of the `:` some file
+/// systems refuse, and sorting as the runs were started.
 pub fn default_run_dir(name: &str) -> PathBuf {
     let t = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();
-    PathBuf::from("runs").join(format!("{name}-{}-{:03}", t.as_secs(), t.subsec_millis()))
+    PathBuf::from("runs").join(format!("{name}-{}", utc_stamp(t)))
+}
+
+/// `YYYYMMDDTHHMMSS.mmmZ` for a time since the Unix epoch (UTC; the proleptic Gregorian
+/// calendar, by the days-to-civil conversion of H. Hinnant, "chrono-Compatible Low-Level Date
+/// Algorithms").
+pub fn utc_stamp(since_epoch: std::time::Duration) -> String {
+    let secs = since_epoch.as_secs();
+    let (days, rest) = ((secs / 86_400) as i64, secs % 86_400);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}T{:02}{:02}{:02}.{:03}Z",
+        rest / 3600,
+        rest % 3600 / 60,
+        rest % 60,
+        since_epoch.subsec_millis()
+    )
 }
 
 #[cfg(test)]
@@ -590,6 +701,35 @@ mod tests {
         assert!(
             e.contains(&format!("{}", d.join("scenario.toml").display())),
             "{e}"
+        );
+    }
+
+    /// Issue 32, item 25: run folders were named by a Unix timestamp (`default-1766581234-500`).
+    /// The stamp is the UTC time, checked against dates worked out by hand (a leap day, the
+    /// epoch, the last second of a century), and sorts as the times do.
+    #[test]
+    fn a_run_folder_is_named_by_its_readable_utc_time() {
+        use std::time::Duration;
+        for (secs, ms, want) in [
+            (0, 0, "19700101T000000.000Z"),
+            (1_766_581_234, 500, "20251224T130034.500Z"),
+            (951_782_400, 7, "20000229T000000.007Z"),
+            (4_102_444_799, 999, "20991231T235959.999Z"),
+        ] {
+            let t = Duration::from_secs(secs) + Duration::from_millis(ms);
+            assert_eq!(utc_stamp(t), want);
+        }
+        let mut earlier = utc_stamp(Duration::ZERO);
+        for secs in (0..4_102_444_800u64).step_by(86_399 * 37) {
+            let now = utc_stamp(Duration::from_secs(secs));
+            assert!(now >= earlier, "{now} before {earlier}");
+            earlier = now;
+        }
+        let d = default_run_dir("default");
+        let n = d.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(
+            n.starts_with("default-20") && n.ends_with('Z') && n.len() == 28,
+            "{n}"
         );
     }
 
@@ -676,6 +816,38 @@ mod settings_tests {
             "{:?}",
             check_table(&t, true)
         );
+    }
+
+    /// Issue 32, item 17: the gusts' standard deviations had two ranges (the table: -max to
+    /// max; the sim: 0 to max). The table's range is the sim's, in the same words.
+    #[test]
+    fn the_gust_deviations_have_the_range_the_sim_enforces() {
+        for (path, field) in [("gusts.torque_sd_body_nm", 0), ("gusts.force_sd_body_n", 1)] {
+            let allowed = find(path).unwrap().ty.allowed();
+            let mut g = sim::process::GustsSection {
+                rate_per_wingbeat: 1.0,
+                ..Default::default()
+            };
+            let sd = if field == 0 {
+                &mut g.torque_sd_body_nm
+            } else {
+                &mut g.force_sd_body_n
+            };
+            sd[1] = -1e-12;
+            let e = g.gusts(10.0).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("allowed: {allowed} (")),
+                "{e} / {allowed}"
+            );
+            let mut t: toml::Table = toml::from_str(crate::scenario::DEFAULT_SCENARIO).unwrap();
+            crate::scenario::set_dotted(&mut t, path, "[0.0, -1e-12, 0.0]").unwrap();
+            let p = check_table(&t, true);
+            assert_eq!(p.len(), 1, "{p:?}");
+            assert!(
+                p[0].text().contains(&format!("allowed: {allowed} (")),
+                "{p:?}"
+            );
+        }
     }
 
     #[test]

@@ -15,6 +15,10 @@ use std::collections::BTreeMap;
 pub const MAX_DELAY_WINGBEATS: f64 = (protocol::services::QUEUE_DEPTH / 2 - 2) as f64;
 const MAX_STEPS: i64 = protocol::sim_to_sensors::MAX_STEPS_PER_INTERVAL as i64;
 const MAX_WINGBEATS: i64 = 100_000;
+/// The longest `run.name`, bytes: the run folder's name is the label and its time (about 25
+/// bytes more), and a file name may be at most 255 bytes.
+pub const MAX_LABEL_BYTES: usize = 128;
+pub use sim::process::{GUST_FORCE_SD_MAX_N, GUST_TORQUE_SD_MAX_NM};
 
 /// What a setting holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,8 +40,9 @@ pub enum Ty {
         open: bool,
         zero: bool,
     },
-    /// Three finite numbers, each from `-max` to `max`.
+    /// Three finite numbers, each from `min` to `max`.
     Vec3 {
+        min: f64,
         max: f64,
     },
     Bool,
@@ -115,6 +120,11 @@ const fn num(min: f64, max: f64) -> Ty {
     }
 }
 
+/// Three numbers, each from `-max` to `max`.
+const fn vec3(max: f64) -> Ty {
+    Ty::Vec3 { min: -max, max }
+}
+
 /// More than `min`, at most `max`.
 const fn above(min: f64, max: f64) -> Ty {
     Ty::Float {
@@ -150,15 +160,15 @@ pub const SETTINGS: &[Setting] = &[
     s("perturbation.pitch_deg", num(-180.0, 180.0), "deg", "initial pitch offset from trimmed hover, nose up positive"),
     s("perturbation.roll_deg", num(-180.0, 180.0), "deg", "initial roll, right wing down positive"),
     s("perturbation.yaw_deg", num(-180.0, 180.0), "deg", "initial yaw, nose left positive"),
-    s("perturbation.omega_body_deg_s", Ty::Vec3 { max: 20_000.0 }, "deg/s", "initial body angular velocity [x, y, z], body frame"),
+    s("perturbation.omega_body_deg_s", vec3(20_000.0), "deg/s", "initial body angular velocity [x, y, z], body frame"),
     req("perturbation.pulse.start_wingbeats", num(0.0, MAX_WINGBEATS as f64), "wingbeats", "start of a torque pulse (the pulse table is optional)"),
     req("perturbation.pulse.duration_wingbeats", above(0.0, MAX_WINGBEATS as f64), "wingbeats", "duration of the torque pulse"),
-    req("perturbation.pulse.torque_body_nm", Ty::Vec3 { max: 1e-5 }, "N m", "torque of the pulse [x, y, z], body frame"),
+    req("perturbation.pulse.torque_body_nm", vec3(1e-5), "N m", "torque of the pulse [x, y, z], body frame"),
     s("gusts.seed", int(0, i64::MAX), "", "seed of the gusts' generator (xoshiro256** seeded by splitmix64; independent of sensors.seed)"),
     s("gusts.rate_per_wingbeat", num(0.0, 4.0), "per wingbeat", "mean gust pulses per wingbeat: start times a Poisson process (exponential waiting times) from time 0 to the run's end; 0: no gusts"),
     s("gusts.duration_wingbeats", above(0.0, 100.0), "wingbeats", "duration of every gust pulse (constant torque and force while it acts; overlapping pulses add)"),
-    s("gusts.torque_sd_body_nm", Ty::Vec3 { max: 1e-5 }, "N m", "standard deviation of each gust pulse's torque component [x, y, z], body frame (independent Gaussians of mean 0); each at least 0"),
-    s("gusts.force_sd_body_n", Ty::Vec3 { max: 1e-3 }, "N", "standard deviation of each gust pulse's force component [x, y, z], body frame, at the fly's centre of mass (independent Gaussians of mean 0); each at least 0"),
+    s("gusts.torque_sd_body_nm", Ty::Vec3 { min: 0.0, max: GUST_TORQUE_SD_MAX_NM }, "N m", "standard deviation of each gust pulse's torque component [x, y, z], body frame (independent Gaussians of mean 0)"),
+    s("gusts.force_sd_body_n", Ty::Vec3 { min: 0.0, max: GUST_FORCE_SD_MAX_N }, "N", "standard deviation of each gust pulse's force component [x, y, z], body frame, at the fly's centre of mass (independent Gaussians of mean 0)"),
     s("sensors.kind", Ty::Enum(&["halteres", "gyro", "attitude"]), "", "which afferents feed the circuit: decoded haltere signals, true rates, or true attitude and rates"),
     opt("sensors.haltere_file", Ty::File, "", "haltere parameter file (kind halteres); none: the embedded Dickinson-lab set"),
     s("sensors.rate_noise_rad_s", num(0.0, 100.0), "rad/s", "white noise on each rate slot"),
@@ -293,12 +303,16 @@ impl Ty {
                     r
                 }
             }
-            Ty::Vec3 { max } => format!("3 numbers, each -{0} to {0}", fmt_num(max)),
+            Ty::Vec3 { min, max } => {
+                format!("3 numbers, each {} to {}", fmt_num(min), fmt_num(max))
+            }
             Ty::Bool => "true or false".into(),
             Ty::Text => "a name or a file path".into(),
             Ty::File => "a file path (relative: to the scenario's folder)".into(),
             Ty::Program => "a program: a path, or a name found on PATH".into(),
-            Ty::Label => "a non-empty name without '/', '\\' or \"..\"".into(),
+            Ty::Label => format!(
+                "a non-empty name of at most {MAX_LABEL_BYTES} bytes, without '/', '\\' or \"..\""
+            ),
             Ty::Enum(w) => words(w),
             Ty::EnumList(w) => format!("any of {}, each at most once", words(w)),
             Ty::Command => "a non-empty list: the program, then its leading arguments".into(),
@@ -466,14 +480,14 @@ fn check_number(r: &Refusal, ty: &Ty, ranges: bool, out: &mut Vec<Problem>) {
             }
             None => out.push(wrong_type("a number")),
         },
-        Ty::Vec3 { max } => match v {
+        Ty::Vec3 { min, max } => match v {
             toml::Value::Array(a) if a.len() == 3 => {
                 for (k, e) in a.iter().enumerate() {
                     match as_number(e) {
                         Some(x) if !x.is_finite() => out.push(bad(format!(
                             "element {k} is not a finite number; allowed: {allowed}{unit}"
                         ))),
-                        Some(x) if ranges && x.abs() > max => out.push(bad(format!(
+                        Some(x) if ranges && !(min..=max).contains(&x) => out.push(bad(format!(
                             "element {k} ({}) is out of range; allowed: {allowed}{unit}",
                             shown(e)
                         ))),
@@ -507,6 +521,8 @@ fn check_word(r: &Refusal, ty: &Ty, out: &mut Vec<Problem>) {
             Some(t) => {
                 if t.is_empty() || t.contains('/') || t.contains('\\') || t == ".." || t == "." {
                     out.push(bad(format!("not a plain name (a path separator or \"..\" would write outside the runs folder); allowed: {allowed}")));
+                } else if t.len() > MAX_LABEL_BYTES {
+                    out.push(bad(format!("{} bytes long: too long for a folder name with its time; allowed: {allowed}", t.len())));
                 }
             }
             None => out.push(wrong_type("a string")),

@@ -89,8 +89,8 @@ pub fn rows() -> Vec<SettingRow> {
                     } => Some(serde_json::json!({
                         "min": min, "max": max, "min_excluded": open, "zero_allowed": zero
                     })),
-                    Ty::Vec3 { max } => Some(serde_json::json!({
-                        "min": -max, "max": max, "min_excluded": false, "zero_allowed": true
+                    Ty::Vec3 { min, max } => Some(serde_json::json!({
+                        "min": min, "max": max, "min_excluded": false, "zero_allowed": min <= 0.0
                     })),
                     _ => None,
                 },

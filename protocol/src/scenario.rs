@@ -7,6 +7,32 @@
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use std::io::Read;
+
+/// The largest scenario, circuit or sweep file flyloop reads, bytes (16 MiB: the shipped ones
+/// are a few kilobytes; a circuit the circuit process can run is well under it). Without a cap,
+/// a file that never ends (`/dev/zero`) was read until memory ran out.
+pub const MAX_INPUT_FILE_BYTES: u64 = 16 << 20;
+
+/// Reads a scenario, circuit or sweep file as text, refusing one larger than
+/// [`MAX_INPUT_FILE_BYTES`] (after reading no more than that, so that a device or a pipe
+/// without end is refused too). The error's text names the limit; the caller names the file.
+pub fn read_input_file(path: &std::path::Path) -> std::io::Result<String> {
+    let mut text = String::new();
+    std::fs::File::open(path)?
+        .take(MAX_INPUT_FILE_BYTES + 1)
+        .read_to_string(&mut text)?;
+    if text.len() as u64 > MAX_INPUT_FILE_BYTES {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "larger than {} MiB, the most a scenario, circuit or sweep file may be",
+                MAX_INPUT_FILE_BYTES >> 20
+            ),
+        ));
+    }
+    Ok(text)
+}
 
 /// The `[run]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -197,6 +223,28 @@ pub fn read_scenario_file(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 32, item 15: `/dev/zero` was read until memory ran out. A file up to the cap is
+    /// read whole; one a byte longer, and a device without end, are refused naming the cap.
+    #[test]
+    fn an_input_file_past_the_cap_is_refused_after_reading_the_cap() {
+        let d = std::env::temp_dir().join(format!("flyloop-input-cap-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let f = d.join("big.toml");
+        std::fs::write(&f, vec![b'#'; MAX_INPUT_FILE_BYTES as usize]).unwrap();
+        assert_eq!(
+            read_input_file(&f).unwrap().len() as u64,
+            MAX_INPUT_FILE_BYTES
+        );
+        std::fs::write(&f, vec![b'#'; MAX_INPUT_FILE_BYTES as usize + 1]).unwrap();
+        let e = read_input_file(&f).unwrap_err().to_string();
+        std::fs::remove_dir_all(&d).unwrap();
+        assert!(e.starts_with("larger than 16 MiB"), "{e}");
+        let e = read_input_file(std::path::Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("larger than 16 MiB"), "{e}");
+    }
 
     #[test]
     fn sections_default_and_refuse_unknown_fields() {

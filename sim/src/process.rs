@@ -123,6 +123,11 @@ impl Default for GustsSection {
     }
 }
 
+/// The largest standard deviation of a gust pulse's torque component, N m.
+pub const GUST_TORQUE_SD_MAX_NM: f64 = 1e-5;
+/// The largest standard deviation of a gust pulse's force component, N.
+pub const GUST_FORCE_SD_MAX_N: f64 = 1e-3;
+
 impl GustsSection {
     /// The gusts up to `horizon_wingbeats`, or `None` at rate 0; a bad value is refused with
     /// its field.
@@ -135,12 +140,25 @@ impl GustsSection {
         if !d.is_finite() || d <= 0.0 || d > 100.0 {
             bail!("gusts.duration_wingbeats = {d}: allowed more than 0, at most 100 wingbeats");
         }
-        for (name, v, max) in [
-            ("torque_sd_body_nm", self.torque_sd_body_nm, 1e-5),
-            ("force_sd_body_n", self.force_sd_body_n, 1e-3),
+        // The same range, in the same words, as the table of settings gives.
+        for (name, v, max, shown, unit) in [
+            (
+                "torque_sd_body_nm",
+                self.torque_sd_body_nm,
+                GUST_TORQUE_SD_MAX_NM,
+                "1e-5",
+                "N m",
+            ),
+            (
+                "force_sd_body_n",
+                self.force_sd_body_n,
+                GUST_FORCE_SD_MAX_N,
+                "0.001",
+                "N",
+            ),
         ] {
             if v.iter().any(|x| !x.is_finite() || *x < 0.0 || *x > max) {
-                bail!("gusts.{name} = {v:?}: allowed 3 standard deviations, each 0 to {max:e}");
+                bail!("gusts.{name} = {v:?}: out of range; allowed: 3 numbers, each 0 to {shown} ({unit})");
             }
         }
         if r == 0.0 {

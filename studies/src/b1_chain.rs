@@ -84,6 +84,7 @@ pub struct ChainRow {
 pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<Vec<ChainRow>> {
     let base = std::path::Path::new(".");
     let settings = SimSettings::from_table(table, base)?;
+    let wingbeats = settings.run.wingbeats;
     let run_id = 7;
     let mut sim = SimStage::new(settings, run_dir, run_id, 1)?;
     let mut sensors = sensors::process::ScheduledSensors::from_table(table, base, run_id, 2)?;
@@ -120,6 +121,12 @@ pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<V
             }
             last_step = Some(s.step);
             let wb = s.wingbeat_phase.floor().max(0.0) as u64;
+            // The flight's last sample is the instant it ends (phase = run.wingbeats): the
+            // start of a wingbeat that is not flown, whose row would hold that one sample,
+            // in no field's window (a row of -inf peaks).
+            if wb >= wingbeats {
+                continue;
+            }
             while rows.len() as u64 <= wb {
                 rows.push(ChainRow {
                     wingbeat: rows.len() as u64,
@@ -207,9 +214,16 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
     let rows = trace(&r.table, &dir)?;
     let every = a.every.unwrap_or(10).max(1);
     println!("wingbeat,peak_L_nn,peak_R_nn,spikes_L,spikes_R,mnb1_L,mnb1_R,offset_L_rad,offset_R_rad,pitch_deg,roll_deg");
+    // A field whose window held no sample in the wingbeat has no peak: "-".
     let fmt_peaks = |v: &[f64]| {
         v.iter()
-            .map(|x| format!("{x:.2}"))
+            .map(|x| {
+                if x.is_finite() {
+                    format!("{x:.2}")
+                } else {
+                    "-".to_string()
+                }
+            })
             .collect::<Vec<_>>()
             .join("/")
     };

@@ -14,7 +14,7 @@ pub struct RunArgs {
     /// Override a scenario field by its dotted path, e.g. `--set schedule.delay_wingbeats=0.25`.
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub sets: Vec<String>,
-    /// Run directory; default: runs/<name>-<time>.
+    /// Run directory; default: runs/<name>-<UTC time>, e.g. runs/default-20251224T130034.500Z.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Drive the three stages in this process (the in-process twin) instead of three processes.
@@ -152,15 +152,16 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
 }
 
 pub fn fly(a: &FlyArgs) -> anyhow::Result<()> {
-    let mut sets = vec![
-        "perturbation.pitch_deg=0".to_string(),
-        "run.name=\"open-loop\"".to_string(),
-    ];
+    // The command's own defaults, which a `--set` of the same path overrides.
+    let mut sets: Vec<(String, String)> = ["perturbation.pitch_deg=0", "run.name=\"open-loop\""]
+        .iter()
+        .map(|s| (s.to_string(), format!("flyloop fly's default {s}")))
+        .collect();
     if let Some(w) = a.wingbeats {
-        sets.push(format!("run.wingbeats={w}"));
+        sets.push((format!("run.wingbeats={w}"), format!("--wingbeats {w}")));
     }
-    sets.extend(a.sets.iter().cloned());
-    let resolved = scenario::load(a.scenario.as_deref(), &sets)?;
+    sets.extend(a.sets.iter().map(|s| (s.clone(), format!("--set {s}"))));
+    let resolved = scenario::load_labelled(a.scenario.as_deref(), &sets)?;
     let o = run::run(&resolved, &a.out, Execution::OpenLoop)?;
     print_outcome(&o);
     Ok(())
@@ -185,8 +186,8 @@ pub fn swap(a: &SwapArgs) -> anyhow::Result<()> {
 }
 
 fn looks_like_circuit(path: &Path) -> anyhow::Result<bool> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = protocol::scenario::read_input_file(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     // Not TOML at all: the scenario reader names the file and the line, as `run` does.
     let Ok(t) = toml::from_str::<toml::Table>(&text) else {
         return Ok(false);
@@ -220,38 +221,58 @@ pub fn validate(a: &ValidateArgs) -> anyhow::Result<()> {
 }
 
 /// Validates a sweep the way `flyloop sweep` reads it, then every point's resolved scenario
-/// (a point `run` would fail is refused here, with the same message).
+/// (a point `run` would fail is refused here, with the same message) and every figure its
+/// `[plot]` asks for, reporting every problem in one pass.
 fn validate_sweep(a: &ValidateArgs) -> anyhow::Result<()> {
-    let mut sweep = studies::sweep::Sweep::load(&a.file)?;
+    let (mut sweep, problems) = studies::sweep::Sweep::load_with_problems(&a.file)?;
+    scenario::refuse_repeated_sets(a.sets.iter().map(String::as_str))?;
     for s in &a.sets {
         scenario::parse_set(s)?;
         sweep.base_sets.push(s.clone());
     }
     let mut failed = Vec::new();
-    for p in &sweep.points {
-        if let Err(e) = sweep.resolve(p) {
-            failed.push(format!("point {}: {e:#}", p.label).replace('\n', "\n    "));
+    // A point is resolved only when the paths and types are right (else every point would
+    // repeat the same problem).
+    if problems.paths.is_empty() {
+        for p in &sweep.points {
+            if let Err(e) = sweep.resolve(p) {
+                failed.push(format!("point {}: {e:#}", p.label).replace('\n', "\n    "));
+            }
         }
     }
     let n = sweep.points.len();
-    if failed.is_empty() {
+    if failed.is_empty() && problems.paths.is_empty() && problems.plot.is_empty() {
         println!(
-            "{}: sweep OK: {n} points, every point's scenario resolved and checked",
+            "{}: sweep OK: {n} points, every point's scenario resolved and checked, and its figures",
             a.file.display()
         );
         return Ok(());
     }
-    const SHOWN: usize = 20;
-    let more = if failed.len() > SHOWN {
-        format!("\n  ... and {} more", failed.len() - SHOWN)
-    } else {
-        String::new()
-    };
+    let mut report: Vec<String> = problems
+        .paths
+        .iter()
+        .chain(&problems.plot)
+        .map(|p| p.replace('\n', "\n    "))
+        .collect();
+    if !failed.is_empty() {
+        const SHOWN: usize = 20;
+        let more = if failed.len() > SHOWN {
+            format!("\n    ... and {} more", failed.len() - SHOWN)
+        } else {
+            String::new()
+        };
+        report.push(format!(
+            "{} of {n} points would fail:\n    {}{more}",
+            failed.len(),
+            failed[..failed.len().min(SHOWN)].join("\n    ")
+        ));
+    }
     bail!(
-        "sweep file {}: {} of {n} points would fail:\n  {}{more}",
+        "sweep file {}: {} problem{}:\n  {}",
         a.file.display(),
-        failed.len(),
-        failed[..failed.len().min(SHOWN)].join("\n  ")
+        report.len(),
+        if report.len() == 1 { "" } else { "s" },
+        report.join("\n  ")
     )
 }
 

@@ -143,6 +143,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         .as_deref()
         .ok_or_else(|| anyhow!("flyloop sweep: give a sweep file"))?;
     let mut sweep = Sweep::load(file)?;
+    flight::scenario::refuse_repeated_sets(a.sets.iter().map(String::as_str))?;
     for s in &a.sets {
         flight::scenario::parse_set(s)?;
         sweep.base_sets.push(s.clone());

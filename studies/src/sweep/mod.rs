@@ -181,6 +181,14 @@ pub struct Point {
     pub values: Vec<toml::Value>,
 }
 
+/// What [`Sweep::load_with_problems`] found wrong with a sweep file: its axis paths and value
+/// types, and the figures of its `[plot]`. Each entry names the file.
+#[derive(Debug, Clone, Default)]
+pub struct SweepProblems {
+    pub paths: Vec<String>,
+    pub plot: Vec<String>,
+}
+
 /// A sweep file, read and expanded.
 #[derive(Debug, Clone)]
 pub struct Sweep {
@@ -202,7 +210,7 @@ pub struct Sweep {
 
 /// Whether a TOML file is a sweep file (it has `[[axis]]`).
 pub fn is_sweep_file(path: &Path) -> bool {
-    std::fs::read_to_string(path)
+    protocol::scenario::read_input_file(path)
         .ok()
         .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
         .is_some_and(|t| t.contains_key("axis"))
@@ -528,9 +536,10 @@ impl Sweep {
         PathBuf::from("runs").join("sweeps").join(&self.name)
     }
 
-    /// Reads and expands a sweep file; errors name the file, the field and what is allowed.
-    pub fn load(path: &Path) -> anyhow::Result<Sweep> {
-        let text = std::fs::read_to_string(path)
+    /// Reads and expands a sweep file (before the checks of its paths and figures); errors name
+    /// the file, the field and what is allowed.
+    fn read(path: &Path) -> anyhow::Result<Sweep> {
+        let text = protocol::scenario::read_input_file(path)
             .with_context(|| format!("cannot read sweep file {}", path.display()))?;
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let dir = if dir.as_os_str().is_empty() {
@@ -538,11 +547,17 @@ impl Sweep {
         } else {
             dir
         };
-        Self::from_text(&text, &path.display().to_string(), &dir)
+        Self::expand(&text, &path.display().to_string(), &dir)
     }
 
     /// [`Sweep::load`] from text; `base_dir` resolves relative paths.
     pub fn from_text(text: &str, origin: &str, base_dir: &Path) -> anyhow::Result<Sweep> {
+        Sweep::expand(text, origin, base_dir)?.refuse_problems()
+    }
+
+    /// Parses and expands a sweep file's text (its axes and points), before the checks of its
+    /// paths and figures.
+    fn expand(text: &str, origin: &str, base_dir: &Path) -> anyhow::Result<Sweep> {
         let mut spec: SweepFileSpec =
             toml::from_str(text).map_err(|e| anyhow!("sweep file {origin}: {e}"))?;
         if spec.axis.is_empty() {
@@ -588,18 +603,61 @@ impl Sweep {
             text: text.to_string(),
             keep: KeepRuns::None,
         };
-        sweep.check_paths()?;
-        sweep.check_plot()?;
         Ok(sweep)
+    }
+
+    /// Reads a sweep file and checks every axis path and value type and every figure its
+    /// `[plot]` asks for, refusing it with every problem found (before anything is flown).
+    pub fn load(path: &Path) -> anyhow::Result<Sweep> {
+        Sweep::read(path)?.refuse_problems()
+    }
+
+    /// The sweep if its paths and figures have no problem, else every problem.
+    fn refuse_problems(self) -> anyhow::Result<Sweep> {
+        let all: Vec<String> = self
+            .check_paths()
+            .into_iter()
+            .chain(self.check_plot())
+            .collect();
+        match all.len() {
+            0 => Ok(self),
+            1 => bail!("{}", all[0]),
+            n => bail!(
+                "sweep file {}: {n} problems:\n  {}",
+                self.origin,
+                all.join("\n").replace('\n', "\n  ")
+            ),
+        }
+    }
+
+    /// [`Sweep::load`], returning the problems of its paths and of its `[plot]` beside the
+    /// sweep instead of refusing it (for `flyloop validate`, which also checks every point).
+    /// A file that cannot be read or whose axes cannot be expanded is refused at once.
+    pub fn load_with_problems(path: &Path) -> anyhow::Result<(Sweep, SweepProblems)> {
+        let sweep = Sweep::read(path)?;
+        let problems = SweepProblems {
+            paths: sweep.check_paths(),
+            plot: sweep.check_plot(),
+        };
+        Ok((sweep, problems))
     }
 
     /// Checks that every axis path is a scenario field and every value has its type, without
     /// validating ranges (a value out of range is a failed point, not a failed sweep).
-    fn check_paths(&self) -> anyhow::Result<()> {
+    fn check_paths(&self) -> Vec<String> {
+        match self.path_problems() {
+            Ok(found) => found,
+            Err(e) => vec![format!("{e:#}")],
+        }
+    }
+
+    /// The problems of [`Sweep::check_paths`]: `[base]` and every axis value (each axis's
+    /// values all checked, every axis); an error when the starting scenario cannot be read.
+    fn path_problems(&self) -> anyhow::Result<Vec<String>> {
         let (start_name, start_text) = match &self.scenario {
             Some(p) => (
                 p.display().to_string(),
-                std::fs::read_to_string(p)
+                protocol::scenario::read_input_file(p)
                     .with_context(|| format!("cannot read scenario {}", p.display()))?,
             ),
             None => (
@@ -615,6 +673,7 @@ impl Sweep {
             flight::scenario::set_dotted(&mut t, &k, &v)
                 .with_context(|| format!("sweep file {}: [base] {k}", self.origin))?;
         }
+        let mut found = Vec::new();
         // Types and names only: a value out of range is a failed point.
         let problems = flight::settings::check_table(&t, false);
         if !problems.is_empty() {
@@ -622,14 +681,20 @@ impl Sweep {
             for (k, label) in self.labelled_base_sets() {
                 origin.add_override(&k, label);
             }
-            bail!("{}", origin.report(&problems));
+            found.push(origin.report(&problems));
         }
         for (i, a) in self.axes.iter().enumerate() {
             for v in &a.values {
                 let mut u = t.clone();
-                flight::scenario::set_dotted(&mut u, &a.path, &v.to_string()).with_context(
-                    || format!("sweep file {}: axis {} ({})", self.origin, i + 1, a.path),
-                )?;
+                if let Err(e) = flight::scenario::set_dotted(&mut u, &a.path, &v.to_string()) {
+                    found.push(format!(
+                        "sweep file {}: axis {} ({}): {e:#}",
+                        self.origin,
+                        i + 1,
+                        a.path
+                    ));
+                    continue;
+                }
                 if let Some(p) = flight::settings::check_table(&u, false)
                     .into_iter()
                     .find(|p| {
@@ -640,18 +705,18 @@ impl Sweep {
                             || a.path.starts_with(&format!("{}.", p.path))
                     })
                 {
-                    bail!(
+                    found.push(format!(
                         "sweep file {}: axis {} ({}) = {}: {}",
                         self.origin,
                         i + 1,
                         a.path,
                         flight::settings::shown(v),
                         p.text()
-                    );
+                    ));
                 }
             }
         }
-        Ok(())
+        Ok(found)
     }
 
     /// `[base]` (and `--set` overrides added to it) as `(path=value, where it was written)`.
@@ -670,30 +735,91 @@ impl Sweep {
             .collect()
     }
 
-    fn check_plot(&self) -> anyhow::Result<()> {
-        for h in &self.plot.heatmap {
-            for n in [&h.x, &h.y] {
-                self.axis_by_name(n)
-                    .map_err(|e| anyhow!("sweep file {}: plot.heatmap: {e}", self.origin))?;
+    /// Every problem of the figures `[plot]` asks for: what drawing them after the flights
+    /// would refuse (an axis that is not one, a heatmap over an axis of words or over two
+    /// axes that advance together, an unknown metric, colour limits that are not a range),
+    /// checked before anything is flown.
+    fn check_plot(&self) -> Vec<String> {
+        let mut found = Vec::new();
+        let origin = &self.origin;
+        let metric_names = || {
+            metrics::METRICS
+                .iter()
+                .map(|(m, _)| *m)
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let known = |m: &str| metrics::METRICS.iter().any(|(n, _)| *n == m);
+        let numeric = |what: &str, i: usize, found: &mut Vec<String>| {
+            let a = &self.axes[i];
+            if a.values.iter().any(|v| value_f64(v).is_none()) {
+                found.push(format!(
+                    "sweep file {origin}: {what}: axis {} ({}) has values that are not numbers; allowed: an axis of numbers",
+                    a.name, a.path
+                ));
             }
-            if !metrics::METRICS.iter().any(|(m, _)| *m == h.metric) {
-                bail!(
-                    "sweep file {}: plot.heatmap metric {:?}: allowed {}",
-                    self.origin,
+        };
+        for (k, h) in self.plot.heatmap.iter().enumerate() {
+            let what = format!("plot.heatmap[{k}]");
+            let mut ends = Vec::new();
+            for (end, n) in [("x", &h.x), ("y", &h.y)] {
+                match self.axis_by_name(n) {
+                    Ok(i) => {
+                        numeric(&format!("{what}.{end} = {n:?}"), i, &mut found);
+                        ends.push(i);
+                    }
+                    Err(e) => found.push(format!("sweep file {origin}: {what}.{end}: {e}")),
+                }
+            }
+            if let [x, y] = ends[..] {
+                if x == y {
+                    found.push(format!(
+                        "sweep file {origin}: {what}: x and y are the same axis ({}); allowed: two different axes",
+                        h.x
+                    ));
+                } else if self.axes[x].group == self.axes[y].group {
+                    found.push(format!(
+                        "sweep file {origin}: {what}: axes {} and {} advance together (one zip group), so only the diagonal would have values; allowed: two axes of different zip groups",
+                        self.axes[x].name, self.axes[y].name
+                    ));
+                }
+            }
+            if !known(&h.metric) {
+                found.push(format!(
+                    "sweep file {origin}: {what}.metric = {:?}: allowed {}",
                     h.metric,
-                    metrics::METRICS
-                        .iter()
-                        .map(|(m, _)| *m)
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
+                    metric_names()
+                ));
+            }
+            if let Some(b) = h.boundary.as_deref().filter(|b| !known(b)) {
+                found.push(format!(
+                    "sweep file {origin}: {what}.boundary = {b:?}: allowed {}",
+                    metric_names()
+                ));
+            }
+            let limits = [("vmin", h.vmin), ("vmax", h.vmax)];
+            for (n, v) in limits {
+                if let Some(v) = v.filter(|v| !v.is_finite()) {
+                    found.push(format!(
+                        "sweep file {origin}: {what}.{n} = {v}: allowed a finite number"
+                    ));
+                }
+            }
+            if let (Some(lo), Some(hi)) = (h.vmin, h.vmax) {
+                if lo >= hi {
+                    found.push(format!(
+                        "sweep file {origin}: {what}: vmin = {lo} is not below vmax = {hi}; allowed: vmin < vmax"
+                    ));
+                }
             }
         }
-        for l in &self.plot.lines {
-            self.axis_by_name(l)
-                .map_err(|e| anyhow!("sweep file {}: plot.lines: {e}", self.origin))?;
+        for (k, l) in self.plot.lines.iter().enumerate() {
+            match self.axis_by_name(l) {
+                Ok(i) => numeric(&format!("plot.lines[{k}] = {l:?}"), i, &mut found),
+                Err(e) => found.push(format!("sweep file {origin}: plot.lines[{k}]: {e}")),
+            }
         }
-        Ok(())
+        found
     }
 
     /// An axis by its short name or its path.
@@ -804,7 +930,9 @@ pub fn axis_index(axes: &[Axis], n: &str) -> anyhow::Result<usize> {
         })
 }
 
-/// The `[plot]` table if it asks for anything, else figures chosen from the axes.
+/// The `[plot]` table if it asks for anything, else figures chosen from the axes: a heatmap
+/// over the first two axes of numbers that do not advance together, and the metrics against
+/// the first axis of numbers.
 pub fn default_plot(plot: &PlotSpec, axes: &[Axis]) -> PlotSpec {
     if !plot.heatmap.is_empty() || !plot.lines.is_empty() || plot.pitch_curves {
         return plot.clone();
@@ -814,10 +942,13 @@ pub fn default_plot(plot: &PlotSpec, axes: &[Axis]) -> PlotSpec {
         .filter(|a| a.path != "sensors.seed" && a.values.iter().all(|v| value_f64(v).is_some()))
         .collect();
     let mut p = PlotSpec::default();
-    if numeric.len() >= 2 {
+    // A heatmap needs two axes that vary apart: two of one zip group advance together, and
+    // a grid of them would show only its diagonal, every other cell empty.
+    let second = numeric.iter().skip(1).find(|a| a.group != numeric[0].group);
+    if let (Some(first), Some(second)) = (numeric.first(), second) {
         p.heatmap.push(HeatmapSpec {
-            x: numeric[0].name.clone(),
-            y: numeric[1].name.clone(),
+            x: first.name.clone(),
+            y: second.name.clone(),
             metric: default_metric(),
             boundary: default_boundary(),
             vmin: None,

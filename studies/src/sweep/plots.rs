@@ -732,9 +732,25 @@ fn facet_caption(rec: &SweepRecord, t: &Table, only: (usize, &str), skip: &[&str
     parts.join(", ")
 }
 
+/// One curve of [`lines`] as it is gathered: x (by its bits) -> (x, the values there), and
+/// the flights left out because they tumbled.
+type Curve = (BTreeMap<u64, (f64, Vec<f64>)>, usize);
+
 /// The main metrics against one axis: one curve per combination of the other axes when there
-/// are at most 8 of them, else their mean.
+/// are at most 8 of them, else their mean. A mean says what it is over (the legend names the
+/// axes averaged over), and a flight that tumbled (`stayed_upright` false: its pitch error
+/// runs to tens of degrees and would swamp the mean) is left out of every curve, the legend
+/// saying how many were.
 pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Result<PathBuf> {
+    let (panels, title) = line_panels(rec, t, axis)?;
+    let a = &rec.axes[axis_index(&rec.axes, axis)?];
+    let stem = dir.join(format!("lines-{}", file_part(&a.name)));
+    flight::plot::figure(&stem, &title, &format!("{} ({})", a.name, a.path), &panels)?;
+    Ok(stem)
+}
+
+/// The panels of [`lines`] and its title.
+fn line_panels(rec: &SweepRecord, t: &Table, axis: &str) -> anyhow::Result<(Vec<Panel>, String)> {
     let ai = axis_index(&rec.axes, axis)?;
     let a = &rec.axes[ai];
     if a.values.iter().any(|v| value_f64(v).is_none()) {
@@ -750,19 +766,25 @@ pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Re
         .collect::<anyhow::Result<_>>()?;
     let combos: usize = others.iter().map(|&k| rec.axes[k].values.len()).product();
     let split = !others.is_empty() && combos <= 8;
+    let upright = t.col("stayed_upright").ok();
     let metrics = [
         "rms_pitch_error_deg",
         "max_abs_pitch_error_deg",
         "recovery_wingbeats",
         "altitude_lost_m",
     ];
+    let averaged = others
+        .iter()
+        .map(|&k| rec.axes[k].name.clone())
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut any_tumbled = false;
     let mut panels = Vec::new();
     for m in metrics {
         let cm = t.col(m)?;
-        // curve key -> x -> values
-        let mut acc: BTreeMap<String, BTreeMap<u64, (f64, Vec<f64>)>> = BTreeMap::new();
+        let mut acc: BTreeMap<String, Curve> = BTreeMap::new();
         for r in &t.rows {
-            let (Some(x), Some(v)) = (num(&r[cx]), num(&r[cm])) else {
+            let Some(x) = num(&r[cx]) else {
                 continue;
             };
             let key = if split {
@@ -782,23 +804,37 @@ pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Re
             } else if others.is_empty() {
                 String::new()
             } else {
-                "mean over the other axes".into()
+                format!("mean over {averaged}")
             };
-            let e = acc
-                .entry(key)
-                .or_default()
+            let curve = acc.entry(key).or_default();
+            if upright.is_some_and(|c| r[c] == "false") {
+                curve.1 += 1;
+                any_tumbled = true;
+                continue;
+            }
+            let Some(v) = num(&r[cm]) else {
+                continue;
+            };
+            curve
+                .0
                 .entry(x.to_bits())
-                .or_insert((x, Vec::new()));
-            e.1.push(v);
+                .or_insert((x, Vec::new()))
+                .1
+                .push(v);
         }
         let lines = acc
             .into_iter()
-            .map(|(label, pts)| {
+            .map(|(key, (pts, tumbled))| {
                 let mut points: Vec<(f64, f64)> = pts
                     .into_values()
                     .filter_map(|(x, v)| mean(&v).map(|m| (x, m)))
                     .collect();
                 points.sort_by(|p, q| p.0.total_cmp(&q.0));
+                let label = match (key.is_empty(), tumbled) {
+                    (_, 0) => key,
+                    (true, k) => format!("{k} flight(s) that tumbled left out"),
+                    (false, k) => format!("{key} ({k} that tumbled left out)"),
+                };
                 Line { label, points }
             })
             .collect();
@@ -808,14 +844,15 @@ pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Re
             ..Panel::default()
         });
     }
-    let stem = dir.join(format!("lines-{}", file_part(&a.name)));
-    flight::plot::figure(
-        &stem,
-        &format!("{}: metrics against {}", rec.name, a.name),
-        &format!("{} ({})", a.name, a.path),
-        &panels,
-    )?;
-    Ok(stem)
+    let title = if any_tumbled {
+        format!(
+            "{}: metrics against {} (flights that stayed upright)",
+            rec.name, a.name
+        )
+    } else {
+        format!("{}: metrics against {}", rec.name, a.name)
+    };
+    Ok((panels, title))
 }
 
 /// Body pitch from trim, unwrapped through full turns, against wingbeats: the run's
@@ -1018,5 +1055,88 @@ mod tests {
         assert_eq!(viridis(0.0), RGBColor(68, 1, 84));
         assert_eq!(viridis(1.0), RGBColor(253, 231, 37));
         assert_eq!(viridis(f64::NAN), RGBColor(68, 1, 84));
+    }
+
+    fn axis(path: &str, name: &str, values: &[f64], group: usize) -> super::super::Axis {
+        super::super::Axis {
+            path: path.into(),
+            name: name.into(),
+            values: values.iter().map(|v| toml::Value::Float(*v)).collect(),
+            group,
+        }
+    }
+
+    /// Issue 32, item 20: the line plots averaged over flights that tumbled (an RMS pitch
+    /// error of 85 to 91 degrees beside ones of 1) and did not say what the mean was over. The
+    /// mean is of the upright flights, and the legend names the axis averaged over and the
+    /// flights left out.
+    #[test]
+    fn a_plotted_mean_names_what_it_is_over_and_leaves_out_the_tumbled() {
+        let ts = axis("schedule.sensing_interval_wingbeats", "Ts", &[0.5, 1.0], 0);
+        let td_values: Vec<f64> = (0..10).map(f64::from).collect();
+        let td = axis("schedule.delay_wingbeats", "Td", &td_values, 1);
+        let rec = SweepRecord {
+            name: "s".into(),
+            origin: "s.toml".into(),
+            axes: vec![ts.clone(), td.clone()],
+            points: Vec::new(),
+            plot: Default::default(),
+        };
+        let header: Vec<String> = [
+            ts.path.as_str(),
+            td.path.as_str(),
+            "rms_pitch_error_deg",
+            "max_abs_pitch_error_deg",
+            "recovery_wingbeats",
+            "altitude_lost_m",
+            "stayed_upright",
+        ]
+        .map(String::from)
+        .to_vec();
+        let mut rows = Vec::new();
+        for x in [0.5, 1.0] {
+            for d in 0..10 {
+                let tumbled = d == 9;
+                let rms = if tumbled { 88.0 } else { 1.0 };
+                rows.push(vec![
+                    format!("{x}"),
+                    format!("{d}"),
+                    format!("{rms}"),
+                    format!("{rms}"),
+                    String::new(),
+                    "0.001".into(),
+                    format!("{}", !tumbled),
+                ]);
+            }
+        }
+        let t = Table {
+            header,
+            rows,
+            aliases: Vec::new(),
+        };
+        let (panels, title) = line_panels(&rec, &t, "Ts").unwrap();
+        let rms = &panels[0].lines;
+        assert_eq!(rms.len(), 1);
+        assert_eq!(rms[0].label, "mean over Td (2 that tumbled left out)");
+        assert_eq!(rms[0].points, vec![(0.5, 1.0), (1.0, 1.0)]);
+        assert!(title.ends_with("(flights that stayed upright)"), "{title}");
+    }
+
+    /// Issue 32, item 20: two axes that advance together (one zip group) were drawn as a
+    /// heatmap whose never-flown combinations read "no value (failed)". No default heatmap is
+    /// drawn over them; one over axes of different groups still is.
+    #[test]
+    fn no_default_heatmap_is_drawn_over_axes_that_advance_together() {
+        let kp = axis("circuit.params.K_P", "Kp", &[0.1, 0.2, 0.3], 0);
+        let kd = axis("circuit.params.K_D", "Kd", &[0.01, 0.02, 0.03], 0);
+        let p = super::super::default_plot(&Default::default(), &[kp.clone(), kd.clone()]);
+        assert!(p.heatmap.is_empty(), "{:?}", p.heatmap);
+        assert_eq!(p.lines, vec!["Kp".to_string()]);
+        let td = axis("schedule.delay_wingbeats", "Td", &[0.0, 1.0], 1);
+        let p = super::super::default_plot(&Default::default(), &[kp, kd, td]);
+        assert_eq!(
+            (p.heatmap[0].x.as_str(), p.heatmap[0].y.as_str()),
+            ("Kp", "Td")
+        );
     }
 }
