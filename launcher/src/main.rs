@@ -81,8 +81,16 @@ enum CircuitCommand {
     Draw(circuit::DrawArgs),
 }
 
+/// With this variable set (to anything), `flyloop` parses its arguments and exits 0 without
+/// running anything; arguments clap refuses print clap's error and exit 2, as always. The docs
+/// test (`tests/docs.rs`) checks every `flyloop` command line of the README and the guide so.
+const PARSE_ONLY_ENV: &str = "FLYLOOP_PARSE_ONLY";
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if std::env::var_os(PARSE_ONLY_ENV).is_some() {
+        return ExitCode::SUCCESS;
+    }
     let result = match &cli.command {
         Command::Run(a) => run::run(a),
         Command::Fly(a) => run::fly(a),
