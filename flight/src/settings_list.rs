@@ -1,6 +1,6 @@
-//! The settings as `flyloop settings` lists them (text, Markdown for the README, JSON for
-//! tools): every row of [`SETTINGS`] with its default, the embedded default scenario's value,
-//! unit, allowed range and meaning.
+//! The settings as `flyloop settings` lists them (text, Markdown for the guide's settings page,
+//! JSON for tools): every row of [`SETTINGS`] with its default, the embedded default scenario's
+//! value, unit, allowed range and meaning.
 
 use crate::scenario::{Scenario, DEFAULT_SCENARIO};
 use crate::settings::{shown, Ty, SETTINGS};
@@ -108,7 +108,7 @@ pub fn rows() -> Vec<SettingRow> {
         .collect()
 }
 
-/// The settings as a Markdown table (the README's).
+/// The settings as a Markdown table (the one in docs/guide/settings.md).
 pub fn markdown() -> String {
     let esc = |t: &str| t.replace('|', "\\|");
     let mut out = String::from(

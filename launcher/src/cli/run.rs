@@ -261,7 +261,7 @@ pub struct SettingsArgs {
     /// Print JSON (one object per setting) for tools.
     #[arg(long)]
     pub json: bool,
-    /// Print the Markdown table the README shows.
+    /// Print the Markdown table the guide shows (docs/guide/settings.md).
     #[arg(long, conflicts_with = "json")]
     pub markdown: bool,
 }
