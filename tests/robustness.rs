@@ -139,9 +139,21 @@ const SHORT: [&str; 6] = [
 /// Paced ten times slower than life: 80 wingbeats take about 4 s of wall time.
 const WALL: [&str; 4] = ["--set", "clock.mode=wall", "--set", "clock.slowdown=10"];
 
+/// `flyloop run` with the short flight's settings, `extra` and `--out`. A setting of the short
+/// flight that `extra` sets too is left out (a `--set` path given twice is refused).
 fn args<'a>(extra: &[&'a str], out: &'a Path) -> Vec<&'a str> {
+    let path = |s: &str| s.split_once('=').map(|(k, _)| k.trim().to_string());
+    let given: Vec<String> = extra
+        .windows(2)
+        .filter(|w| w[0] == "--set")
+        .filter_map(|w| path(w[1]))
+        .collect();
     let mut v = vec!["run"];
-    v.extend(SHORT);
+    for pair in SHORT.chunks(2) {
+        if !(pair[0] == "--set" && path(pair[1]).is_some_and(|p| given.contains(&p))) {
+            v.extend(pair);
+        }
+    }
     v.extend(extra);
     v.push("--out");
     v.push(s(out));
