@@ -134,6 +134,28 @@ pub fn lock_run_dir(run_dir: &Path) -> anyhow::Result<FileLock> {
     }
 }
 
+/// The lock of a sweep's output folder (`lock_name` in it: one per shard, so the tasks of a
+/// job array share the folder): a second sweep into the same folder at once is refused, naming
+/// the folder and the holder, before it writes anything.
+pub fn lock_sweep_dir(out: &Path, lock_name: &str) -> anyhow::Result<FileLock> {
+    let path = out.join(lock_name);
+    match FileLock::try_take(&path, Some(&holder_text(out, None)))? {
+        Ok(l) => Ok(l),
+        Err(holder) => {
+            let who = serde_json::from_str::<serde_json::Value>(&holder)
+                .ok()
+                .and_then(|v| v["pid"].as_u64())
+                .map(|p| format!("flyloop process {p}"))
+                .unwrap_or_else(|| "another flyloop process".into());
+            bail!(
+                "{} is in use by another sweep ({who} holds {}): nothing was changed; wait for it, or choose another --out",
+                out.display(),
+                path.display()
+            )
+        }
+    }
+}
+
 fn iox_dir() -> PathBuf {
     std::env::temp_dir().join("flyloop-iox2")
 }

@@ -143,10 +143,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         .as_deref()
         .ok_or_else(|| anyhow!("flyloop sweep: give a sweep file"))?;
     let mut sweep = Sweep::load(file)?;
-    for s in &a.sets {
-        flight::scenario::parse_set(s)?;
-        sweep.base_sets.push(s.clone());
-    }
+    sweep.add_sets(&a.sets)?;
     let shard = match &a.shard {
         Some(s) => Some(Shard::parse(s)?),
         None => Shard::from_slurm_env()?,

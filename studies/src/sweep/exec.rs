@@ -492,6 +492,14 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         .filter(|p| opts.shard.is_none_or(|s| s.contains(p.index)))
         .collect();
     refuse_other_configuration(sweep, out, &mine)?;
+    // Held to the end: a second sweep into `out` at once is refused before it writes
+    // anything (issue 32, item 1: both flew into points/ and spoiled results.csv).
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let lock_name = match opts.shard {
+        Some(s) => format!("sweep.{}.lock", s.tag()),
+        None => "sweep.lock".to_string(),
+    };
+    let _lock = flight::clean::lock_sweep_dir(out, &lock_name)?;
     prepare_out(sweep, out)?;
     let jobs = opts.jobs.max(1).min(mine.len().max(1));
     let progress = Arc::new(Progress {

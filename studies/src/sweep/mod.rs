@@ -189,8 +189,10 @@ pub struct Sweep {
     /// The folder relative paths are taken against.
     pub base_dir: PathBuf,
     pub scenario: Option<PathBuf>,
-    /// `[base]` as `path=value` overrides.
+    /// `[base]` as `path=value` overrides, then any `--set` added by [`Sweep::add_sets`].
     pub base_sets: Vec<String>,
+    /// How many of `base_sets` the sweep file's `[base]` wrote (the rest are `--set`s).
+    pub file_sets: usize,
     pub axes: Vec<Axis>,
     pub points: Vec<Point>,
     pub plot: PlotSpec,
@@ -581,6 +583,7 @@ impl Sweep {
             origin: origin.to_string(),
             base_dir: base_dir.to_path_buf(),
             scenario,
+            file_sets: base_sets.len(),
             base_sets,
             axes,
             points,
@@ -659,15 +662,45 @@ impl Sweep {
         let lines = flight::settings::line_map(&self.text, "");
         self.base_sets
             .iter()
-            .map(|s| {
+            .enumerate()
+            .map(|(i, s)| {
                 let k = s.split_once('=').map(|(k, _)| k.trim()).unwrap_or(s);
-                let label = match lines.get(&format!("base.{k}")) {
+                let line = lines
+                    .get(&format!("base.{k}"))
+                    .filter(|_| i < self.file_sets);
+                let label = match line {
                     Some(l) => format!("sweep file {}:{l}: [base] {k}", self.origin),
                     None => format!("--set {s}"),
                 };
                 (k.to_string(), label)
             })
             .collect()
+    }
+
+    /// Adds `--set` overrides after `[base]` (for every point). One that makes a point fail is
+    /// refused here, naming the `--set`, before anything is flown or written: a rerun with a
+    /// bad `--set` would otherwise rewrite a finished sweep's results with every point failed.
+    pub fn add_sets(&mut self, sets: &[String]) -> anyhow::Result<()> {
+        for s in sets {
+            flight::scenario::parse_set(s)?;
+            self.base_sets.push(s.clone());
+        }
+        if sets.is_empty() {
+            return Ok(());
+        }
+        for p in &self.points {
+            if let Err(e) = self.resolve(p) {
+                let msg = format!("{e:#}");
+                if sets.iter().any(|s| msg.contains(&format!("--set {s}"))) {
+                    bail!(
+                        "sweep file {}: point {}: {msg}\nthe --set is refused for the whole sweep: nothing was flown or written",
+                        self.origin,
+                        p.label
+                    );
+                }
+            }
+        }
+        Ok(())
     }
 
     fn check_plot(&self) -> anyhow::Result<()> {

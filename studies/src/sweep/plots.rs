@@ -647,6 +647,11 @@ pub fn heatmap_facets(
     if let Some(f) = facet {
         name.push_str(&format!("-by-{}", file_part(f)));
     }
+    // An overlay is a figure of its own (`flyloop plot --critical-delay`): under the sweep
+    // figure's name, a resumed sweep redrawing its figures would replace it without a word.
+    if !overlays.is_empty() {
+        name.push_str("-with-critical-delay");
+    }
     let stem = dir.join(name);
     let title = format!(
         "{}: {} over {} and {}",
