@@ -211,7 +211,16 @@ fn wall_fallback(policy: &str) {
     let mut left = Leftovers::default();
     let out = flyloop(&args(&extra, &d), Some("circuit-3:crash-at:60"));
     left.watch_children_of(&d);
-    assert!(out.status.success(), "{}", stderr(&out));
+    // Lost for good: the flight flies on under the fallback, and the run fails naming the
+    // circuit (issue 32, item 6).
+    let e = stderr(&out);
+    assert!(!out.status.success(), "{e}");
+    assert!(
+        e.lines()
+            .last()
+            .is_some_and(|l| l.contains("run failed: the circuit process flyloop-circuit")),
+        "{e}"
+    );
     let ex = d.join("exchanges.csv");
     let sources = column(&ex, "source");
     let label = format!("fallback-{policy}");
@@ -220,12 +229,14 @@ fn wall_fallback(policy: &str) {
         .iter()
         .map(|m| m.parse().unwrap())
         .collect();
-    // One row per measurement: 0, 1, 2, ... with none missing, to near the end of the run.
+    // One row per measurement: 0, 1, 2, ... with none missing, to the end of the run (80
+    // wingbeats sensed once each, the last command acting at wingbeat 79.5). Accepting 76 of
+    // 80 hid that the last measurement never had its row (issue 32, item 3).
     assert!(
         m.iter().enumerate().all(|(i, &k)| k == i as u64),
         "measurements {m:?}"
     );
-    assert!(m.len() >= 76, "{} rows of 80 measurements", m.len());
+    assert_eq!(m.len(), 80, "{} rows of 80 measurements", m.len());
     // The circuit's rows before the kill, the fallback's after it.
     let first_fb = sources.iter().position(|s| *s == label).unwrap();
     assert!(

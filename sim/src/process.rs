@@ -852,6 +852,62 @@ impl SimStage {
         Ok(n)
     }
 
+    /// Wall clock, circuit lost: before the step about to be integrated, answers from the
+    /// fallback every measurement whose command is scheduled at or before that step, once its
+    /// measurement has arrived, or once it was sampled two intervals back (its measurement had
+    /// an interval to arrive), or on the run's last step (it had the last interval). So the
+    /// last measurements get their row too, as in lockstep (the one-interval lag of
+    /// [`SimStage::fill_from_fallback`] alone left the final interval's commands unanswered).
+    pub fn fill_from_fallback_by_now(
+        &mut self,
+        policy: protocol::scenario::FallbackPolicy,
+    ) -> anyhow::Result<u64> {
+        if self.open_loop || !self.is_wall_clock() {
+            return Ok(0);
+        }
+        let source = match policy {
+            protocol::scenario::FallbackPolicy::OpenLoop => Source::OpenLoop,
+            _ => Source::Hold,
+        };
+        let step = self.flight.step_index();
+        let k = self.next_interval;
+        let last_step = self
+            .settings
+            .schedule
+            .interval_start_step(self.intervals)
+            .saturating_sub(1);
+        let mut n = 0;
+        loop {
+            let m = self.commands_received;
+            let sched = &self.settings.schedule;
+            if sched.action(m).step > step {
+                break;
+            }
+            let arrived = m < self.next_measurement;
+            let old = sched.interval_of(m) + 1 < k;
+            if !(arrived || old || step >= last_step) {
+                break;
+            }
+            let amplitudes = if source == Source::OpenLoop {
+                [0.0; MAX_MODES]
+            } else {
+                self.last_amplitudes
+            };
+            let f = self.flight.wingbeat_frequency_hz();
+            let c = Command {
+                measurement_index: m,
+                t_s: sched.request(m).t_wb / f,
+                amplitudes,
+            };
+            self.take_command(c, source)?;
+            n += 1;
+        }
+        if n > 0 {
+            self.log_exchanges()?;
+        }
+        Ok(n)
+    }
+
     fn take_command(&mut self, mut c: Command, source: Source) -> anyhow::Result<()> {
         let current_step = self.flight.step_index();
         let scheduled = self.settings.schedule.action(c.measurement_index);

@@ -257,7 +257,9 @@ fn fly(
                     stage.next_interval()
                 );
             }
-            run_interval(ports, &mut stage)?;
+            let fallback = (watch.lost.is_some() && watch.policy != FallbackPolicy::Wait)
+                .then_some(watch.policy);
+            run_interval(ports, &mut stage, fallback)?;
         }
         // Log the last interval's exchanges that arrive in time; nothing waits on them.
         ports.take_measurements(&mut stage)?;
@@ -356,12 +358,21 @@ impl Ports {
 }
 
 /// Runs the next interval, taking the exchanges that arrive meanwhile, and publishes its record.
-fn run_interval(ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
+/// `fallback`: the circuit is lost (wall clock): its commands come from this policy as their
+/// steps come.
+fn run_interval(
+    ports: &Ports,
+    stage: &mut SimStage,
+    fallback: Option<FallbackPolicy>,
+) -> anyhow::Result<()> {
     let mut err = None;
     ports.records.send_reused(|rec| {
         let mut take = |st: &mut SimStage| -> anyhow::Result<()> {
             ports.take_measurements(st)?;
             ports.take_commands(st)?;
+            if let Some(policy) = fallback {
+                st.fill_from_fallback_by_now(policy)?;
+            }
             Ok(())
         };
         if let Err(e) = stage.run_interval_with(rec, &mut take) {
