@@ -215,6 +215,32 @@ fn circuit_killed(policy: &str, restart: bool) {
         assert!(String::from_utf8_lossy(&out.stderr).contains("no restart is allowed"));
         // One measurement a wingbeat: the 30 before the crash are logged.
         assert!(sources.len() >= 29, "{}", sources.len());
+    } else if !restart {
+        // Lost for good, the flight flies on under the fallback to its end, and the run fails
+        // naming the circuit and what happened (issue 32, item 6: it ended 0, `complete: true`
+        // and silent).
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{e}");
+        let last = e.lines().last().unwrap_or_default();
+        assert!(
+            last.starts_with("flyloop: error: run failed: the circuit process flyloop-circuit")
+                && last.contains("ended with")
+                && last.contains(&format!("fallback.policy = \"{policy}\"")),
+            "{e}"
+        );
+        assert_eq!(manifest["complete"], false);
+        let steps = column(&d.join("timeseries.csv"), "step");
+        assert_eq!(
+            steps.last().map(String::as_str),
+            Some("8000"),
+            "the flight went on to the end"
+        );
+        let label = format!("fallback-{policy}");
+        assert!(
+            sources.contains(&label),
+            "{label} expected in {:?}",
+            &sources[55..]
+        );
     } else {
         assert!(
             out.status.success(),
@@ -244,13 +270,6 @@ fn circuit_killed(policy: &str, restart: bool) {
             // of the run before the replacement has even started (simulated time runs far
             // faster than a process starts), so whether the replacement answered depends on the
             // machine; the fallback covers the gap either way.
-        } else {
-            let label = format!("fallback-{policy}");
-            assert!(
-                sources.contains(&label),
-                "{label} expected in {:?}",
-                &sources[55..]
-            );
         }
     }
     assert!(leftovers(&d).is_empty(), "{:?}", leftovers(&d));
@@ -336,7 +355,18 @@ fn a_killed_sim_leaves_a_clearly_incomplete_run_directory() {
 #[test]
 fn a_hung_circuit_is_found_and_replaced_by_the_fallback() {
     let d = scratch("hang").join("run");
-    ok(&args(&[], &d), Some("circuit-3:hang-at:60"));
+    // The fallback flies the flight to its end, and the run fails saying the circuit stopped
+    // answering (issue 32, items 5 and 6: it ended 0 and silent).
+    let out = flyloop(&args(&[], &d), Some("circuit-3:hang-at:60"));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{e}");
+    let last = e.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("flyloop: error: run failed: the circuit process flyloop-circuit")
+            && last.contains("stopped answering")
+            && last.contains("fallback.policy = \"hold\""),
+        "{e}"
+    );
     let ev = events(&d);
     let sources = column(&d.join("exchanges.csv"), "source");
     // Found where it happened: the first command the hung circuit owed (measurement 30, at

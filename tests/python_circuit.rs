@@ -177,7 +177,7 @@ fn rust_layouts() -> Vec<Layout> {
         layout!(
             Status,
             "flyloop::Status",
-            [header, kind, reserved, instance, interval]
+            [header, kind, detail, instance, interval]
         ),
         layout!(
             SnapshotMsg,

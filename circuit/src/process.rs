@@ -258,6 +258,9 @@ struct Process {
     /// Answering measurements (false while a standby waits for its hand-over).
     active: bool,
     inherit: bool,
+    /// Values restored when it took over with the old circuit's state (reported in its
+    /// `TookOver` status).
+    restored: Option<usize>,
     last_answered: Option<u64>,
     /// The first interval a successor answers.
     hand_over_at: Option<u64>,
@@ -322,9 +325,14 @@ impl Process {
         let (run_id, instance) = (self.circuit.run_id, self.circuit.instance_id);
         let seq = self.status_seq;
         self.status_seq += 1;
+        let detail = match (kind, self.restored) {
+            (StatusKind::TookOver, Some(n)) => u32::try_from(n).unwrap_or(u32::MAX - 1) + 1,
+            _ => 0,
+        };
         ports.status_out.send_with(|s| {
             s.header = Header::new(run_id, instance, interval, 0, seq);
             s.kind = kind as u32;
+            s.detail = detail;
             s.instance = instance;
             s.interval = interval;
         })?;
@@ -364,6 +372,7 @@ impl Process {
             silent_after: Duration::from_secs_f64(fallback.silent_after_s),
             active: true,
             inherit: false,
+            restored: None,
             last_answered: None,
             hand_over_at: None,
             successor: None,
@@ -609,6 +618,7 @@ impl Process {
             let snap: Snapshot =
                 serde_json::from_str(text).context("the old circuit's snapshot")?;
             let report = self.circuit.stage.restore(&snap);
+            self.restored = Some(report.restored);
             eprintln!(
                 "flyloop-circuit {}: inherited the state of interval {}: {report}",
                 self.circuit.instance_id,

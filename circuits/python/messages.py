@@ -218,7 +218,7 @@ class Status(ctypes.Structure):
     _fields_ = [
         ("header", Header),
         ("kind", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("detail", ctypes.c_uint32),  # TookOver: 1 + values inherited; 0: not said
         ("instance", ctypes.c_uint64),
         ("interval", ctypes.c_uint64),
     ]

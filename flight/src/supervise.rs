@@ -67,6 +67,8 @@ struct Proc {
     /// The last lines of its stderr, kept in memory as they pass to its log (so they are known
     /// even when the log cannot be written, as on a full disk).
     tail: StderrTail,
+    /// Killed by the supervisor as hung: why (it never answered, or stopped answering).
+    hung: Option<String>,
 }
 
 #[derive(Debug, Clone)]
@@ -161,6 +163,20 @@ struct Supervisor<'a> {
     sim_done_at: Option<Instant>,
     /// Restarts waiting out their backoff.
     restart_due: Vec<(Instant, Role)>,
+    /// Peers lost for good while the sim flew on under the fallback: what was lost and how.
+    /// The run ends in failure naming them, after the flight (the fallback kept it going).
+    lost_for_good: Vec<String>,
+    /// Instances the sim is told again and again are gone (a peer that died before the sim
+    /// listened would otherwise be lost on the sim for `fallback.silent_after_s`), and when
+    /// it was last told.
+    retell_lost: Vec<(u64, Role)>,
+    last_retold: Option<Instant>,
+    /// Since when the circuit in charge is expected to answer (the sim's start, its latest
+    /// snapshot, a restart): silent for `silent_after` from then, it is hung.
+    answer_due_since: Option<Instant>,
+    /// Whether the circuit in charge has ever answered (published a snapshot).
+    circuit_answered: bool,
+    sim_started_at: Option<Instant>,
 }
 
 /// Checks the scripted swaps of `resolved` and returns them in the order they happen.
@@ -235,13 +251,25 @@ pub fn run_processes(
         stopping_since: None,
         sim_done_at: None,
         restart_due: Vec::new(),
+        lost_for_good: Vec::new(),
+        retell_lost: Vec::new(),
+        last_retold: None,
+        answer_due_since: None,
+        circuit_answered: false,
+        sim_started_at: None,
     };
     catch_termination();
     sup.start()?;
     while !sup.step()? {
         std::thread::sleep(Duration::from_millis(5));
     }
-    let failure = sup.failure.take();
+    let mut failure = sup.failure.take();
+    if failure.is_none() && sup.lost_for_good.is_empty() {
+        sup.note_unrecovered_silence();
+    }
+    if failure.is_none() && !sup.lost_for_good.is_empty() {
+        failure = Some(sup.lost_for_good.join("; "));
+    }
     // The supervisor's ports close before the run's files are removed.
     drop(sup);
     // Every process of the run has ended: clean up what dead ones left, then the run's files.
@@ -325,6 +353,7 @@ impl Supervisor<'_> {
             status: None,
             swap: None,
             tail,
+            hung: None,
         });
         Ok(self.procs.len() - 1)
     }
@@ -465,6 +494,8 @@ impl Supervisor<'_> {
         }
         let rd = self.run_dir.to_string_lossy().into_owned();
         let i = self.spawn(Role::Sim, 1, &["--run-dir".into(), rd], None)?;
+        self.answer_due_since = Some(Instant::now());
+        self.sim_started_at = self.answer_due_since;
         self.events.log(
             "process_started",
             json!({"process": "flyloop-sim", "instance": 1, "pid": self.procs[i].child.id()}),
@@ -536,6 +567,7 @@ impl Supervisor<'_> {
         self.take_exits()?;
         self.start_due_restarts()?;
         self.check_hung();
+        self.retell_lost_peers()?;
         let all_done = self.procs.iter().all(|p| p.status.is_some());
         if all_done && self.restart_due.is_empty() {
             return Ok(true);
@@ -566,6 +598,8 @@ impl Supervisor<'_> {
         if let Some(snapshot) = newest {
             self.latest_snapshot = Some(snapshot);
             self.last_snapshot_at = Some(Instant::now());
+            self.answer_due_since = self.last_snapshot_at;
+            self.circuit_answered = true;
         }
         Ok(())
     }
@@ -589,11 +623,27 @@ impl Supervisor<'_> {
                     self.events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
                 }
                 Some(StatusKind::TookOver) => {
-                    self.finish_swap(
-                        r.instance,
-                        true,
-                        &format!("took over at interval {}", r.interval),
-                    );
+                    let inherited = self
+                        .procs
+                        .iter()
+                        .find(|p| p.instance == r.instance)
+                        .and_then(|p| p.swap.as_ref())
+                        .is_some_and(|t| t.inherit);
+                    let mut detail = format!("took over at interval {}", r.interval);
+                    // 1 + values restored, 0 when the circuit does not say.
+                    if inherited && r.detail == 1 {
+                        detail.push_str(", but --inherit-state restored nothing: the two circuits share no node or edge name, so the successor starts from its own fresh state");
+                        self.events.log(
+                            "inherit_restored_nothing",
+                            json!({"instance": r.instance, "at_interval": r.interval}),
+                        );
+                    } else if inherited && r.detail > 1 {
+                        detail.push_str(&format!(
+                            ", inheriting {} values of the old circuit's state",
+                            r.detail - 1
+                        ));
+                    }
+                    self.finish_swap(r.instance, true, &detail);
                     self.events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
                     if let Some(w) = self.scripted.get(self.next_scripted).cloned() {
                         self.next_scripted += 1;
@@ -761,7 +811,11 @@ impl Supervisor<'_> {
                     return Ok(()); // another circuit is in charge
                 }
                 self.send_control(ControlKind::PeerLost, instance, 0, 0)?;
-                self.on_peer_lost(&label, role, st);
+                let how = match &self.procs[i].hung {
+                    Some(why) => why.clone(),
+                    None => format!("ended with {st}"),
+                };
+                self.on_peer_lost(&label, role, instance, &how, &tail);
             }
             _ => {}
         }
@@ -770,7 +824,7 @@ impl Supervisor<'_> {
 
     /// A lost sensor or circuit process: restart it if the scenario allows another restart,
     /// else fail the run (fallback `wait`) or fly on under the fallback.
-    fn on_peer_lost(&mut self, label: &str, role: Role, st: std::process::ExitStatus) {
+    fn on_peer_lost(&mut self, label: &str, role: Role, instance: u64, how: &str, tail: &str) {
         let s = &self.resolved.scenario;
         let r = &s.restart;
         let allowed = match role {
@@ -781,11 +835,18 @@ impl Supervisor<'_> {
             let backoff = r.backoff_s * 2f64.powi(self.restarts as i32);
             self.restarts += 1;
             self.events.log("restart_scheduled", json!({"process": label, "in_s": backoff, "restart": self.restarts, "of": r.max_restarts}));
+            eprintln!(
+                "flyloop: {} {how}; restarting it in {backoff} s (restart {} of {})",
+                self.program_of(role, label),
+                self.restarts,
+                r.max_restarts
+            );
             self.restart_due
                 .push((Instant::now() + Duration::from_secs_f64(backoff), role));
         } else if s.fallback.policy == FallbackPolicy::Wait {
             self.failure = Some(format!(
-                "{label} is gone ({st}), the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
+                "{} {how}: it is gone, the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
+                self.program_of(role, label),
                 if role == Role::Circuit { "circuit" } else { "sensors" },
                 allowed,
                 self.restarts,
@@ -793,7 +854,105 @@ impl Supervisor<'_> {
             ));
         } else {
             self.events.log("fallback", json!({"process": label, "policy": format!("{:?}", s.fallback.policy), "restart": false}));
+            let policy = match s.fallback.policy {
+                FallbackPolicy::OpenLoop => "open-loop",
+                _ => "hold",
+            };
+            let tail = if tail.is_empty() {
+                String::new()
+            } else {
+                format!(" (its stderr: {tail})")
+            };
+            let what = format!(
+                "{} {how}{tail}, {}; the sim flew on under fallback.policy = \"{policy}\", without it",
+                self.program_of(role, label),
+                self.since_sim_start()
+            );
+            eprintln!("flyloop: {what}; the run will end in failure");
+            self.lost_for_good.push(what);
+            self.retell_lost.push((instance, role));
         }
+    }
+
+    /// How messages name the program of a lost peer: the `processes.*` command the scenario
+    /// gave, or the built-in executable.
+    fn program_of(&self, role: Role, label: &str) -> String {
+        let (key, cmd) = match role {
+            Role::Sensors => ("sensors", &self.resolved.scenario.processes.sensors),
+            _ => ("circuit", &self.resolved.scenario.processes.circuit),
+        };
+        match cmd {
+            Some(c) => format!(
+                "processes.{key} = {} (the {key} process {label})",
+                serde_json::to_string(c).unwrap_or_default()
+            ),
+            None => format!("the {key} process {label} (built-in, processes.{key} not set)"),
+        }
+    }
+
+    /// A peer the sim found silent by its own deadline and flew without to the end (the sim may
+    /// finish before the hung-circuit check here fires): lost for good as well. Read from the
+    /// sim's events: its last `peer_silent` with no `circuit_recovered` after it.
+    fn note_unrecovered_silence(&mut self) {
+        let Ok(events) =
+            protocol::rundir::read_events(&self.run_dir.join(protocol::rundir::EVENTS))
+        else {
+            return;
+        };
+        let last = events.iter().map(|e| &e.value).rfind(|v| {
+            v["process"] == "flyloop-sim"
+                && (v["event"] == "peer_silent" || v["event"] == "circuit_recovered")
+        });
+        if let Some(v) = last.filter(|v| v["event"] == "peer_silent") {
+            let policy = match self.resolved.scenario.fallback.policy {
+                FallbackPolicy::OpenLoop => "open-loop",
+                _ => "hold",
+            };
+            self.lost_for_good.push(format!(
+                "{} (or the sensors) stopped answering: the sim heard no command for {:.1} s at wingbeat {:.2} and flew on under fallback.policy = \"{policy}\", without it, to the end",
+                self.program_of(Role::Circuit, "flyloop-circuit"),
+                v["silent_s"].as_f64().unwrap_or(f64::NAN),
+                v["wingbeat"].as_f64().unwrap_or(f64::NAN),
+            ));
+        }
+    }
+
+    /// When it happened, as messages say it: seconds after the sim started.
+    fn since_sim_start(&self) -> String {
+        match self.sim_started_at {
+            Some(t) => format!("{:.2} s after the sim started", t.elapsed().as_secs_f64()),
+            None => "before the sim started".to_string(),
+        }
+    }
+
+    /// Tells the sim again that the peers lost for good are gone, every 50 ms while it flies: a
+    /// peer that died before the sim listened (a circuit program that exits at once) is then
+    /// answered by the fallback at once, not after `fallback.silent_after_s` of silence. The
+    /// sim takes the first word and ignores repeats.
+    fn retell_lost_peers(&mut self) -> anyhow::Result<()> {
+        if self.retell_lost.is_empty()
+            || self.failure.is_some()
+            || self.sim_done_at.is_some()
+            || self.alive(Role::Sim).count() == 0
+            || self
+                .last_retold
+                .is_some_and(|t| t.elapsed() < Duration::from_millis(50))
+        {
+            return Ok(());
+        }
+        // A circuit in charge again (a live swap's successor): the loss is over for it.
+        let circuit_back = self.current_circuit().is_some();
+        let due: Vec<u64> = self
+            .retell_lost
+            .iter()
+            .filter(|(_, r)| !(circuit_back && *r == Role::Circuit))
+            .map(|(i, _)| *i)
+            .collect();
+        for i in due {
+            self.send_control(ControlKind::PeerLost, i, 0, 0)?;
+        }
+        self.last_retold = Some(Instant::now());
+        Ok(())
     }
 
     /// Restarts whose backoff has passed; a restarted circuit inherits the newest snapshot.
@@ -831,39 +990,53 @@ impl Supervisor<'_> {
                 self.resolved.scenario.processes.sensors.clone()
             };
             let i = self.spawn(role, instance, &extra, prog.as_ref())?;
+            if role == Role::Circuit {
+                self.answer_due_since = Some(Instant::now());
+                self.circuit_answered = false;
+            }
             let p = &self.procs[i];
             self.events.log("process_restarted", json!({"process": p.label, "instance": instance, "pid": p.child.id(), "inherits": extra.get(1)}));
         }
         Ok(())
     }
 
-    /// A circuit that is alive but has stopped answering (no snapshot for `silent_after`
-    /// while the sim and the sensors run): hung, so it is killed and treated as lost.
+    /// A circuit that is alive but does not answer (no snapshot for `silent_after` while the
+    /// sim and the sensors run, counted from the sim's start, its last snapshot or its
+    /// restart): hung, so it is killed and treated as lost.
     fn check_hung(&mut self) {
         if self.failure.is_some() || self.sim_done_at.is_some() {
             return;
         }
-        let (Some(t), Some(cur)) = (self.last_snapshot_at, self.current_circuit()) else {
+        let (Some(t), Some(cur)) = (self.answer_due_since, self.current_circuit()) else {
             return;
         };
         if t.elapsed() > self.silent_after
             && self.alive(Role::Sim).count() > 0
             && self.alive(Role::Sensors).count() > 0
         {
+            let silent = t.elapsed().as_secs_f64();
+            let why = if self.circuit_answered {
+                format!("stopped answering (no snapshot for {silent:.1} s; killed)")
+            } else {
+                format!(
+                    "never answered (no snapshot in {silent:.1} s from the sim's start; killed)"
+                )
+            };
             if let Some(p) = self
                 .procs
                 .iter_mut()
                 .find(|p| p.instance == cur && p.status.is_none())
             {
-                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": t.elapsed().as_secs_f64(), "action": "SIGKILL"}));
+                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": silent, "action": "SIGKILL", "never_answered": !self.circuit_answered}));
                 eprintln!(
-                    "flyloop: {} has not answered for {:.1} s: killing it",
-                    p.label,
-                    t.elapsed().as_secs_f64()
+                    "flyloop: {} has not answered for {silent:.1} s: killing it",
+                    p.label
                 );
+                p.hung = Some(why);
                 let _ = p.child.kill();
             }
             self.last_snapshot_at = None;
+            self.answer_due_since = None;
         }
     }
 

@@ -136,7 +136,10 @@ pub struct Status {
     pub header: Header,
     /// A [`StatusKind`].
     pub kind: u32,
-    pub reserved: u32,
+    /// `TookOver` of a successor that inherited the old circuit's state: 1 + the number of
+    /// values it restored (so 1: nothing, the two circuits share no names). 0 otherwise, or
+    /// not reported (a circuit that does not say).
+    pub detail: u32,
     /// The reporting process's instance id.
     pub instance: u64,
     /// The interval the report is about.
