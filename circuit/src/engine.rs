@@ -318,6 +318,18 @@ impl Circuit {
         self.outputs.iter().map(|&(_, m)| m).collect()
     }
 
+    /// The sensilla nodes, in file order: (name, haltere: 0 left, 1 right; field, or `None`
+    /// for every field).
+    pub fn sensilla_nodes(&self) -> Vec<(&str, u16, Option<u16>)> {
+        self.nodes
+            .iter()
+            .filter_map(|n| match n.kind {
+                NodeKind::Sensilla { haltere, field } => Some((n.name.as_str(), haltere, field)),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// The afferents read by input nodes, in file order.
     pub fn input_afferents(&self) -> Vec<Afferent> {
         self.inputs

@@ -154,6 +154,17 @@ pub enum Problem {
     UnknownHaltere { node: String, haltere: String },
     #[error("edge {edge:?}: {reason}")]
     BadSpikingEdge { edge: String, reason: String },
+    #[error("the circuit has no nodes: a circuit file needs [[node]] tables, at least one of them an output node")]
+    Empty,
+    #[error("the circuit has no output node, so it would drive no command mode and the fly would fly uncontrolled; add an output node, or write `no_outputs = true` under [circuit] if that is meant")]
+    NoOutputs,
+    #[error("its snapshot can reach {bytes} bytes ({nodes} nodes, every number at its longest), more than the snapshot message holds ({limit} bytes), which the circuit process publishes for swaps and restarts: at most about {max_nodes} nodes of this kind")]
+    SnapshotTooLarge {
+        bytes: usize,
+        limit: usize,
+        nodes: usize,
+        max_nodes: usize,
+    },
     #[error(
         "spike_phase node {node:?} reads {neuron:?}, which is {what}; it must name a lif node"
     )]

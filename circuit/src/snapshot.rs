@@ -152,6 +152,30 @@ impl fmt::Display for RestoreReport {
     }
 }
 
+/// The longest JSON text a snapshot of this shape can have: every number written at its
+/// longest (`-2.2250738585072014e-308`, 24 characters; counts at `u64::MAX`). What the circuit
+/// process must fit in one snapshot message whatever values its state takes.
+pub fn longest_text_bytes(s: &Snapshot) -> usize {
+    const LONGEST: f64 = -2.2250738585072014e-308;
+    let mut w = s.clone();
+    w.updates = u64::MAX;
+    for v in w.activities.values_mut().chain(w.weights.values_mut()) {
+        *v = LONGEST;
+    }
+    for line in w.delay_lines.values_mut().chain(w.spiking.values_mut()) {
+        line.iter_mut().for_each(|v| *v = LONGEST);
+    }
+    if let Some(n) = w.spiking_next_step.as_mut() {
+        *n = u64::MAX;
+    }
+    if let Some(p) = w.spiking_phase.as_mut() {
+        *p = LONGEST;
+    }
+    serde_json::to_string(&w)
+        .map(|t| t.len())
+        .unwrap_or(usize::MAX)
+}
+
 impl Circuit {
     /// The whole state after the last update.
     pub fn snapshot(&self) -> Snapshot {

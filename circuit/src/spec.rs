@@ -228,6 +228,9 @@ pub struct Spec {
     pub params: Vec<ParamSpec>,
     pub nodes: Vec<NodeSpec>,
     pub edges: Vec<EdgeSpec>,
+    /// `[circuit] no_outputs = true`: the file means to drive no command mode (the fly then
+    /// flies its trimmed wingstroke); without it a circuit with no output node is refused.
+    pub no_outputs: bool,
 }
 
 #[derive(Deserialize, Default)]
@@ -235,6 +238,7 @@ pub struct Spec {
 struct RawHeader {
     name: Option<String>,
     description: Option<String>,
+    no_outputs: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -465,6 +469,7 @@ pub fn parse(text: &str, file: &str) -> Result<Spec, CircuitError> {
         params,
         nodes,
         edges,
+        no_outputs: raw.circuit.no_outputs.unwrap_or(false),
     })
 }
 

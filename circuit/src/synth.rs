@@ -122,5 +122,6 @@ pub fn random_sparse(neurons: usize, fan_in: usize, seed: u64) -> Spec {
         params: Vec::new(),
         nodes,
         edges,
+        no_outputs: false,
     }
 }

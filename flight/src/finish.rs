@@ -29,13 +29,21 @@ pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Su
             .with_context(|| format!("no sim.json in {}", run_dir.display()))?,
     )?;
     let input = summary::read_input(run_dir)?;
-    let s = summary::summarize(&input.series, info.reference_pitch_deg);
+    let s = summary::summarize(
+        &input.series,
+        info.reference_pitch_deg,
+        info.wingbeat_frequency_hz,
+    );
     let mut v = serde_json::to_value(&s)?;
     v["complete"] = json!(complete);
     if let Some(lat) = summary::latency_distribution(&input.exchanges)? {
         v["latency"] = lat;
     }
     v["delay_raised"] = json!(summary::raised_in_exchanges(&input.exchanges));
+    let warnings = start_warnings(run_dir, &info);
+    if !warnings.is_empty() {
+        v["warnings"] = json!(warnings);
+    }
     let sp = run_dir.join(rundir::SUMMARY);
     std::fs::write(&sp, serde_json::to_string_pretty(&v)?)
         .with_context(|| format!("cannot write {}", sp.display()))?;
@@ -47,6 +55,39 @@ pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Su
         crate::plot::run_figure(run_dir, &input.series, info.reference_pitch_deg)?;
     }
     Ok(s)
+}
+
+/// What the summary (and `flyloop run` on stderr) must say about how the flight started: a
+/// hover orbit asked for and not found (the flight then starts from the held-body mean, off
+/// this fly's hover), and that the shipped circuits' gains were chosen for the default fly.
+/// Empty for a flight that started where it was asked to (so its summary keeps its bytes).
+pub fn start_warnings(run_dir: &Path, info: &SimInfo) -> Vec<String> {
+    if info.hover_start == "periodic-orbit" || info.hover_start_note.is_empty() {
+        return Vec::new();
+    }
+    let table = std::fs::read_to_string(run_dir.join(rundir::SCENARIO))
+        .ok()
+        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
+        .unwrap_or_default();
+    let field = |section: &str, key: &str| {
+        table
+            .get(section)
+            .and_then(|s| s.get(key))
+            .and_then(|v| v.as_str())
+            .unwrap_or("")
+            .to_string()
+    };
+    let (preset, circuit) = (field("fly", "preset"), field("circuit", "file"));
+    let mut w = format!(
+        "fly.preset = {preset:?}: no periodic orbit near hover was found ({}); the flight started from the held-body mean instead, which is not a hover of this fly, so it starts off balance",
+        info.hover_start_note
+    );
+    if circuit::shipped::shipped(&circuit).is_some() && preset != "cornell" {
+        w.push_str(&format!(
+            "; and the gains of the shipped circuit {circuit:?} were chosen for the default fly (\"cornell\"), not for this one"
+        ));
+    }
+    vec![w]
 }
 
 #[cfg(test)]

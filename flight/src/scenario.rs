@@ -460,7 +460,80 @@ fn swap_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
 
 /// The circuit and the programs named for the processes.
 fn circuit_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
-    if let Err(e) = circuit::CircuitStage::new(&s.circuit, here) {
+    match circuit::CircuitStage::new(&s.circuit, here) {
+        Ok(c) => sensilla_problems(s, here, c.circuit(), "circuit.file", &s.circuit.file, out),
+        Err(e) => circuit_error(s, e, out),
+    }
+    for (i, w) in s.swap.iter().enumerate() {
+        let cfg = circuit::CircuitConfig {
+            file: w.circuit.clone(),
+            params: Default::default(),
+        };
+        if let Ok(c) = circuit::CircuitStage::new(&cfg, here) {
+            let path = format!("swap[{i}].circuit");
+            sensilla_problems(s, here, c.circuit(), &path, &w.circuit, out);
+        }
+    }
+    processes_problems(s, out);
+}
+
+/// Sensilla nodes hear only what the sensors make: spikes exist with `sensors.kind =
+/// "halteres"` only, and a node's field must be one the sensilla file has. Otherwise the node
+/// would stay silent and its reflex never act.
+fn sensilla_problems(
+    s: &Scenario,
+    here: &Path,
+    c: &circuit::Circuit,
+    path: &str,
+    file: &str,
+    out: &mut Vec<Problem>,
+) {
+    let nodes = c.sensilla_nodes();
+    let Some(&(first, _, _)) = nodes.first() else {
+        return;
+    };
+    if s.sensors.kind != sensors::SensorKind::Halteres {
+        out.push(Problem::new(
+            path,
+            quoted(file),
+            format!(
+                "sensilla node {first:?} hears haltere sensilla, which only sensors.kind = \"halteres\" makes (sensors.kind is {:?}): set sensors.kind = \"halteres\", or use a circuit without sensilla nodes",
+                format!("{:?}", s.sensors.kind).to_lowercase()
+            ),
+        ));
+        return;
+    }
+    let Ok(params) = s.sensors.sensilla_params(here) else {
+        return; // the sensors' own check names the file
+    };
+    let n = params.fields.len();
+    let which = match &s.sensors.sensilla_file {
+        Some(f) => format!("the sensilla file {f}"),
+        None => "the default sensilla file (halteres/sensilla-drosophila.toml)".to_string(),
+    };
+    for (name, _, field) in nodes {
+        if let Some(f) = field.filter(|f| usize::from(*f) >= n) {
+            let names: Vec<String> = params
+                .fields
+                .iter()
+                .enumerate()
+                .map(|(i, x)| format!("{i} {}", x.name))
+                .collect();
+            out.push(Problem::new(
+                path,
+                quoted(file),
+                format!(
+                    "sensilla node {name:?} reads field {f}, which {which} does not have: allowed 0 to {} ({})",
+                    n - 1,
+                    names.join(", ")
+                ),
+            ));
+        }
+    }
+}
+
+fn circuit_error(s: &Scenario, e: circuit::CircuitError, out: &mut Vec<Problem>) {
+    {
         if matches!(e, circuit::CircuitError::UnknownOverride { .. }) {
             out.push(Problem::new("circuit.params", None, e.to_string()));
         } else {
@@ -471,6 +544,10 @@ fn circuit_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
             ));
         }
     }
+}
+
+/// The programs named for the processes.
+fn processes_problems(s: &Scenario, out: &mut Vec<Problem>) {
     for (role, cmd) in [
         ("sensors", &s.processes.sensors),
         ("circuit", &s.processes.circuit),
@@ -489,6 +566,20 @@ fn circuit_problems(s: &Scenario, here: &Path, out: &mut Vec<Problem>) {
 
 /// The fly preset and its kinematics file.
 fn fly_problems(s: &Scenario, out: &mut Vec<Problem>) {
+    if s.fly.terms.is_empty() {
+        out.push(Problem::new(
+            "fly.terms",
+            Some("[]".into()),
+            format!(
+                "no aerodynamic term: the wings would make no force and the fly would fall; allowed: one or more of {}",
+                settings::AERO_TERMS
+                    .iter()
+                    .map(|t| format!("{t:?}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
     match sim::FlySpec::parse(&s.fly.preset) {
         sim::FlySpec::Path(p) if !p.exists() => {
             out.push(Problem::new(

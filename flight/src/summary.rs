@@ -194,9 +194,11 @@ pub struct Summary {
     pub max_abs_pitch_error_deg: f64,
     /// RMS of the pitch error over the second half of the run ("after the transient").
     pub rms_pitch_error_deg: f64,
-    /// Pitch error within 45 degrees and roll within 45 degrees over the whole second half.
+    /// Pitch error within 45 degrees and roll within 45 degrees over the whole second half,
+    /// and the fly not falling ([`falling`]).
     pub stayed_upright: bool,
-    /// Pitch within 5 degrees of trim from some wingbeat to the end of the run.
+    /// Pitch within 5 degrees of trim from some wingbeat to the end of the run, and the fly
+    /// not falling ([`falling`]).
     pub recovered: bool,
     /// The first wingbeat from which pitch stays within 5 degrees of trim.
     pub recovery_wingbeats: Option<f64>,
@@ -252,8 +254,39 @@ fn first_crossing(err: &[f64], limit: f64, margin: f64) -> Option<usize> {
     None
 }
 
-/// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`.
-pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
+/// Standard gravity, m/s^2: the scale of [`falling`].
+const G_M_S2: f64 = 9.80665;
+
+/// Whether the fly is falling: over the second half of the run its vertical velocity (the
+/// least-squares slope of `vz_m_s` against time) grows downward faster than half of gravity,
+/// so its wings carry less than half its weight. A fly with no aerodynamic force falls at g; a
+/// hovering or recovering fly's mean vertical acceleration is near zero. A falling fly is
+/// neither upright nor recovered, whatever its attitude (issue 32, item 9).
+pub fn falling(s: &Series, wingbeat_frequency_hz: f64) -> bool {
+    let n = s.wingbeat.len().min(s.vz_m_s.len());
+    let last = s.wingbeat.get(n.wrapping_sub(1)).copied().unwrap_or(0.0);
+    let pts: Vec<(f64, f64)> = (0..n)
+        .filter(|&i| s.wingbeat[i] >= last / 2.0)
+        .map(|i| (s.wingbeat[i] / wingbeat_frequency_hz, s.vz_m_s[i]))
+        .filter(|(t, v)| t.is_finite() && v.is_finite())
+        .collect();
+    if pts.len() < 3 {
+        return false;
+    }
+    let m = pts.len() as f64;
+    let (tm, vm) = pts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (t, v)| (a + t / m, b + v / m));
+    let (stt, stv) = pts.iter().fold((0.0, 0.0), |(a, b), (t, v)| {
+        (a + (t - tm) * (t - tm), b + (t - tm) * (v - vm))
+    });
+    stt > 0.0 && stv / stt < -0.5 * G_M_S2
+}
+
+/// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`; with the
+/// wingbeat frequency, a falling fly ([`falling`]) is neither upright nor recovered.
+pub fn summarize(s: &Series, reference_pitch_deg: f64, wingbeat_frequency_hz: f64) -> Summary {
+    let fell = falling(s, wingbeat_frequency_hz);
     let n = s.wingbeat.len();
     // Distance from upright (wrapped), from the unwrapped pitch; the unwrapped one for extremes.
     let unwrapped = pitch_from_trim_deg(s, reference_pitch_deg);
@@ -270,10 +303,11 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     } else {
         (second.iter().map(|e| e * e).sum::<f64>() / second.len() as f64).sqrt()
     };
-    let upright = (half..n).all(|i| err[i].abs() < 45.0 && s.roll_deg[i].abs() < 45.0);
+    let upright = !fell && (half..n).all(|i| err[i].abs() < 45.0 && s.roll_deg[i].abs() < 45.0);
     // Recovery: the last sample outside the band, then the next one starts the recovered stretch.
     let outside = (0..n).rev().find(|&i| err[i].abs() >= 5.0);
     let (recovered, recovery) = match outside {
+        _ if fell => (false, None),
         None => (true, Some(0.0)),
         Some(i) if i + 1 < n && s.wingbeat[n - 1] - s.wingbeat[i + 1] >= 5.0 => {
             (true, Some(s.wingbeat[i + 1]))
@@ -581,12 +615,44 @@ mod tests {
             q: vec![],
             pitch_from_trim_deg: vec![],
         };
-        let sum = summarize(&s, 45.0);
+        let sum = summarize(&s, 45.0, 200.0);
         assert!(sum.recovered);
         // 30 exp(-w/3) = 5 at w = 3 ln 6 = 5.375: the first sample after that is 5.5.
         assert_eq!(sum.recovery_wingbeats, Some(5.5));
         assert!(sum.stayed_upright);
         assert_eq!(wrap_deg(190.0), -170.0);
+    }
+
+    /// Issue 32, item 9: a fly in free fall at trim attitude (no aerodynamic force) was
+    /// summarised as upright and recovered. The same series hovering is both.
+    #[test]
+    fn a_falling_fly_is_neither_upright_nor_recovered() {
+        let f = 200.0;
+        let wb: Vec<f64> = (0..200).map(|i| i as f64 * 0.1).collect();
+        let series = |vz: &dyn Fn(f64) -> f64| Series {
+            wingbeat: wb.clone(),
+            pitch_deg: vec![45.0; 200],
+            roll_deg: vec![0.0; 200],
+            yaw_deg: vec![0.0; 200],
+            x_m: vec![0.0; 200],
+            y_m: vec![0.0; 200],
+            z_m: wb.iter().map(|w| -0.5 * G_M_S2 * (w / f).powi(2)).collect(),
+            vx_m_s: vec![0.0; 200],
+            vy_m_s: vec![0.0; 200],
+            vz_m_s: wb.iter().map(|w| vz(*w)).collect(),
+            q: vec![],
+            pitch_from_trim_deg: vec![],
+        };
+        let free_fall = series(&|w| -G_M_S2 * w / f);
+        assert!(falling(&free_fall, f));
+        let sum = summarize(&free_fall, 45.0, f);
+        assert!(!sum.stayed_upright && !sum.recovered, "{sum:?}");
+        assert_eq!(sum.recovery_wingbeats, None);
+        // Hovering: vertical velocity oscillating within the wingbeat around zero.
+        let hover = series(&|w| 0.02 * (std::f64::consts::TAU * w).sin());
+        assert!(!falling(&hover, f));
+        let sum = summarize(&hover, 45.0, f);
+        assert!(sum.stayed_upright && sum.recovered, "{sum:?}");
     }
 
     #[test]

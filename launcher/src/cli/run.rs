@@ -89,6 +89,14 @@ pub struct ValidateArgs {
 
 fn print_outcome(o: &run::Outcome) {
     let s = &o.summary;
+    // What the summary warns of (how the flight started) is said here too, not only in a log.
+    if let Ok(v) = protocol::rundir::read_json(&o.run_dir.join(protocol::rundir::SUMMARY)) {
+        for w in v["warnings"].as_array().into_iter().flatten() {
+            if let Some(w) = w.as_str() {
+                eprintln!("flyloop: warning: {w}");
+            }
+        }
+    }
     eprintln!(
         "flyloop: run written to {} in {:.2} s: final pitch error {:.2} deg, RMS {:.2} deg, recovered {}{}",
         o.run_dir.display(),
@@ -179,6 +187,10 @@ pub fn swap(a: &SwapArgs) -> anyhow::Result<()> {
     let v = asked.wait(a.timeout_s)?;
     println!("{v}");
     if v["ok"] == true {
+        // What the hand-over did (and whether --inherit-state restored anything).
+        if let Some(d) = v["detail"].as_str() {
+            eprintln!("flyloop swap: {d}");
+        }
         return Ok(());
     }
     bail!("the swap failed: {}", v["detail"]);
@@ -191,7 +203,16 @@ fn looks_like_circuit(path: &Path) -> anyhow::Result<bool> {
     let Ok(t) = toml::from_str::<toml::Table>(&text) else {
         return Ok(false);
     };
-    Ok(t.contains_key("node")
+    // A circuit file's [circuit] header (name, description, no_outputs) is no scenario's
+    // [circuit] section (file, params): a circuit file with no nodes is still one.
+    let header = t
+        .get("circuit")
+        .and_then(|c| c.as_table())
+        .is_some_and(|c| {
+            c.contains_key("name") || c.contains_key("description") || c.contains_key("no_outputs")
+        });
+    Ok(header
+        || t.contains_key("node")
         || t.contains_key("nodes")
         || t.contains_key("edge")
         || t.contains_key("edges"))
@@ -223,10 +244,7 @@ pub fn validate(a: &ValidateArgs) -> anyhow::Result<()> {
 /// (a point `run` would fail is refused here, with the same message).
 fn validate_sweep(a: &ValidateArgs) -> anyhow::Result<()> {
     let mut sweep = studies::sweep::Sweep::load(&a.file)?;
-    for s in &a.sets {
-        scenario::parse_set(s)?;
-        sweep.base_sets.push(s.clone());
-    }
+    sweep.add_sets(&a.sets)?;
     let mut failed = Vec::new();
     for p in &sweep.points {
         if let Err(e) = sweep.resolve(p) {
