@@ -67,7 +67,7 @@ struct Proc {
     /// The last lines of its stderr, kept in memory as they pass to its log (so they are known
     /// even when the log cannot be written, as on a full disk).
     tail: StderrTail,
-    /// Killed by the supervisor as hung: why (it never answered, or stopped answering).
+    /// Killed by the supervisor as hung: why (it stopped answering).
     hung: Option<String>,
 }
 
@@ -171,9 +171,6 @@ struct Supervisor<'a> {
     /// it was last told.
     retell_lost: Vec<(u64, Role)>,
     last_retold: Option<Instant>,
-    /// Since when the circuit in charge is expected to answer (the sim's start, its latest
-    /// snapshot, a restart): silent for `silent_after` from then, it is hung.
-    answer_due_since: Option<Instant>,
     /// Whether the circuit in charge has ever answered (published a snapshot).
     circuit_answered: bool,
     sim_started_at: Option<Instant>,
@@ -254,7 +251,6 @@ pub fn run_processes(
         lost_for_good: Vec::new(),
         retell_lost: Vec::new(),
         last_retold: None,
-        answer_due_since: None,
         circuit_answered: false,
         sim_started_at: None,
     };
@@ -494,8 +490,7 @@ impl Supervisor<'_> {
         }
         let rd = self.run_dir.to_string_lossy().into_owned();
         let i = self.spawn(Role::Sim, 1, &["--run-dir".into(), rd], None)?;
-        self.answer_due_since = Some(Instant::now());
-        self.sim_started_at = self.answer_due_since;
+        self.sim_started_at = Some(Instant::now());
         self.events.log(
             "process_started",
             json!({"process": "flyloop-sim", "instance": 1, "pid": self.procs[i].child.id()}),
@@ -598,7 +593,6 @@ impl Supervisor<'_> {
         if let Some(snapshot) = newest {
             self.latest_snapshot = Some(snapshot);
             self.last_snapshot_at = Some(Instant::now());
-            self.answer_due_since = self.last_snapshot_at;
             self.circuit_answered = true;
         }
         Ok(())
@@ -908,8 +902,13 @@ impl Supervisor<'_> {
                 FallbackPolicy::OpenLoop => "open-loop",
                 _ => "hold",
             };
+            let how = if self.circuit_answered {
+                "stopped answering"
+            } else {
+                "never answered"
+            };
             self.lost_for_good.push(format!(
-                "{} (or the sensors) stopped answering: the sim heard no command for {:.1} s at wingbeat {:.2} and flew on under fallback.policy = \"{policy}\", without it, to the end",
+                "{} (or the sensors) {how}: the sim heard no command for {:.1} s at wingbeat {:.2} and flew on under fallback.policy = \"{policy}\", without it, to the end",
                 self.program_of(Role::Circuit, "flyloop-circuit"),
                 v["silent_s"].as_f64().unwrap_or(f64::NAN),
                 v["wingbeat"].as_f64().unwrap_or(f64::NAN),
@@ -991,7 +990,6 @@ impl Supervisor<'_> {
             };
             let i = self.spawn(role, instance, &extra, prog.as_ref())?;
             if role == Role::Circuit {
-                self.answer_due_since = Some(Instant::now());
                 self.circuit_answered = false;
             }
             let p = &self.procs[i];
@@ -1000,14 +998,16 @@ impl Supervisor<'_> {
         Ok(())
     }
 
-    /// A circuit that is alive but does not answer (no snapshot for `silent_after` while the
-    /// sim and the sensors run, counted from the sim's start, its last snapshot or its
-    /// restart): hung, so it is killed and treated as lost.
+    /// A circuit that is alive but has stopped answering (no snapshot for `silent_after`
+    /// while the sim and the sensors run): hung, so it is killed and treated as lost. One that
+    /// never answers is found by the sim's own deadline, which starts when the sim flies (its
+    /// set-up, such as finding the hover orbit, takes a while), and is reported when the run
+    /// ends ([`Supervisor::note_unrecovered_silence`]).
     fn check_hung(&mut self) {
         if self.failure.is_some() || self.sim_done_at.is_some() {
             return;
         }
-        let (Some(t), Some(cur)) = (self.answer_due_since, self.current_circuit()) else {
+        let (Some(t), Some(cur)) = (self.last_snapshot_at, self.current_circuit()) else {
             return;
         };
         if t.elapsed() > self.silent_after
@@ -1015,19 +1015,13 @@ impl Supervisor<'_> {
             && self.alive(Role::Sensors).count() > 0
         {
             let silent = t.elapsed().as_secs_f64();
-            let why = if self.circuit_answered {
-                format!("stopped answering (no snapshot for {silent:.1} s; killed)")
-            } else {
-                format!(
-                    "never answered (no snapshot in {silent:.1} s from the sim's start; killed)"
-                )
-            };
+            let why = format!("stopped answering (no snapshot for {silent:.1} s; killed)");
             if let Some(p) = self
                 .procs
                 .iter_mut()
                 .find(|p| p.instance == cur && p.status.is_none())
             {
-                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": silent, "action": "SIGKILL", "never_answered": !self.circuit_answered}));
+                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": silent, "action": "SIGKILL"}));
                 eprintln!(
                     "flyloop: {} has not answered for {silent:.1} s: killing it",
                     p.label
@@ -1036,7 +1030,6 @@ impl Supervisor<'_> {
                 let _ = p.child.kill();
             }
             self.last_snapshot_at = None;
-            self.answer_due_since = None;
         }
     }
 
