@@ -143,6 +143,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         .as_deref()
         .ok_or_else(|| anyhow!("flyloop sweep: give a sweep file"))?;
     let mut sweep = Sweep::load(file)?;
+    flight::scenario::refuse_repeated_sets(a.sets.iter().map(String::as_str))?;
     sweep.add_sets(&a.sets)?;
     let shard = match &a.shard {
         Some(s) => Some(Shard::parse(s)?),
