@@ -19,3 +19,4 @@ pub mod settings_list;
 pub mod summary;
 pub mod supervise;
 pub mod trio;
+pub mod twin;

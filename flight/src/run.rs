@@ -9,11 +9,8 @@
 use crate::procs::{new_run_id, EventLog};
 use crate::scenario::{self, Resolved};
 use crate::summary;
+use crate::twin::{Observer, Twin};
 use anyhow::{bail, Context};
-use protocol::circuit_to_sim::CommandBatch;
-use protocol::header::Reusable;
-use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::sim_to_sensors::IntervalRecord;
 use serde_json::json;
 use sim::process::{SimSettings, SimStage};
 use std::path::{Path, PathBuf};
@@ -206,7 +203,8 @@ pub fn run_in_dir(
     })
 }
 
-/// The in-process twin: the same stages and schedule as the three processes, in one loop.
+/// The in-process twin: the same stages and schedule as the three processes, in one loop
+/// ([`crate::twin`]).
 pub fn run_twin(
     table: &toml::Table,
     run_dir: &Path,
@@ -215,38 +213,13 @@ pub fn run_twin(
 ) -> anyhow::Result<()> {
     let base = Path::new(".");
     let settings = SimSettings::from_table(table, base)?;
-    let mut sim = SimStage::new(settings, run_dir, run_id, 1)?;
-    let mut rec = IntervalRecord::boxed_zeroed();
+    let sim = SimStage::new(settings, run_dir, run_id, 1)?;
     if open_loop {
-        sim.set_open_loop();
-        while !sim.finished() {
-            sim.run_interval(&mut rec)?;
-        }
-        sim.finish()?;
-        return Ok(());
+        return crate::twin::fly_open_loop(sim);
     }
-    let mut sensors = sensors::process::ScheduledSensors::from_table(table, base, run_id, 2)?;
-    let mut circuit = circuit::process::FramedCircuit::from_table(table, base, run_id, 3)?;
+    let twin = Twin::from_table(sim, table, base, run_id)?;
     let mut swaps = TwinSwaps::from_table(table)?;
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    while !sim.finished() {
-        // Reused as the processes reuse their shared-memory slots (`Outbox::send_reused`):
-        // the header and scalars reset, the arrays written up to their counts and read no
-        // further, so the bytes read are those of a zeroed buffer (no 117 KiB memset per
-        // interval).
-        rec.reset();
-        sim.run_interval(&mut rec)?;
-        meas.reset();
-        sensors.answer(&rec, &mut meas)?;
-        sim.accept_measurements(&meas)?;
-        swaps.hand_over(meas.header.interval, &mut circuit, run_id)?;
-        cmds.reset();
-        circuit.answer(&meas, &mut cmds)?;
-        sim.accept_commands(&cmds)?;
-    }
-    sim.finish()?;
-    Ok(())
+    twin.fly(&mut swaps)
 }
 
 /// The scripted swaps (`[[swap]]`) as the in-process twin performs them: what the three
@@ -308,7 +281,7 @@ impl TwinSwaps {
     }
 
     /// Before the circuit answers interval `k`: hands over to every successor due by then.
-    pub fn hand_over(
+    fn hand_over_at(
         &mut self,
         k: u64,
         circuit: &mut circuit::process::FramedCircuit,
@@ -333,6 +306,14 @@ impl TwinSwaps {
             *circuit = next;
         }
         Ok(())
+    }
+}
+
+impl Observer for TwinSwaps {
+    fn hand_over(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
+        let k = twin.measurements().header.interval;
+        let run_id = twin.circuit.run_id;
+        self.hand_over_at(k, &mut twin.circuit, run_id)
     }
 }
 

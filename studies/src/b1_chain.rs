@@ -10,9 +10,8 @@
 use anyhow::Context;
 use clap::Args;
 use flight::scenario;
-use protocol::circuit_to_sim::CommandBatch;
+use flight::twin::{Observer, Twin};
 use protocol::modes::Mode;
-use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::sim_to_sensors::IntervalRecord;
 use sim::process::{SimSettings, SimStage};
 use std::path::PathBuf;
@@ -85,53 +84,59 @@ pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<V
     let base = std::path::Path::new(".");
     let settings = SimSettings::from_table(table, base)?;
     let run_id = 7;
-    let mut sim = SimStage::new(settings, run_dir, run_id, 1)?;
-    let mut sensors = sensors::process::ScheduledSensors::from_table(table, base, run_id, 2)?;
-    let mut circuit = circuit::process::FramedCircuit::from_table(table, base, run_id, 3)?;
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    let n_fields = sensors
+    let sim = SimStage::new(settings, run_dir, run_id, 1)?;
+    let twin = Twin::from_table(sim, table, base, run_id)?;
+    let n_fields = twin
+        .sensors
         .stage
         .sensilla()
         .map_or(0, |s| s.params().fields.len());
-    let mut rows: Vec<ChainRow> = Vec::new();
-    let mut last_step: Option<u64> = None;
-    let mut offsets = [0.0; 2];
-    while !sim.finished() {
-        rec.clear();
-        sim.run_interval(&mut rec)?;
-        *meas = MeasurementBatch::empty(protocol::Header::default());
-        sensors.answer(&rec, &mut meas)?;
-        sim.accept_measurements(&meas)?;
-        *cmds = CommandBatch::empty(protocol::Header::default());
-        circuit.answer(&meas, &mut cmds)?;
-        sim.accept_commands(&cmds)?;
+    let mut chain = Chain {
+        n_fields,
+        rows: Vec::new(),
+        last_step: None,
+        offsets: [0.0; 2],
+    };
+    twin.fly(&mut chain)?;
+    Ok(chain.rows)
+}
+
+/// The rows as the twin flies: what each stage did, read after every interval.
+struct Chain {
+    n_fields: usize,
+    rows: Vec<ChainRow>,
+    last_step: Option<u64>,
+    offsets: [f64; 2],
+}
+
+impl Observer for Chain {
+    fn interval_end(&mut self, twin: &Twin) -> anyhow::Result<()> {
+        let (rec, meas, cmds) = (twin.record(), twin.measurements(), twin.commands());
         for c in cmds.items() {
-            offsets = [
+            self.offsets = [
                 c.amplitudes[Mode::StrokeOffsetLeft.slot()],
                 c.amplitudes[Mode::StrokeOffsetRight.slot()],
             ];
         }
         let f = rec.wingbeat_frequency_hz;
         for s in rec.samples() {
-            if matches!(last_step, Some(l) if s.step <= l) {
+            if matches!(self.last_step, Some(l) if s.step <= l) {
                 continue;
             }
-            last_step = Some(s.step);
+            self.last_step = Some(s.step);
             let wb = s.wingbeat_phase.floor().max(0.0) as u64;
-            while rows.len() as u64 <= wb {
-                rows.push(ChainRow {
-                    wingbeat: rows.len() as u64,
+            while self.rows.len() as u64 <= wb {
+                self.rows.push(ChainRow {
+                    wingbeat: self.rows.len() as u64,
                     field_peak_nn: [
-                        vec![f64::NEG_INFINITY; n_fields],
-                        vec![f64::NEG_INFINITY; n_fields],
+                        vec![f64::NEG_INFINITY; self.n_fields],
+                        vec![f64::NEG_INFINITY; self.n_fields],
                     ],
                     ..ChainRow::default()
                 });
             }
-            let row = &mut rows[wb as usize];
-            if let Some(sn) = sensors.stage.sensilla() {
+            let row = &mut self.rows[wb as usize];
+            if let Some(sn) = twin.sensors.stage.sensilla() {
                 let strain = sn.strain_n(s, f);
                 for (fi, field) in sn.params().fields.iter().enumerate() {
                     let rel = s.wingbeat_phase - (field.preferred_phase - 0.5 * field.window);
@@ -149,25 +154,24 @@ pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<V
             let left = q * glam::DVec3::Y;
             row.pitch_deg = nose.z.clamp(-1.0, 1.0).asin().to_degrees();
             row.roll_deg = (-left.z).clamp(-1.0, 1.0).asin().to_degrees();
-            row.stroke_offset = offsets;
+            row.stroke_offset = self.offsets;
         }
         for sp in meas.spikes() {
-            let wb = (sp.step as f64 / sim_steps_per_wingbeat(&rec)).floor() as usize;
-            if let Some(row) = rows.get_mut(wb) {
+            let wb = (sp.step as f64 / sim_steps_per_wingbeat(rec)).floor() as usize;
+            if let Some(row) = self.rows.get_mut(wb) {
                 row.spikes[sp.haltere.min(1) as usize] += 1;
             }
         }
-        let c = circuit.stage.circuit();
+        let c = twin.circuit.stage.circuit();
         for (i, name) in ["MNb1_L", "MNb1_R"].iter().enumerate() {
             if let Some(p) = c.last_spike_phase(name) {
-                if let Some(row) = rows.get_mut(p.floor().max(0.0) as usize) {
+                if let Some(row) = self.rows.get_mut(p.floor().max(0.0) as usize) {
                     row.mnb1_phase[i] = Some(p - p.floor());
                 }
             }
         }
+        Ok(())
     }
-    sim.finish()?;
-    Ok(rows)
 }
 
 fn sim_steps_per_wingbeat(rec: &IntervalRecord) -> f64 {

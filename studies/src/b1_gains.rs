@@ -35,11 +35,10 @@
 //! compared at the operating point of the end-to-end measurement.
 
 use anyhow::{anyhow, bail, Context};
+use circuit::process::FramedCircuit;
 use flight::scenario;
-use protocol::circuit_to_sim::CommandBatch;
+use flight::twin::{Observer, Twin};
 use protocol::modes::Mode;
-use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::sim_to_sensors::IntervalRecord;
 use serde::Serialize;
 use sim::process::{SimSettings, SimStage};
 use std::collections::BTreeMap;
@@ -87,11 +86,11 @@ fn probe(
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let base = Path::new(".");
     let run_id = 17;
-    let mut sim = SimStage::new(SimSettings::from_table(table, base)?, dir, run_id, 1)?;
-    let mut sensors = sensors::process::ScheduledSensors::from_table(table, base, run_id, 2)?;
-    let mut circuit = circuit::process::FramedCircuit::from_table(table, base, run_id, 3)?;
+    let sim = SimStage::new(SimSettings::from_table(table, base)?, dir, run_id, 1)?;
+    let mut twin = Twin::from_table(sim, table, base, run_id)?;
     let (window_start, window) = {
-        let sn = sensors
+        let sn = twin
+            .sensors
             .stage
             .sensilla()
             .ok_or_else(|| anyhow!("the stage gains need sensors.kind = \"halteres\""))?;
@@ -103,90 +102,23 @@ fn probe(
         })?;
         ((f.preferred_phase - 0.5 * f.window), f.window)
     };
-    if let (Some(a), Some(sn)) = (added_strain, sensors.stage.sensilla_mut()) {
+    if let (Some(a), Some(sn)) = (added_strain, twin.sensors.stage.sensilla_mut()) {
         sn.add_strain(a.clone());
     }
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    let mut p = Probe {
-        window_start,
-        ..Probe::default()
+    let mut flight = ProbeFlight {
+        p: Probe {
+            window_start,
+            ..Probe::default()
+        },
+        field,
+        window,
+        inject,
+        switch,
+        base,
+        spikes: [Vec::new(), Vec::new()],
     };
-    let mut spikes: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    let (sl, sr) = (
-        Mode::StrokeOffsetLeft.slot(),
-        Mode::StrokeOffsetRight.slot(),
-    );
-    while !sim.finished() {
-        rec.clear();
-        sim.run_interval(&mut rec)?;
-        p.dt_s = rec.dt_s;
-        p.steps_per_wingbeat = 1.0 / (rec.wingbeat_frequency_hz * rec.dt_s);
-        if let Some(sn) = sensors.stage.sensilla() {
-            let polarity = sn.params().fields[field].polarity;
-            for s in rec.samples() {
-                let j = s.step as usize;
-                let [w, x, y, z] = s.quaternion_wxyz;
-                let q = glam::DQuat::from_xyzw(x, y, z, w).normalize();
-                let nose = q * glam::DVec3::X;
-                if p.pitch.len() <= j {
-                    p.pitch.resize(j + 1, f64::NAN);
-                }
-                p.pitch[j] = nose.z.clamp(-1.0, 1.0).asin();
-                let [l, r] = sn.strain_n(s, rec.wingbeat_frequency_hz);
-                p.strain.insert(s.step, [l, r]);
-                let rel = s.wingbeat_phase - window_start;
-                let pass = rel.floor();
-                if rel - pass < window {
-                    let load = polarity * 0.5 * (l + r);
-                    let e = p
-                        .window_peak
-                        .entry(pass as i64)
-                        .or_insert(f64::NEG_INFINITY);
-                    *e = e.max(load);
-                }
-            }
-        }
-        *meas = MeasurementBatch::empty(protocol::Header::default());
-        sensors.answer(&rec, &mut meas)?;
-        sim.accept_measurements(&meas)?;
-        if let Some((m, t)) = switch {
-            if meas.items().iter().any(|x| x.index == m) {
-                // From measurement m on, the circuit of `t`, with the state so far.
-                let mut next = circuit::process::FramedCircuit::from_table(t, base, run_id, 3)?;
-                next.stage.restore(&circuit.stage.snapshot());
-                circuit = next;
-            }
-        }
-        *cmds = CommandBatch::empty(protocol::Header::default());
-        circuit.answer(&meas, &mut cmds)?;
-        // Every spike of the two MNb1 (at most one per side and wingbeat cycle, and an
-        // interval is shorter than a cycle, so none is missed between two looks).
-        let c = circuit.stage.circuit();
-        for (list, name) in spikes.iter_mut().zip(["MNb1_L", "MNb1_R"]) {
-            if let Some(ph) = c.last_spike_phase(name) {
-                if list.last() != Some(&ph) {
-                    list.push(ph);
-                }
-            }
-        }
-        let n = cmds.n as usize;
-        for cmd in cmds.items[..n].iter_mut() {
-            if let Some((m, d)) = inject {
-                if cmd.measurement_index == m {
-                    cmd.amplitudes[sl] += d;
-                    cmd.amplitudes[sr] += d;
-                }
-            }
-            p.offset.insert(
-                cmd.measurement_index,
-                0.5 * (cmd.amplitudes[sl] + cmd.amplitudes[sr]),
-            );
-        }
-        sim.accept_commands(&cmds)?;
-    }
-    sim.finish()?;
+    twin.fly(&mut flight)?;
+    let ProbeFlight { mut p, spikes, .. } = flight;
     let steps = applied_steps(&dir.join("exchanges.csv"))?;
     // A command's update sees the spiking nodes up to and including its sample's step.
     for (&m, &(sample, _)) in &steps {
@@ -202,6 +134,97 @@ fn probe(
     p.sample_step = steps.iter().map(|(m, (s, _))| (*m, *s)).collect();
     std::fs::remove_dir_all(dir).ok();
     Ok(p)
+}
+
+/// What a probing flight reads and changes as the twin flies it.
+struct ProbeFlight<'a> {
+    p: Probe,
+    field: usize,
+    window: f64,
+    inject: Option<(u64, f64)>,
+    switch: Option<(u64, &'a toml::Table)>,
+    base: &'a Path,
+    /// Every spike of the two MNb1 (phases, cycles since time zero).
+    spikes: [Vec<f64>; 2],
+}
+
+impl Observer for ProbeFlight<'_> {
+    fn record(&mut self, twin: &Twin) -> anyhow::Result<()> {
+        let (rec, p) = (twin.record(), &mut self.p);
+        p.dt_s = rec.dt_s;
+        p.steps_per_wingbeat = 1.0 / (rec.wingbeat_frequency_hz * rec.dt_s);
+        if let Some(sn) = twin.sensors.stage.sensilla() {
+            let polarity = sn.params().fields[self.field].polarity;
+            for s in rec.samples() {
+                let j = s.step as usize;
+                let [w, x, y, z] = s.quaternion_wxyz;
+                let q = glam::DQuat::from_xyzw(x, y, z, w).normalize();
+                let nose = q * glam::DVec3::X;
+                if p.pitch.len() <= j {
+                    p.pitch.resize(j + 1, f64::NAN);
+                }
+                p.pitch[j] = nose.z.clamp(-1.0, 1.0).asin();
+                let [l, r] = sn.strain_n(s, rec.wingbeat_frequency_hz);
+                p.strain.insert(s.step, [l, r]);
+                let rel = s.wingbeat_phase - p.window_start;
+                let pass = rel.floor();
+                if rel - pass < self.window {
+                    let load = polarity * 0.5 * (l + r);
+                    let e = p
+                        .window_peak
+                        .entry(pass as i64)
+                        .or_insert(f64::NEG_INFINITY);
+                    *e = e.max(load);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn hand_over(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
+        if let Some((m, t)) = self.switch {
+            if twin.measurements().items().iter().any(|x| x.index == m) {
+                // From measurement m on, the circuit of `t`, with the state so far.
+                let run_id = twin.circuit.run_id;
+                let mut next = FramedCircuit::from_table(t, self.base, run_id, 3)?;
+                next.stage.restore(&twin.circuit.stage.snapshot());
+                twin.circuit = next;
+            }
+        }
+        Ok(())
+    }
+
+    fn commands(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
+        // Every spike of the two MNb1 (at most one per side and wingbeat cycle, and an
+        // interval is shorter than a cycle, so none is missed between two looks).
+        let c = twin.circuit.stage.circuit();
+        for (list, name) in self.spikes.iter_mut().zip(["MNb1_L", "MNb1_R"]) {
+            if let Some(ph) = c.last_spike_phase(name) {
+                if list.last() != Some(&ph) {
+                    list.push(ph);
+                }
+            }
+        }
+        let (sl, sr) = (
+            Mode::StrokeOffsetLeft.slot(),
+            Mode::StrokeOffsetRight.slot(),
+        );
+        let cmds = twin.commands_mut();
+        let n = cmds.n as usize;
+        for cmd in cmds.items[..n].iter_mut() {
+            if let Some((m, d)) = self.inject {
+                if cmd.measurement_index == m {
+                    cmd.amplitudes[sl] += d;
+                    cmd.amplitudes[sr] += d;
+                }
+            }
+            self.p.offset.insert(
+                cmd.measurement_index,
+                0.5 * (cmd.amplitudes[sl] + cmd.amplitudes[sr]),
+            );
+        }
+        Ok(())
+    }
 }
 
 /// `measurement -> (sample_step, applied_step)` from a run's `exchanges.csv`.

@@ -1,5 +1,5 @@
 //! The fly's closed loop as a [`PeriodicLoop`]: the sim, sensor and circuit stages of the
-//! in-process twin, driven interval by interval in the twin's order, restarted from copies of
+//! in-process twin ([`flight::twin::Twin`]), driven interval by interval in the twin's order, restarted from copies of
 //! one state at a period boundary (see [`sim::analysis::closed_loop`] for the method).
 //!
 //! The period is the least common multiple of the wingbeat and `Ts` (`Ts = p/q` wingbeats in
@@ -21,13 +21,10 @@
 //! to another steady state, a multiplier of exactly 1 that says nothing about stability.
 
 use anyhow::{bail, Context};
-use circuit::process::FramedCircuit;
 use flight::scenario::set_dotted;
+use flight::twin::{Observer, Twin, Unobserved};
 use glam::{DQuat, DVec3};
-use protocol::circuit_to_sim::CommandBatch;
-use protocol::sensors_to_circuit::{Afferent, MeasurementBatch};
-use protocol::sim_to_sensors::IntervalRecord;
-use sensors::process::ScheduledSensors;
+use protocol::sensors_to_circuit::Afferent;
 use sim::analysis::closed_loop::{analyze_loop, rational, ClosedLoopAnalysis, PeriodicLoop};
 use sim::analysis::floquet::ShootingOptions;
 use sim::process::{SimSettings, SimStage};
@@ -103,58 +100,16 @@ pub struct FlyLoop {
     frequency_hz: f64,
 }
 
-/// The loop's whole state at a period boundary: the three stages as the twin holds them.
-pub struct FlyState {
-    pub sim: SimStage,
-    pub sensors: ScheduledSensors,
-    pub circuit: FramedCircuit,
-}
-
-impl Clone for FlyState {
-    fn clone(&self) -> Self {
-        Self {
-            sim: self.sim.fork(),
-            sensors: self.sensors.clone(),
-            circuit: self.circuit.clone(),
-        }
-    }
-}
-
-/// One exchange interval in the in-process twin's order (`run::run_twin`): the sim integrates
-/// and publishes its record, the sensors answer it, the circuit answers the measurements.
-fn exchange(
-    st: &mut FlyState,
-    rec: &mut IntervalRecord,
-    meas: &mut MeasurementBatch,
-    cmds: &mut CommandBatch,
-) -> anyhow::Result<()> {
-    rec.clear();
-    st.sim.run_interval(rec)?;
-    *meas = MeasurementBatch::empty(protocol::Header::default());
-    st.sensors.answer(rec, meas)?;
-    st.sim.accept_measurements(meas)?;
-    *cmds = CommandBatch::empty(protocol::Header::default());
-    st.circuit.answer(meas, cmds)?;
-    st.sim.accept_commands(cmds)?;
-    Ok(())
-}
-
 /// Runs `n` exchange intervals.
-pub fn run_intervals(st: &mut FlyState, n: u64) -> anyhow::Result<()> {
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    for _ in 0..n {
-        exchange(st, &mut rec, &mut meas, &mut cmds)?;
-    }
-    Ok(())
+pub fn run_intervals(st: &mut Twin, n: u64) -> anyhow::Result<()> {
+    st.intervals(n, &mut Unobserved)
 }
 
 impl FlyLoop {
     /// The loop of `setup`'s scenario and its state at a period boundary after enough periods
     /// from the hover start for the delay line to fill. Refuses a `Ts` that is not `p/q` with
     /// `q <= 1024`, or whose period exceeds `max_period_wb` wingbeats.
-    pub fn new(setup: &LoopSetup, max_period_wb: u64) -> anyhow::Result<(FlyLoop, FlyState)> {
+    pub fn new(setup: &LoopSetup, max_period_wb: u64) -> anyhow::Result<(FlyLoop, Twin)> {
         let settings = SimSettings::from_table(&setup.table, &setup.base_dir)?;
         let sched = settings.schedule.clone();
         let ts = sched.sensing_interval_wb;
@@ -174,8 +129,8 @@ impl FlyLoop {
         }
         let n = sched.exchanges_per_wingbeat as u64;
         let sim = SimStage::headless(setup.flight.clone(), settings, RUN_ID);
-        let sensors = ScheduledSensors::from_table(&setup.table, &setup.base_dir, RUN_ID, 2)?;
-        let circuit = FramedCircuit::from_table(&setup.table, &setup.base_dir, RUN_ID, 3)?;
+        let mut st = Twin::from_table(sim, &setup.table, &setup.base_dir, RUN_ID)?;
+        let circuit = &st.circuit;
         if circuit
             .stage
             .circuit()
@@ -194,11 +149,6 @@ impl FlyLoop {
             .iter()
             .map(|m| (m.slot(), m.name()))
             .collect();
-        let mut st = FlyState {
-            sim,
-            sensors,
-            circuit,
-        };
         // Warm up: whole periods from the hover start until the commands in the delay and the
         // blends have their steady number (and the circuit's delay lines are full).
         let warm_wb = sched.delay_wb + ts + sched.blend_wb + 2.0;
@@ -246,7 +196,7 @@ impl FlyLoop {
 }
 
 impl PeriodicLoop for FlyLoop {
-    type State = FlyState;
+    type State = Twin;
 
     fn names(&self) -> Vec<String> {
         let mut v: Vec<String> = [
@@ -279,7 +229,7 @@ impl PeriodicLoop for FlyLoop {
         vec![1.0; self.names().len()]
     }
 
-    fn encode(&self, st: &FlyState) -> anyhow::Result<Vec<f64>> {
+    fn encode(&self, st: &Twin) -> anyhow::Result<Vec<f64>> {
         let b = st.sim.flight().state();
         let mut x = vec![
             b.velocity_m_s.x,
@@ -310,7 +260,7 @@ impl PeriodicLoop for FlyLoop {
         Ok(x)
     }
 
-    fn decode(&self, base: &FlyState, x: &[f64]) -> anyhow::Result<FlyState> {
+    fn decode(&self, base: &Twin, x: &[f64]) -> anyhow::Result<Twin> {
         let mut st = base.clone();
         let b = st.sim.flight().state();
         st.sim.set_body_state(BodyState {
@@ -355,7 +305,7 @@ impl PeriodicLoop for FlyLoop {
         Ok(st)
     }
 
-    fn run_period(&self, st: &mut FlyState) -> anyhow::Result<()> {
+    fn run_period(&self, st: &mut Twin) -> anyhow::Result<()> {
         run_intervals(st, self.intervals_per_period)
     }
 
@@ -380,13 +330,10 @@ pub fn fly_pitch(setup: &LoopSetup, pitch_deg: f64, wingbeats: u64) -> anyhow::R
         omega_body_rad_s: s.omega_body_rad_s,
     });
     let reference = flight.reference_pitch_rad();
-    let mut st = FlyState {
-        sim: SimStage::headless(flight, settings, RUN_ID),
-        sensors: ScheduledSensors::from_table(&setup.table, &setup.base_dir, RUN_ID, 2)?,
-        circuit: FramedCircuit::from_table(&setup.table, &setup.base_dir, RUN_ID, 3)?,
-    };
+    let sim = SimStage::headless(flight, settings, RUN_ID);
+    let mut st = Twin::from_table(sim, &setup.table, &setup.base_dir, RUN_ID)?;
     // As a run's timeseries.csv and sim.json have them: degrees first, then the difference.
-    let error = |st: &FlyState| {
+    let error = |st: &Twin| {
         euler_rad(st.sim.flight().state().attitude)[0].to_degrees() - reference.to_degrees()
     };
     let mut out = vec![error(&st)];
@@ -457,23 +404,28 @@ pub fn pitch_modulus(a: &ClosedLoopAnalysis) -> f64 {
 
 /// The mean body pitch over the next `n` exchange intervals of `st`, rad: every integration
 /// step the sim publishes, each interval's samples as the sensors receive them.
-fn mean_pitch_rad(st: &mut FlyState, n: u64) -> anyhow::Result<f64> {
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    let (mut sum, mut count) = (0.0, 0usize);
-    for _ in 0..n {
-        exchange(st, &mut rec, &mut meas, &mut cmds)?;
-        for s in rec.samples() {
-            let q = s.quaternion_wxyz;
-            sum += euler_rad(DQuat::from_xyzw(q[1], q[2], q[3], q[0]))[0];
-            count += 1;
+fn mean_pitch_rad(st: &mut Twin, n: u64) -> anyhow::Result<f64> {
+    /// Sums the pitch of every sample the sim publishes.
+    struct MeanPitch {
+        sum: f64,
+        count: usize,
+    }
+    impl Observer for MeanPitch {
+        fn interval_end(&mut self, twin: &Twin) -> anyhow::Result<()> {
+            for s in twin.record().samples() {
+                let q = s.quaternion_wxyz;
+                self.sum += euler_rad(DQuat::from_xyzw(q[1], q[2], q[3], q[0]))[0];
+                self.count += 1;
+            }
+            Ok(())
         }
     }
-    if count == 0 {
+    let mut m = MeanPitch { sum: 0.0, count: 0 };
+    st.intervals(n, &mut m)?;
+    if m.count == 0 {
         bail!("no body samples over {n} exchange intervals");
     }
-    Ok(sum / count as f64)
+    Ok(m.sum / m.count as f64)
 }
 
 /// The mean body pitch of the uncontrolled hover orbit (the trimmed flight on its hover start,
@@ -496,7 +448,7 @@ fn hover_mean_pitch_rad(setup: &LoopSetup, wingbeats: u64) -> f64 {
 pub fn steady_pitch_offset_deg(
     setup: &LoopSetup,
     lp: &FlyLoop,
-    base: &FlyState,
+    base: &Twin,
     a: &ClosedLoopAnalysis,
 ) -> anyhow::Result<f64> {
     let mut st = lp.decode(base, &a.orbit.x)?;
