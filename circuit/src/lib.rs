@@ -62,4 +62,4 @@ pub use error::{CircuitError, Problem};
 pub use shipped::{load, load_spec, validate_file};
 pub use snapshot::{RestoreReport, Snapshot};
 pub use spec::{parse, Spec};
-pub use stage::{CircuitConfig, CircuitStage};
+pub use stage::{CircuitConfig, CircuitStage, FramedCircuit};

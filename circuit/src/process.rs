@@ -11,7 +11,7 @@
 //! sign of progress for the launcher is a [`StatusKind::Progress`] report at most every
 //! [`PROGRESS_EVERY`] of wall time while it answers.
 
-use crate::{CircuitConfig, CircuitStage, Snapshot};
+use crate::{CircuitConfig, CircuitStage, FramedCircuit, Snapshot};
 use anyhow::{anyhow, bail, Context};
 use iceoryx2::prelude::*;
 use protocol::circuit_to_sim::CommandBatch;
@@ -20,6 +20,7 @@ use protocol::scenario::{section, FallbackConfig, RunConfig};
 use protocol::schedule::{Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
+use protocol::stage::Answer;
 use protocol::Header;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
@@ -61,63 +62,6 @@ pub struct ServeArgs {
     /// `huge-at:N` (N an interval), or `ignore-sigterm`.
     #[arg(long, hide = true)]
     pub fault: Option<String>,
-}
-
-/// The circuit stage with its message framing: what both the process and the twin drive.
-#[derive(Debug, Clone)]
-pub struct FramedCircuit {
-    pub stage: CircuitStage,
-    pub run_id: u64,
-    pub instance_id: u64,
-    sequence: u64,
-    /// Protocol version written into headers (ours unless pretending, in tests).
-    pub protocol_version: u32,
-}
-
-impl FramedCircuit {
-    pub fn from_table(
-        table: &toml::Table,
-        base_dir: &std::path::Path,
-        run_id: u64,
-        instance_id: u64,
-    ) -> anyhow::Result<Self> {
-        let cfg: CircuitConfig = section(table, "circuit")?;
-        Ok(Self::new(
-            CircuitStage::new(&cfg, base_dir)?,
-            run_id,
-            instance_id,
-        ))
-    }
-
-    pub fn new(stage: CircuitStage, run_id: u64, instance_id: u64) -> Self {
-        Self {
-            stage,
-            run_id,
-            instance_id,
-            sequence: 0,
-            protocol_version: protocol::PROTOCOL_VERSION,
-        }
-    }
-
-    /// Answers one interval's measurements.
-    pub fn answer(
-        &mut self,
-        batch: &MeasurementBatch,
-        out: &mut CommandBatch,
-    ) -> Result<(), protocol::header::HeaderError> {
-        batch.header.check(self.run_id)?;
-        out.header = Header::new(
-            self.run_id,
-            self.instance_id,
-            batch.header.interval,
-            batch.header.sim_time_ns,
-            self.sequence,
-        );
-        out.header.protocol_version = self.protocol_version;
-        self.sequence += 1;
-        self.stage.process(batch, out);
-        Ok(())
-    }
 }
 
 use protocol::fault::Fault;

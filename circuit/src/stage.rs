@@ -7,7 +7,10 @@ use crate::shipped::load;
 use crate::snapshot::{RestoreReport, Snapshot};
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::modes::{Mode, MAX_MODES};
+use protocol::scenario::section;
 use protocol::sensors_to_circuit::{MeasurementBatch, MAX_MEASUREMENTS_PER_INTERVAL};
+use protocol::stage::Answer;
+use protocol::Header;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -95,6 +98,68 @@ impl CircuitStage {
     /// The circuit itself, for inspection.
     pub fn circuit(&self) -> &Circuit {
         &self.circuit
+    }
+}
+
+/// The circuit stage with its messages' framing: what both the process and the twin loop drive.
+#[derive(Debug, Clone)]
+pub struct FramedCircuit {
+    pub stage: CircuitStage,
+    pub run_id: u64,
+    pub instance_id: u64,
+    sequence: u64,
+    /// Protocol version written into headers (ours unless pretending, in tests).
+    pub protocol_version: u32,
+}
+
+impl FramedCircuit {
+    pub fn from_table(
+        table: &toml::Table,
+        base_dir: &std::path::Path,
+        run_id: u64,
+        instance_id: u64,
+    ) -> anyhow::Result<Self> {
+        let cfg: CircuitConfig = section(table, "circuit")?;
+        Ok(Self::new(
+            CircuitStage::new(&cfg, base_dir)?,
+            run_id,
+            instance_id,
+        ))
+    }
+
+    pub fn new(stage: CircuitStage, run_id: u64, instance_id: u64) -> Self {
+        Self {
+            stage,
+            run_id,
+            instance_id,
+            sequence: 0,
+            protocol_version: protocol::PROTOCOL_VERSION,
+        }
+    }
+}
+
+impl Answer<MeasurementBatch> for FramedCircuit {
+    type Output = CommandBatch;
+    type Error = protocol::header::HeaderError;
+
+    /// Answers one interval's measurements.
+    fn answer(
+        &mut self,
+        batch: &MeasurementBatch,
+        out: &mut CommandBatch,
+    ) -> Result<(), protocol::header::HeaderError> {
+        batch.header.check(self.run_id)?;
+        out.header = Header::new(
+            self.run_id,
+            self.instance_id,
+            batch.header.interval,
+            batch.header.sim_time_ns,
+            self.sequence,
+        );
+        out.header.protocol_version = self.protocol_version;
+        self.sequence += 1;
+        self.stage.process(batch, out);
+        Ok(())
     }
 }
 

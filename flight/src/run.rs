@@ -284,7 +284,7 @@ impl TwinSwaps {
     fn hand_over_at(
         &mut self,
         k: u64,
-        circuit: &mut circuit::process::FramedCircuit,
+        circuit: &mut circuit::FramedCircuit,
         run_id: u64,
     ) -> anyhow::Result<()> {
         while self.pending.last().is_some_and(|(at, _)| *at <= k) {
@@ -295,7 +295,7 @@ impl TwinSwaps {
             };
             let stage = circuit::CircuitStage::new(&cfg, Path::new("."))
                 .with_context(|| format!("swap circuit {:?}", w.circuit))?;
-            let mut next = circuit::process::FramedCircuit::new(stage, run_id, self.next_instance);
+            let mut next = circuit::FramedCircuit::new(stage, run_id, self.next_instance);
             self.next_instance += 1;
             if w.inherit_state {
                 let text = serde_json::to_string(&circuit.stage.snapshot())?;

@@ -8,7 +8,8 @@ use protocol::scenario::{ClockConfig, FallbackConfig, OutputConfig, RunConfig};
 use protocol::schedule::{Schedule, ScheduleConfig};
 use sensors::SensorsConfig;
 use serde::{Deserialize, Serialize};
-use sim::process::{FlySection, GustsSection, PerturbationSection, SimSettings};
+use sim::config::{FlyConfig, GustsConfig, PerturbationConfig};
+use sim::process::SimSettings;
 use std::path::{Path, PathBuf};
 
 /// The embedded default scenario.
@@ -20,10 +21,10 @@ pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/default.toml");
 pub struct Scenario {
     pub run: RunConfig,
     pub schedule: ScheduleConfig,
-    pub fly: FlySection,
-    pub perturbation: PerturbationSection,
+    pub fly: FlyConfig,
+    pub perturbation: PerturbationConfig,
     /// Seeded random gusts (`[gusts]`).
-    pub gusts: GustsSection,
+    pub gusts: GustsConfig,
     pub sensors: SensorsConfig,
     pub circuit: CircuitConfig,
     pub clock: ClockConfig,
@@ -630,7 +631,7 @@ mod settings_tests {
     #[test]
     fn every_scenario_field_has_a_setting() {
         let mut s = crate::scenario::Scenario::default();
-        s.perturbation.pulse = Some(sim::process::PulseSection {
+        s.perturbation.pulse = Some(sim::config::PulseConfig {
             start_wingbeats: 1.0,
             duration_wingbeats: 0.5,
             torque_body_nm: [0.0, 1e-10, 0.0],

@@ -16,12 +16,13 @@
 //! (the sim cannot integrate interval `k + 1` before the commands it needs have arrived), so
 //! the in-process twin and the three processes produce the same bytes.
 
-use circuit::process::FramedCircuit;
+use circuit::FramedCircuit;
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::header::Reusable;
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::sim_to_sensors::IntervalRecord;
-use sensors::process::ScheduledSensors;
+use protocol::stage::{Answer, Take};
+use sensors::ScheduledSensors;
 use sim::process::SimStage;
 use std::path::Path;
 
@@ -131,13 +132,13 @@ impl Twin {
         self.sim.run_interval(&mut self.rec)?;
         obs.record(self)?;
         self.meas.reset();
-        self.sensors.answer(&self.rec, &mut self.meas)?;
-        self.sim.accept_measurements(&self.meas)?;
+        self.sensors.answer(&*self.rec, &mut *self.meas)?;
+        self.sim.take(&*self.meas)?;
         obs.hand_over(self)?;
         self.cmds.reset();
-        self.circuit.answer(&self.meas, &mut self.cmds)?;
+        self.circuit.answer(&*self.meas, &mut *self.cmds)?;
         obs.commands(self)?;
-        self.sim.accept_commands(&self.cmds)?;
+        self.sim.take(&*self.cmds)?;
         obs.interval_end(self)
     }
 

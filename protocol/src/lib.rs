@@ -36,6 +36,7 @@ pub mod schedule;
 pub mod sensors_to_circuit;
 pub mod services;
 pub mod sim_to_sensors;
+pub mod stage;
 pub mod worker;
 
 pub use header::{Header, PROTOCOL_VERSION};

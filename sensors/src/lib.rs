@@ -38,4 +38,4 @@ pub mod process;
 pub mod sensilla;
 pub mod stage;
 
-pub use stage::{SensorError, SensorKind, SensorStage, SensorsConfig};
+pub use stage::{ScheduledSensors, SensorError, SensorKind, SensorStage, SensorsConfig};

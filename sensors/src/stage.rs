@@ -107,12 +107,15 @@ use crate::haltere::{HaltereFileError, HaltereParams};
 use crate::noise::GaussianNoise;
 use crate::sensilla::{Sensilla, SensillaParams};
 use glam::{DQuat, DVec3};
-use protocol::schedule::MeasurementRequest;
+use protocol::scenario::section;
+use protocol::schedule::{MeasurementRequest, Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::{
     Afferent, Measurement, MeasurementBatch, MAX_MEASUREMENTS_PER_INTERVAL, MAX_STEPS_PER_BATCH,
     N_AFFERENTS,
 };
 use protocol::sim_to_sensors::{BodySample, IntervalRecord};
+use protocol::stage::Answer;
+use protocol::Header;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -775,4 +778,68 @@ impl SensorStage {
 fn sample_attitude(s: &BodySample) -> DQuat {
     let [w, x, y, z] = s.quaternion_wxyz;
     DQuat::from_xyzw(x, y, z, w).normalize()
+}
+
+/// The sensor stage with the schedule and its messages' framing: what both the process and the
+/// twin loop drive.
+#[derive(Debug, Clone)]
+pub struct ScheduledSensors {
+    pub stage: SensorStage,
+    pub schedule: Schedule,
+    pub run_id: u64,
+    pub instance_id: u64,
+    requests: Vec<MeasurementRequest>,
+    sequence: u64,
+}
+
+impl ScheduledSensors {
+    pub fn from_table(
+        table: &toml::Table,
+        base_dir: &std::path::Path,
+        run_id: u64,
+        instance_id: u64,
+    ) -> anyhow::Result<Self> {
+        let cfg: SensorsConfig = section(table, "sensors")?;
+        let schedule = Schedule::new(&section::<ScheduleConfig>(table, "schedule")?)?;
+        let stage = SensorStage::new(&cfg, base_dir)?;
+        Ok(Self {
+            stage,
+            schedule,
+            run_id,
+            instance_id,
+            requests: Vec::with_capacity(64),
+            sequence: 0,
+        })
+    }
+}
+
+impl Answer<IntervalRecord> for ScheduledSensors {
+    type Output = MeasurementBatch;
+    type Error = protocol::header::HeaderError;
+
+    /// Answers one record with its interval's measurements.
+    fn answer(
+        &mut self,
+        rec: &IntervalRecord,
+        out: &mut MeasurementBatch,
+    ) -> Result<(), protocol::header::HeaderError> {
+        rec.header.check(self.run_id)?;
+        let k = rec.header.interval;
+        self.requests.clear();
+        self.requests.extend(self.schedule.requests_in_interval(k));
+        out.header = Header::new(
+            self.run_id,
+            self.instance_id,
+            k,
+            rec.header.sim_time_ns,
+            self.sequence,
+        );
+        self.sequence += 1;
+        out.n = 0;
+        out.n_steps = 0;
+        out.n_spikes = 0;
+        out.dropped_spikes = 0;
+        self.stage.process(rec, &self.requests, out);
+        Ok(())
+    }
 }

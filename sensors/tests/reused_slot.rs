@@ -6,9 +6,10 @@ use glam::DVec3;
 use protocol::header::Reusable;
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::sim_to_sensors::IntervalRecord;
+use protocol::stage::Answer;
 use protocol::Header;
 use sensors::attitude::from_euler_angles;
-use sensors::process::ScheduledSensors;
+use sensors::ScheduledSensors;
 
 /// A batch on the heap whose every byte is `byte` (an earlier message's leftovers).
 fn filled_with(byte: u8) -> Box<MeasurementBatch> {

@@ -55,6 +55,7 @@ pub mod aero;
 pub mod analysis;
 pub mod basis;
 pub mod bench;
+pub mod config;
 pub mod error;
 pub mod flight;
 pub mod fly;

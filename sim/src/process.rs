@@ -5,6 +5,7 @@
 //! both write the same bytes: the stage integrates one exchange interval at a time, publishes
 //! the interval's record, and accepts commands and measurements in index order.
 
+use crate::config::{flight_setup, FlyConfig, GustsConfig, PerturbationConfig};
 use crate::{FlightSetup, FlightSim};
 use anyhow::{bail, Context};
 use protocol::circuit_to_sim::{Command, CommandBatch};
@@ -14,6 +15,7 @@ use protocol::scenario::{section, ClockConfig, ClockMode, OutputConfig, RunConfi
 use protocol::schedule::{Action, Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::{Afferent, Measurement, MeasurementBatch};
 use protocol::sim_to_sensors::{AppliedCommand, IntervalRecord, MAX_APPLIED_PER_INTERVAL};
+use protocol::stage::Take;
 use protocol::Header;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
@@ -25,138 +27,6 @@ use std::path::{Path, PathBuf};
 pub mod serve;
 pub use serve::{serve, ServeArgs};
 
-/// The `[fly]` section of a scenario: which fly, which kinematics, which aerodynamics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FlySection {
-    /// Preset name (`cornell`, `flybody`, `beatus-flysim`) or a preset file.
-    pub preset: String,
-    /// A kinematics file (as written by `flyloop trim`); default: trim the preset at start.
-    pub kinematics: Option<String>,
-    /// Translational coefficients: `dickinson1999` or `plate`.
-    pub aero: String,
-    /// Aerodynamic terms in use: any of `translational`, `rotational`, `added-mass`.
-    pub terms: Vec<String>,
-    /// Gravity on (default) or off.
-    pub gravity: bool,
-    /// A basis file (`flyloop basis fit`, or written by hand) whose modes are added to the
-    /// hand-made ones by slot; default: none.
-    pub basis: Option<String>,
-    /// Where the unperturbed flight starts: `periodic-orbit` (default: the flight's periodic
-    /// orbit, found by Newton shooting) or `held-body-mean` (the trimmed pitch with the held
-    /// body's mean momenta, slightly off the orbit).
-    pub hover_start: String,
-}
-
-impl Default for FlySection {
-    fn default() -> Self {
-        Self {
-            preset: "cornell".into(),
-            kinematics: None,
-            aero: "dickinson1999".into(),
-            terms: vec![
-                "translational".into(),
-                "rotational".into(),
-                "added-mass".into(),
-            ],
-            gravity: true,
-            basis: None,
-            hover_start: "periodic-orbit".into(),
-        }
-    }
-}
-
-/// A torque pulse in the body frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PulseSection {
-    pub start_wingbeats: f64,
-    pub duration_wingbeats: f64,
-    pub torque_body_nm: [f64; 3],
-}
-
-/// The `[perturbation]` section: how the flight is disturbed.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PerturbationSection {
-    /// Initial pitch offset from trimmed hover, degrees (nose up positive).
-    pub pitch_deg: f64,
-    /// Initial roll, degrees (right wing down positive).
-    pub roll_deg: f64,
-    /// Initial yaw, degrees (nose left positive).
-    pub yaw_deg: f64,
-    /// Initial body angular velocity, deg/s, body frame.
-    pub omega_body_deg_s: [f64; 3],
-    /// A torque pulse.
-    pub pulse: Option<PulseSection>,
-}
-
-/// The `[gusts]` section: seeded random torque and force pulses on the body. Start times are
-/// a Poisson process of `rate_per_wingbeat` (exponential waiting times); each pulse lasts
-/// `duration_wingbeats` and holds a constant body-frame torque and force whose components are
-/// independent Gaussians of mean zero and the standard deviations given per axis; overlapping
-/// pulses add; the force acts at the fly's centre of mass. Rate 0 (the default): no gusts.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct GustsSection {
-    /// Seed of the gusts' generator (independent of the sensors' noise seed).
-    pub seed: u64,
-    /// Mean pulses per wingbeat; 0: no gusts.
-    pub rate_per_wingbeat: f64,
-    /// Duration of every pulse, wingbeats.
-    pub duration_wingbeats: f64,
-    /// Standard deviation of each torque component [x, y, z], body frame, N m.
-    pub torque_sd_body_nm: [f64; 3],
-    /// Standard deviation of each force component [x, y, z], body frame, N.
-    pub force_sd_body_n: [f64; 3],
-}
-
-impl Default for GustsSection {
-    fn default() -> Self {
-        Self {
-            seed: 0,
-            rate_per_wingbeat: 0.0,
-            duration_wingbeats: 0.5,
-            torque_sd_body_nm: [0.0; 3],
-            force_sd_body_n: [0.0; 3],
-        }
-    }
-}
-
-impl GustsSection {
-    /// The gusts up to `horizon_wingbeats`, or `None` at rate 0; a bad value is refused with
-    /// its field.
-    pub fn gusts(&self, horizon_wingbeats: f64) -> anyhow::Result<Option<crate::Gusts>> {
-        let r = self.rate_per_wingbeat;
-        if !r.is_finite() || !(0.0..=4.0).contains(&r) {
-            bail!("gusts.rate_per_wingbeat = {r}: allowed 0 to 4 pulses per wingbeat");
-        }
-        let d = self.duration_wingbeats;
-        if !d.is_finite() || d <= 0.0 || d > 100.0 {
-            bail!("gusts.duration_wingbeats = {d}: allowed more than 0, at most 100 wingbeats");
-        }
-        for (name, v, max) in [
-            ("torque_sd_body_nm", self.torque_sd_body_nm, 1e-5),
-            ("force_sd_body_n", self.force_sd_body_n, 1e-3),
-        ] {
-            if v.iter().any(|x| !x.is_finite() || *x < 0.0 || *x > max) {
-                bail!("gusts.{name} = {v:?}: allowed 3 standard deviations, each 0 to {max:e}");
-            }
-        }
-        if r == 0.0 {
-            return Ok(None);
-        }
-        Ok(Some(crate::Gusts {
-            seed: self.seed,
-            rate_per_wingbeat: r,
-            duration_wingbeats: d,
-            torque_sd_nm: self.torque_sd_body_nm,
-            force_sd_n: self.force_sd_body_n,
-            horizon_wingbeats,
-        }))
-    }
-}
-
 /// The resolved settings the sim stage needs.
 #[derive(Debug, Clone)]
 pub struct SimSettings {
@@ -167,15 +37,6 @@ pub struct SimSettings {
     pub setup: FlightSetup,
 }
 
-fn resolve(base_dir: &Path, p: &str) -> PathBuf {
-    let path = Path::new(p);
-    if path.is_absolute() {
-        path.to_path_buf()
-    } else {
-        base_dir.join(path)
-    }
-}
-
 impl SimSettings {
     /// Reads the sim's sections of a scenario; relative paths are taken from `base_dir`.
     pub fn from_table(table: &toml::Table, base_dir: &Path) -> anyhow::Result<Self> {
@@ -184,8 +45,8 @@ impl SimSettings {
         let sched_cfg: ScheduleConfig = section(table, "schedule")?;
         let schedule = Schedule::new(&sched_cfg)?;
         let output: OutputConfig = section(table, "output")?;
-        let fly: FlySection = section(table, "fly")?;
-        let pert: PerturbationSection = section(table, "perturbation")?;
+        let fly: FlyConfig = section(table, "fly")?;
+        let pert: PerturbationConfig = section(table, "perturbation")?;
         if run.wingbeats == 0 || run.wingbeats > 100_000 {
             bail!("run.wingbeats = {}: allowed 1 to 100000", run.wingbeats);
         }
@@ -196,8 +57,8 @@ impl SimSettings {
                 output.samples_per_wingbeat
             );
         }
-        let gusts: GustsSection = section(table, "gusts")?;
-        let mut setup = crate::process::flight_setup(&fly, &pert, &schedule, base_dir)?;
+        let gusts: GustsConfig = section(table, "gusts")?;
+        let mut setup = flight_setup(&fly, &pert, &schedule, base_dir)?;
         setup.gusts = gusts.gusts(run.wingbeats as f64)?;
         Ok(Self {
             run,
@@ -207,78 +68,6 @@ impl SimSettings {
             setup,
         })
     }
-}
-
-/// Builds the flight setup from the scenario sections.
-pub fn flight_setup(
-    fly: &FlySection,
-    pert: &PerturbationSection,
-    schedule: &Schedule,
-    base_dir: &Path,
-) -> anyhow::Result<FlightSetup> {
-    let coefficients = crate::CoefficientSet::parse(&fly.aero).ok_or_else(|| {
-        anyhow::anyhow!(
-            "fly.aero = {:?}: allowed \"dickinson1999\" or \"plate\"",
-            fly.aero
-        )
-    })?;
-    let aero = crate::AeroOptions {
-        coefficients,
-        ..Default::default()
-    }
-    .with_terms(&fly.terms.join(","))
-    .map_err(|e| anyhow::anyhow!("fly.terms: {e}"))?;
-    let hover_start = match fly.hover_start.as_str() {
-        "periodic-orbit" => crate::HoverStart::PeriodicOrbit,
-        "held-body-mean" => crate::HoverStart::HeldBodyMean,
-        other => {
-            bail!("fly.hover_start = {other:?}: allowed \"periodic-orbit\" or \"held-body-mean\"")
-        }
-    };
-    let setup = FlightSetup {
-        hover_start,
-        fly: match crate::FlySpec::parse(&fly.preset) {
-            crate::FlySpec::Path(p) => {
-                crate::FlySpec::Path(resolve(base_dir, &p.to_string_lossy()))
-            }
-            named => named,
-        },
-        kinematics: fly.kinematics.as_deref().map(|k| resolve(base_dir, k)),
-        aero,
-        gravity: fly.gravity,
-        steps_per_wingbeat: schedule.steps_per_wingbeat(),
-        blend_wingbeats: schedule.blend_wb,
-        initial_pitch_offset_deg: pert.pitch_deg,
-        initial_roll_deg: pert.roll_deg,
-        initial_yaw_deg: pert.yaw_deg,
-        initial_omega_body_rad_s: pert.omega_body_deg_s.map(f64::to_radians),
-        torque_pulse: pert.pulse.as_ref().map(|p| crate::TorquePulse {
-            start_wingbeats: p.start_wingbeats,
-            duration_wingbeats: p.duration_wingbeats,
-            torque_body_nm: p.torque_body_nm,
-        }),
-        extra_modes: match &fly.basis {
-            Some(b) => {
-                let path = resolve(base_dir, b);
-                let what = path.display().to_string();
-                crate::basis::BasisFile::load(&path)
-                    .and_then(|f| f.mode_shapes(&what))
-                    .with_context(|| format!("fly.basis = {b:?}"))?
-            }
-            None => Vec::new(),
-        },
-        ..FlightSetup::default()
-    };
-    for (name, v) in [
-        ("pitch_deg", pert.pitch_deg),
-        ("roll_deg", pert.roll_deg),
-        ("yaw_deg", pert.yaw_deg),
-    ] {
-        if !v.is_finite() || v.abs() > 180.0 {
-            bail!("perturbation.{name} = {v}: allowed -180 to 180 degrees");
-        }
-    }
-    Ok(setup)
 }
 
 /// Whether every state value of a sample is a finite number.
@@ -313,14 +102,28 @@ pub struct SimInfo {
 /// from overflow.
 const HEADLESS_INTERVALS: u64 = 1 << 40;
 
-/// The sim stage: the flight, the schedule, and the writers of `timeseries.csv` and
-/// `exchanges.csv`.
+/// The sim stage: the flight, the schedule, the exchange's state and the writers of
+/// `timeseries.csv` and `exchanges.csv`. Its state is split so that a fork copies what decides
+/// the flight ([`Exchange`]) and leaves the files ([`Files`]) with the original.
 pub struct SimStage {
     flight: FlightSim,
     settings: SimSettings,
     run_id: u64,
     instance_id: u64,
     intervals: u64,
+    used_modes: Vec<Mode>,
+    run_dir: PathBuf,
+    /// In wall mode: wall seconds per simulated second.
+    wall_slowdown: Option<f64>,
+    state: Exchange,
+    files: Files,
+}
+
+/// What the sim knows of the exchange so far: intervals run, commands scheduled and taken,
+/// what is waiting to be logged, where the commands come from. Everything here is copied by
+/// [`SimStage::fork`].
+#[derive(Debug, Clone)]
+struct Exchange {
     next_interval: u64,
     commands_received: u64,
     /// Commands scheduled but not yet acting, with their action.
@@ -345,23 +148,69 @@ pub struct SimStage {
     last_amplitudes: [f64; MAX_MODES],
     /// Commands rejected so far: stderr gets the first and, at the end, the count.
     rejected: u64,
+    sequence: u64,
+    open_loop: bool,
+    /// The unwrapped pitch from trim of the rows written so far (`pitch_from_trim_deg`).
+    pitch_from_trim: crate::pitch::PitchFromTrim,
+}
+
+impl Exchange {
+    /// At the start of a run whose trimmed pitch is `reference_pitch_deg`.
+    fn start(reference_pitch_deg: f64) -> Self {
+        Self {
+            next_interval: 0,
+            commands_received: 0,
+            scheduled: VecDeque::new(),
+            early_commands: BTreeMap::new(),
+            unlogged_commands: VecDeque::new(),
+            unlogged_measurements: BTreeMap::new(),
+            next_measurement: 0,
+            next_logged: 0,
+            source: None,
+            segment: 0,
+            segment_changes: VecDeque::new(),
+            row_segment: 0,
+            last_amplitudes: [0.0; MAX_MODES],
+            rejected: 0,
+            sequence: 0,
+            open_loop: false,
+            pitch_from_trim: crate::pitch::PitchFromTrim::new(reference_pitch_deg),
+        }
+    }
+}
+
+/// The stage's files and wall clock, none of which a fork shares. All `None` in a headless
+/// stage: nothing is written. At `output.level = "summary"` the two CSV files are `None` and
+/// `record` holds the rows instead.
+#[derive(Default)]
+struct Files {
     events: Option<File>,
-    /// `None` in a headless stage ([`SimStage::fork`]): nothing is written. At
-    /// `output.level = "summary"` these two are `None` and `record` holds the rows instead.
     timeseries: Option<RowFile>,
     exchanges: Option<RowFile>,
     /// `summary-input.bin`: the rows the summary needs, in binary (`output.level = "summary"`).
     record: Option<crate::record::RecordFile>,
-    used_modes: Vec<Mode>,
-    sequence: u64,
-    open_loop: bool,
-    run_dir: PathBuf,
-    /// The unwrapped pitch from trim of the rows written so far (`pitch_from_trim_deg`).
-    pitch_from_trim: crate::pitch::PitchFromTrim,
     /// Wall clock at the start of the first interval (timing only, never in the results).
     loop_started: Option<std::time::Instant>,
-    /// In wall mode: wall seconds per simulated second.
-    wall_slowdown: Option<f64>,
+}
+
+impl Take<MeasurementBatch> for SimStage {
+    type Error = anyhow::Error;
+
+    /// Takes the measurements of one interval (for `exchanges.csv`); repeats are dropped.
+    fn take(&mut self, batch: &MeasurementBatch) -> anyhow::Result<()> {
+        self.accept_measurements(batch)
+    }
+}
+
+impl Take<CommandBatch> for SimStage {
+    type Error = anyhow::Error;
+
+    /// Takes one interval's commands, which act at the steps the schedule gives them; they may
+    /// come ahead of their turn (a second circuit during a hand-over), and repeats of commands
+    /// already taken are dropped.
+    fn take(&mut self, batch: &CommandBatch) -> anyhow::Result<()> {
+        self.accept_commands(batch)
+    }
 }
 
 /// A CSV file of the run directory, written a whole row at a time: its buffer only ever
@@ -468,8 +317,7 @@ impl SimStage {
             );
         }
         let intervals = settings.schedule.intervals_for(settings.run.wingbeats);
-        let used_modes: Vec<Mode> = Mode::ALL.to_vec();
-        let (timeseries, exchanges, record) = Self::create_files(&settings, run_dir, &used_modes)?;
+        let files = Self::create_files(&settings, run_dir, &Mode::ALL)?;
         let info = SimInfo {
             reference_pitch_deg: flight.reference_pitch_rad().to_degrees(),
             wingbeat_frequency_hz: flight.wingbeat_frequency_hz(),
@@ -493,62 +341,27 @@ impl SimStage {
             serde_json::to_string_pretty(&info)?,
         )
         .with_context(|| format!("cannot write {}", run_dir.join(rundir::SIM_INFO).display()))?;
-        let mut stage = Self {
-            flight,
-            settings,
-            run_id,
-            instance_id,
-            intervals,
-            next_interval: 0,
-            commands_received: 0,
-            scheduled: VecDeque::new(),
-            early_commands: BTreeMap::new(),
-            unlogged_commands: VecDeque::new(),
-            unlogged_measurements: BTreeMap::new(),
-            next_measurement: 0,
-            next_logged: 0,
-            source: None,
-            segment: 0,
-            segment_changes: VecDeque::new(),
-            row_segment: 0,
-            last_amplitudes: [0.0; MAX_MODES],
-            rejected: 0,
-            events: None,
-            timeseries,
-            exchanges,
-            record,
-            used_modes,
-            sequence: 0,
-            open_loop: false,
-            run_dir: run_dir.to_path_buf(),
-            pitch_from_trim: crate::pitch::PitchFromTrim::new(info.reference_pitch_deg),
-            loop_started: None,
-            wall_slowdown: None,
-        };
-        if stage.settings.clock.mode == ClockMode::Wall {
-            stage.wall_slowdown = Some(stage.settings.clock.slowdown);
-        }
+        let mut stage = Self::assemble(flight, settings, run_id, instance_id, intervals, files);
+        stage.run_dir = run_dir.to_path_buf();
         stage.write_row()?;
         Ok(stage)
     }
 
     /// The files of the flight at its output level, headers on disk: the two CSV files
     /// (`series` and `full`), or `summary-input.bin` (`summary`).
-    #[allow(clippy::type_complexity)]
     fn create_files(
         settings: &SimSettings,
         run_dir: &Path,
         used_modes: &[Mode],
-    ) -> anyhow::Result<(
-        Option<RowFile>,
-        Option<RowFile>,
-        Option<crate::record::RecordFile>,
-    )> {
+    ) -> anyhow::Result<Files> {
         if !settings.output.level.writes_series() {
             let mut record =
                 crate::record::RecordFile::create(&run_dir.join(rundir::SUMMARY_INPUT))?;
             record.flush()?;
-            return Ok((None, None, Some(record)));
+            return Ok(Files {
+                record: Some(record),
+                ..Files::default()
+            });
         }
         let mut timeseries = RowFile::create(&run_dir.join(rundir::TIMESERIES))?;
         timeseries.row().push_str(&rundir::timeseries::header());
@@ -561,7 +374,11 @@ impl SimStage {
         // The headers are on disk before the flight starts.
         timeseries.flush()?;
         exchanges.flush()?;
-        Ok((Some(timeseries), Some(exchanges), None))
+        Ok(Files {
+            timeseries: Some(timeseries),
+            exchanges: Some(exchanges),
+            ..Files::default()
+        })
     }
 
     pub fn schedule(&self) -> &Schedule {
@@ -572,41 +389,33 @@ impl SimStage {
     /// around a flight already set up from `settings` (for shooting methods, which build
     /// many loops on one trimmed flight).
     pub fn headless(flight: FlightSim, settings: SimSettings, run_id: u64) -> SimStage {
-        let used_modes: Vec<Mode> = Mode::ALL.to_vec();
+        let files = Files::default();
+        Self::assemble(flight, settings, run_id, 1, HEADLESS_INTERVALS, files)
+    }
+
+    /// A stage at the start of the run around `flight`, writing into `files`.
+    fn assemble(
+        flight: FlightSim,
+        settings: SimSettings,
+        run_id: u64,
+        instance_id: u64,
+        intervals: u64,
+        files: Files,
+    ) -> SimStage {
         let wall_slowdown =
             (settings.clock.mode == ClockMode::Wall).then_some(settings.clock.slowdown);
-        let reference_pitch_deg = flight.reference_pitch_rad().to_degrees();
+        let state = Exchange::start(flight.reference_pitch_rad().to_degrees());
         SimStage {
             flight,
             settings,
             run_id,
-            instance_id: 1,
-            intervals: HEADLESS_INTERVALS,
-            next_interval: 0,
-            commands_received: 0,
-            scheduled: VecDeque::new(),
-            early_commands: BTreeMap::new(),
-            unlogged_commands: VecDeque::new(),
-            unlogged_measurements: BTreeMap::new(),
-            next_measurement: 0,
-            next_logged: 0,
-            source: None,
-            segment: 0,
-            segment_changes: VecDeque::new(),
-            row_segment: 0,
-            last_amplitudes: [0.0; MAX_MODES],
-            rejected: 0,
-            events: None,
-            timeseries: None,
-            exchanges: None,
-            record: None,
-            used_modes,
-            sequence: 0,
-            open_loop: false,
+            instance_id,
+            intervals,
+            used_modes: Mode::ALL.to_vec(),
             run_dir: PathBuf::new(),
-            pitch_from_trim: crate::pitch::PitchFromTrim::new(reference_pitch_deg),
-            loop_started: None,
             wall_slowdown,
+            state,
+            files,
         }
     }
 
@@ -620,31 +429,11 @@ impl SimStage {
             run_id: self.run_id,
             instance_id: self.instance_id,
             intervals: HEADLESS_INTERVALS,
-            next_interval: self.next_interval,
-            commands_received: self.commands_received,
-            scheduled: self.scheduled.clone(),
-            early_commands: self.early_commands.clone(),
-            unlogged_commands: self.unlogged_commands.clone(),
-            unlogged_measurements: self.unlogged_measurements.clone(),
-            next_measurement: self.next_measurement,
-            next_logged: self.next_logged,
-            source: self.source,
-            segment: self.segment,
-            segment_changes: self.segment_changes.clone(),
-            row_segment: self.row_segment,
-            last_amplitudes: self.last_amplitudes,
-            rejected: self.rejected,
-            events: None,
-            timeseries: None,
-            exchanges: None,
-            record: None,
             used_modes: self.used_modes.clone(),
-            sequence: self.sequence,
-            open_loop: self.open_loop,
             run_dir: self.run_dir.clone(),
-            pitch_from_trim: self.pitch_from_trim,
-            loop_started: None,
             wall_slowdown: self.wall_slowdown,
+            state: self.state.clone(),
+            files: Files::default(),
         }
     }
 
@@ -663,7 +452,7 @@ impl SimStage {
     pub fn shift_command_level(&mut self, j: usize, slot: usize, h: f64) {
         self.flight.shift_command_level(j, slot, h);
         if j + 1 == self.flight.command_levels(slot).len() {
-            self.last_amplitudes[slot] += h;
+            self.state.last_amplitudes[slot] += h;
         }
     }
 
@@ -672,16 +461,16 @@ impl SimStage {
     }
 
     pub fn next_interval(&self) -> u64 {
-        self.next_interval
+        self.state.next_interval
     }
 
     pub fn finished(&self) -> bool {
-        self.next_interval >= self.intervals
+        self.state.next_interval >= self.intervals
     }
 
     /// Flies with the trimmed wingstroke and takes no commands.
     pub fn set_open_loop(&mut self) {
-        self.open_loop = true;
+        self.state.open_loop = true;
     }
 
     /// True in `wall` clock mode: the sim never waits and applies commands as they arrive.
@@ -691,30 +480,30 @@ impl SimStage {
 
     /// Commands that must have arrived before the next interval can be integrated.
     pub fn commands_needed(&self) -> u64 {
-        if self.finished() || self.open_loop || self.is_wall_clock() {
+        if self.finished() || self.state.open_loop || self.is_wall_clock() {
             return 0;
         }
         self.settings
             .schedule
-            .commands_needed_before(self.next_interval)
+            .commands_needed_before(self.state.next_interval)
     }
 
     pub fn commands_received(&self) -> u64 {
-        self.commands_received
+        self.state.commands_received
     }
 
     /// True when every command due in the next interval is held.
     pub fn ready(&self) -> bool {
-        self.commands_received >= self.commands_needed()
+        self.state.commands_received >= self.commands_needed()
     }
 
     /// Takes the measurements of one interval (for `exchanges.csv`); repeats are dropped.
-    pub fn accept_measurements(&mut self, batch: &MeasurementBatch) -> anyhow::Result<()> {
+    fn accept_measurements(&mut self, batch: &MeasurementBatch) -> anyhow::Result<()> {
         batch.header.check(self.run_id)?;
         for m in batch.items() {
-            if m.index >= self.next_measurement {
-                self.unlogged_measurements.insert(m.index, *m);
-                self.next_measurement = m.index + 1;
+            if m.index >= self.state.next_measurement {
+                self.state.unlogged_measurements.insert(m.index, *m);
+                self.state.next_measurement = m.index + 1;
             }
         }
         self.log_exchanges()
@@ -724,7 +513,11 @@ impl SimStage {
     /// circuit, when the fallback policy is `wait`).
     pub fn unanswered_measurements(&self) -> BTreeMap<u64, Vec<Measurement>> {
         let mut by_interval: BTreeMap<u64, Vec<Measurement>> = BTreeMap::new();
-        for (i, m) in self.unlogged_measurements.range(self.commands_received..) {
+        for (i, m) in self
+            .state
+            .unlogged_measurements
+            .range(self.state.commands_received..)
+        {
             by_interval
                 .entry(self.settings.schedule.interval_of(*i))
                 .or_default()
@@ -735,12 +528,12 @@ impl SimStage {
 
     /// Appends an event to the run's `events.jsonl` (shared with the launcher, line by line).
     pub fn event(&mut self, event: &str, mut fields: serde_json::Value) {
-        if self.timeseries.is_none() && self.record.is_none() {
+        if self.files.timeseries.is_none() && self.files.record.is_none() {
             // A headless stage (a fork) has no run directory of its own.
             return;
         }
-        if self.events.is_none() {
-            self.events = std::fs::OpenOptions::new()
+        if self.files.events.is_none() {
+            self.files.events = std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(self.run_dir.join(rundir::EVENTS))
@@ -757,7 +550,7 @@ impl SimStage {
                 ),
             );
         }
-        if let Some(f) = self.events.as_mut() {
+        if let Some(f) = self.files.events.as_mut() {
             // One write per line: lines from several processes never interleave.
             let _ = f.write_all(format!("{fields}\n").as_bytes());
         }
@@ -765,12 +558,13 @@ impl SimStage {
 
     /// Takes one interval's commands. They may come ahead of their turn (a second circuit
     /// during a hand-over); repeats of commands already taken are dropped.
-    pub fn accept_commands(&mut self, batch: &CommandBatch) -> anyhow::Result<()> {
+    fn accept_commands(&mut self, batch: &CommandBatch) -> anyhow::Result<()> {
         batch.header.check(self.run_id)?;
         let source = Source::Circuit(batch.header.sender_instance_id);
         for c in batch.items() {
-            if c.measurement_index >= self.commands_received {
-                self.early_commands
+            if c.measurement_index >= self.state.commands_received {
+                self.state
+                    .early_commands
                     .entry(c.measurement_index)
                     .or_insert((*c, source));
             }
@@ -778,11 +572,15 @@ impl SimStage {
         if self.is_wall_clock() {
             // Paced by the wall clock nothing waits for a gap (commands lost with a process
             // that died): whatever arrives is taken, in order.
-            if let Some((&first, _)) = self.early_commands.first_key_value() {
-                self.commands_received = self.commands_received.max(first);
+            if let Some((&first, _)) = self.state.early_commands.first_key_value() {
+                self.state.commands_received = self.state.commands_received.max(first);
             }
         }
-        while let Some((c, src)) = self.early_commands.remove(&self.commands_received) {
+        while let Some((c, src)) = self
+            .state
+            .early_commands
+            .remove(&self.state.commands_received)
+        {
             self.take_command(c, src)?;
         }
         self.log_exchanges()
@@ -790,7 +588,7 @@ impl SimStage {
 
     /// Where the last command taken came from.
     pub fn current_source(&self) -> Option<Source> {
-        self.source
+        self.state.source
     }
 
     /// Fills the commands the next interval needs from the fallback policy (the circuit is
@@ -808,24 +606,28 @@ impl SimStage {
         // before the next interval; in wall mode those due an interval earlier (whose
         // measurements have had an interval to arrive), so a lost circuit leaves one row per
         // measurement in both clock modes.
-        let due = if self.open_loop {
+        let due = if self.state.open_loop {
             0
         } else if self.is_wall_clock() {
-            let k = self.next_interval.min(self.intervals).saturating_sub(1);
+            let k = self
+                .state
+                .next_interval
+                .min(self.intervals)
+                .saturating_sub(1);
             self.settings.schedule.commands_needed_before(k)
         } else if self.finished() {
             0
         } else {
             self.settings
                 .schedule
-                .commands_needed_before(self.next_interval)
+                .commands_needed_before(self.state.next_interval)
         };
-        while self.commands_received < due {
-            let m = self.commands_received;
+        while self.state.commands_received < due {
+            let m = self.state.commands_received;
             let amplitudes = if source == Source::OpenLoop {
                 [0.0; MAX_MODES]
             } else {
-                self.last_amplitudes
+                self.state.last_amplitudes
             };
             let f = self.flight.wingbeat_frequency_hz();
             let c = Command {
@@ -837,16 +639,21 @@ impl SimStage {
             n += 1;
         }
         // A restarted circuit may answer beyond the filled stretch.
-        while let Some((c, src)) = self.early_commands.remove(&self.commands_received) {
+        while let Some((c, src)) = self
+            .state
+            .early_commands
+            .remove(&self.state.commands_received)
+        {
             self.take_command(c, src)?;
         }
         let stale: Vec<u64> = self
+            .state
             .early_commands
-            .range(..self.commands_received)
+            .range(..self.state.commands_received)
             .map(|(k, _)| *k)
             .collect();
         for k in stale {
-            self.early_commands.remove(&k);
+            self.state.early_commands.remove(&k);
         }
         self.log_exchanges()?;
         Ok(n)
@@ -872,6 +679,7 @@ impl SimStage {
                     / self.flight.wingbeat_frequency_hz()
                     * slow;
                 let now = self
+                    .files
                     .loop_started
                     .map(|t| t.elapsed().as_secs_f64())
                     .unwrap_or(0.0);
@@ -909,7 +717,7 @@ impl SimStage {
             );
             // Every rejection is an event; stderr gets the first and the count at the end (an
             // unstable point of a sweep rejects hundreds).
-            if self.rejected == 0 {
+            if self.state.rejected == 0 {
                 eprintln!(
                     "flyloop-sim: command for measurement {} rejected: {} = {v:?} (limit {}); the last accepted command stays (further rejections are counted at the end of the run; each is a command_rejected event)",
                     c.measurement_index,
@@ -917,39 +725,42 @@ impl SimStage {
                     m.limit()
                 );
             }
-            self.rejected += 1;
-            c.amplitudes = self.last_amplitudes;
+            self.state.rejected += 1;
+            c.amplitudes = self.state.last_amplitudes;
         }
-        if self.source != Some(source) {
-            if self.source.is_some() {
-                self.segment += 1;
-                self.segment_changes.push_back((action.step, self.segment));
-                let seg = self.segment;
+        if self.state.source != Some(source) {
+            if self.state.source.is_some() {
+                self.state.segment += 1;
+                self.state
+                    .segment_changes
+                    .push_back((action.step, self.state.segment));
+                let seg = self.state.segment;
                 self.event(
                     "segment",
                     serde_json::json!({"segment": seg, "source": source.label(), "from_step": action.step, "from_measurement": c.measurement_index}),
                 );
             }
-            self.source = Some(source);
+            self.state.source = Some(source);
         }
         self.flight.schedule_command(action.step, &c.amplitudes);
-        self.last_amplitudes = c.amplitudes;
-        self.scheduled.push_back((c, action));
-        self.unlogged_commands.push_back(Taken {
+        self.state.last_amplitudes = c.amplitudes;
+        self.state.scheduled.push_back((c, action));
+        self.state.unlogged_commands.push_back(Taken {
             command: c,
             action,
             source,
-            segment: self.segment,
+            segment: self.state.segment,
             rejected,
             latency_wall_s: latency,
         });
-        self.commands_received += 1;
+        self.state.commands_received += 1;
         Ok(())
     }
 
     fn log_exchanges(&mut self) -> anyhow::Result<()> {
-        while let Some(t) = self.unlogged_commands.front().copied() {
+        while let Some(t) = self.state.unlogged_commands.front().copied() {
             let m = match self
+                .state
                 .unlogged_measurements
                 .remove(&t.command.measurement_index)
             {
@@ -969,8 +780,8 @@ impl SimStage {
                 },
             };
             self.write_exchange(&m, &t)?;
-            self.unlogged_commands.pop_front();
-            self.next_logged += 1;
+            self.state.unlogged_commands.pop_front();
+            self.state.next_logged += 1;
         }
         Ok(())
     }
@@ -984,7 +795,7 @@ impl SimStage {
         let f = self.flight.wingbeat_frequency_hz();
         let (a, c) = (&t.action, &t.command);
         let t_wb = m.t_s * f;
-        if let Some(rec) = self.record.as_mut() {
+        if let Some(rec) = self.files.record.as_mut() {
             return rec.exchange(&crate::record::ExchangeFact {
                 raised: a.raised,
                 requested_delay_wb: a.requested_wb - t_wb,
@@ -992,7 +803,7 @@ impl SimStage {
                 latency_wall_s: t.latency_wall_s,
             });
         }
-        let Some(file) = self.exchanges.as_mut() else {
+        let Some(file) = self.files.exchanges.as_mut() else {
             return Ok(());
         };
         let w = file.row();
@@ -1029,15 +840,15 @@ impl SimStage {
         let s = self.flight.sample();
         let e = self.flight.euler_deg();
         let spw = self.settings.schedule.steps_per_wingbeat() as f64;
-        while let Some(&(from, seg)) = self.segment_changes.front() {
+        while let Some(&(from, seg)) = self.state.segment_changes.front() {
             if s.step < from {
                 break;
             }
-            self.row_segment = seg;
-            self.segment_changes.pop_front();
+            self.state.row_segment = seg;
+            self.state.segment_changes.pop_front();
         }
-        if let Some(rec) = self.record.as_mut() {
-            let from_trim = self.pitch_from_trim.next(s.quaternion_wxyz);
+        if let Some(rec) = self.files.record.as_mut() {
+            let from_trim = self.state.pitch_from_trim.next(s.quaternion_wxyz);
             let (p, v, q) = (s.position_m, s.velocity_m_s, s.quaternion_wxyz);
             // In the order of `record::RowValue`.
             return rec.row(&[
@@ -1058,7 +869,7 @@ impl SimStage {
                 from_trim,
             ]);
         }
-        let Some(file) = self.timeseries.as_mut() else {
+        let Some(file) = self.files.timeseries.as_mut() else {
             return Ok(());
         };
         let w = file.row();
@@ -1068,9 +879,9 @@ impl SimStage {
             s.step,
             s.t_s,
             s.step as f64 / spw,
-            self.row_segment
+            self.state.row_segment
         )?;
-        let from_trim = self.pitch_from_trim.next(s.quaternion_wxyz);
+        let from_trim = self.state.pitch_from_trim.next(s.quaternion_wxyz);
         for v in s
             .position_m
             .iter()
@@ -1104,11 +915,12 @@ impl SimStage {
         if !self.ready() {
             bail!(
                 "interval {} started without every command due in it",
-                self.next_interval
+                self.state.next_interval
             );
         }
-        let k = self.next_interval;
-        self.loop_started
+        let k = self.state.next_interval;
+        self.files
+            .loop_started
             .get_or_insert_with(std::time::Instant::now);
         let sched = &self.settings.schedule;
         let steps = sched.steps_per_interval as usize;
@@ -1123,6 +935,7 @@ impl SimStage {
             if let Some(slow) = self.wall_slowdown {
                 let due = self.flight.step_index() as f64 * self.flight.dt_s() * slow;
                 let started = self
+                    .files
                     .loop_started
                     .get_or_insert_with(std::time::Instant::now);
                 let ahead = due - started.elapsed().as_secs_f64();
@@ -1152,7 +965,7 @@ impl SimStage {
             }
         }
         let mut n = 0;
-        while let Some((c, a)) = self.scheduled.front() {
+        while let Some((c, a)) = self.state.scheduled.front() {
             if a.step >= end_step {
                 break;
             }
@@ -1169,15 +982,21 @@ impl SimStage {
                 };
                 n += 1;
             }
-            self.scheduled.pop_front();
+            self.state.scheduled.pop_front();
         }
         rec.n_applied = n as u32;
         // Whole rows on disk at every exchange interval: a kill loses at most this interval.
         self.flush()?;
         let t_end_ns = (end_step as f64 * self.flight.dt_s() * 1e9).round() as i64;
-        rec.header = Header::new(self.run_id, self.instance_id, k, t_end_ns, self.sequence);
-        self.sequence += 1;
-        self.next_interval += 1;
+        rec.header = Header::new(
+            self.run_id,
+            self.instance_id,
+            k,
+            t_end_ns,
+            self.state.sequence,
+        );
+        self.state.sequence += 1;
+        self.state.next_interval += 1;
         Ok(())
     }
 
@@ -1185,37 +1004,41 @@ impl SimStage {
     pub fn finish(mut self) -> anyhow::Result<u64> {
         self.log_exchanges()?;
         self.flush()?;
-        if self.rejected > 1 {
+        if self.state.rejected > 1 {
             eprintln!(
                 "flyloop-sim: {} commands rejected in this run (command_rejected events in {})",
-                self.rejected,
+                self.state.rejected,
                 self.run_dir.join(rundir::EVENTS).display()
             );
         }
         let loop_wall_s = self
+            .files
             .loop_started
             .map(|t| t.elapsed().as_secs_f64())
             .unwrap_or(0.0);
         let timing = serde_json::json!({
             "loop_wall_s": loop_wall_s,
-            "intervals": self.next_interval,
-            "wingbeats_per_wall_s": self.next_interval as f64 / self.settings.schedule.exchanges_per_wingbeat as f64 / loop_wall_s.max(1e-12),
+            "intervals": self.state.next_interval,
+            "wingbeats_per_wall_s": self.state.next_interval as f64 / self.settings.schedule.exchanges_per_wingbeat as f64 / loop_wall_s.max(1e-12),
         });
         let p = self.run_dir.join(rundir::TIMING);
         std::fs::write(&p, serde_json::to_string_pretty(&timing)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
-        Ok(self.next_logged)
+        Ok(self.state.next_logged)
     }
 
     /// Flushes the files without consuming the stage (after a peer failure: keep the data).
     pub fn flush(&mut self) -> anyhow::Result<()> {
-        for w in [self.timeseries.as_mut(), self.exchanges.as_mut()]
-            .into_iter()
-            .flatten()
+        for w in [
+            self.files.timeseries.as_mut(),
+            self.files.exchanges.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
         {
             w.flush()?;
         }
-        if let Some(r) = self.record.as_mut() {
+        if let Some(r) = self.files.record.as_mut() {
             r.flush()?;
         }
         Ok(())

@@ -7,7 +7,7 @@ use sim::analysis::floquet::{
     analyze_floquet, find_periodic_orbit, floquet_modes, growth_wingbeats, monodromy,
     FloquetOptions, ReturnMap, ShootingOptions, StateSpace,
 };
-use sim::analysis::{eigen_modes, Mode};
+use sim::analysis::{eigen_modes, Eigenmode};
 use sim::*;
 
 /// The return map over one period `T` of `x' = rhs(t, x)`, by classical RK4 with `n` steps.
@@ -95,7 +95,7 @@ fn assert_same_set(got: &[Complex<f64>], want: &[Complex<f64>], tol: f64) {
 }
 
 /// `A v = lambda v` for every mode.
-fn assert_eigenpairs(a: &DMatrix<f64>, modes: &[Mode], tol: f64) {
+fn assert_eigenpairs(a: &DMatrix<f64>, modes: &[Eigenmode], tol: f64) {
     for m in modes {
         let n = m.vector.len();
         let norm: f64 = m.vector.iter().map(|c| c.norm_sqr()).sum::<f64>().sqrt();

@@ -301,13 +301,13 @@ fn shipped_basis_checks_on_the_default_fly() {
 /// A scenario's `fly.basis` puts the file's modes into the flight setup by slot.
 #[test]
 fn scenario_basis_reaches_the_flight() {
-    let fly = sim::process::FlySection {
+    let fly = sim::config::FlyConfig {
         basis: Some("../bases/cornell.json".into()),
         ..Default::default()
     };
     let schedule =
         protocol::schedule::Schedule::new(&protocol::schedule::ScheduleConfig::default()).unwrap();
-    let setup = sim::process::flight_setup(
+    let setup = sim::config::flight_setup(
         &fly,
         &Default::default(),
         &schedule,
@@ -316,11 +316,11 @@ fn scenario_basis_reaches_the_flight() {
     .unwrap();
     let slots: Vec<usize> = setup.extra_modes.iter().map(|m| m.slot).collect();
     assert_eq!(slots, TARGETS.map(|t| t.slot()).to_vec());
-    let missing = sim::process::FlySection {
+    let missing = sim::config::FlyConfig {
         basis: Some("no-such-basis.json".into()),
         ..Default::default()
     };
-    assert!(sim::process::flight_setup(
+    assert!(sim::config::flight_setup(
         &missing,
         &Default::default(),
         &schedule,

@@ -35,7 +35,7 @@
 //! compared at the operating point of the end-to-end measurement.
 
 use anyhow::{anyhow, bail, Context};
-use circuit::process::FramedCircuit;
+use circuit::FramedCircuit;
 use flight::scenario;
 use flight::twin::{Observer, Twin};
 use protocol::modes::Mode;

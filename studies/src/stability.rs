@@ -14,7 +14,7 @@ use serde_json::{json, Value};
 use sim::analysis::averaged::{analyze_averaged, trim_vertical, AveragedAnalysis, AveragedOptions};
 use sim::analysis::floquet::{FloquetAnalysis, FloquetOptions, ShootingOptions, StateSpace};
 use sim::analysis::floquet_checks::{self, analyze_floquet_with_retry, convergence_study};
-use sim::analysis::{mode_shape, Mode};
+use sim::analysis::{mode_shape, Eigenmode};
 use sim::{AeroOptions, Fly, Kinematics, TrimOptions};
 use std::fmt::Write as _;
 use std::io::Write;
@@ -111,7 +111,7 @@ fn complex_json(c: Complex<f64>) -> Value {
 }
 
 /// Text of a mode shape relative to the pitch component (or the largest one).
-fn shape_text(mode: &Mode, names: &[&str], pitch: usize, scales: &[f64]) -> String {
+fn shape_text(mode: &Eigenmode, names: &[&str], pitch: usize, scales: &[f64]) -> String {
     let (r, shape) = mode_shape(&mode.vector, pitch, scales);
     let mut s = format!("      per unit {}:", names[r]);
     for (name, (mag, ph)) in names.iter().zip(shape) {

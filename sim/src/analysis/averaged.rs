@@ -33,7 +33,7 @@
 //! differences of these averages at perturbed velocities, rate and pitch (the stability
 //! derivatives), and its eigenvalues and eigenvectors give the modes.
 
-use super::{eigen_modes, Mode};
+use super::{eigen_modes, Eigenmode};
 use crate::aero::{strips, AeroOptions};
 use crate::fly::Fly;
 use crate::kinematics::{Kinematics, LEFT, RIGHT};
@@ -205,7 +205,7 @@ pub struct AveragedAnalysis {
     /// `A[i][j] = d(dx_i/dt)/dx_j`: the stability derivatives per unit mass or inertia.
     pub matrix: [[f64; 4]; 4],
     /// Eigenvalues (1/s) and eigenvectors, largest real part first.
-    pub modes: Vec<Mode>,
+    pub modes: Vec<Eigenmode>,
     /// E-folding time of the fastest-growing mode, wingbeats: `f / Re(lambda)`; `None` if
     /// every mode decays.
     pub growth_wingbeats: Option<f64>,
@@ -216,7 +216,7 @@ pub struct AveragedAnalysis {
 }
 
 /// Eigenvalues sorted by real part, largest first.
-fn sorted_modes(a: &[[f64; 4]; 4]) -> Vec<Mode> {
+fn sorted_modes(a: &[[f64; 4]; 4]) -> Vec<Eigenmode> {
     let m = DMatrix::from_fn(4, 4, |i, j| a[i][j]);
     let mut modes = eigen_modes(&m);
     modes.sort_by(|x, y| {
@@ -243,7 +243,7 @@ pub fn analyze_averaged(
     let x0 = [0.0, vertical_speed_m_s, body_pitch_rad, 0.0];
     // Steps h, h/10, h/100: the adjacent pair that agrees best is used (a sample instant at a
     // reversal of the chordwise flow spoils one step size, see `AveragedOptions::steps`).
-    let tries: Vec<([[f64; 4]; 4], Vec<Mode>)> = [1.0, 0.1, 0.01]
+    let tries: Vec<([[f64; 4]; 4], Vec<Eigenmode>)> = [1.0, 0.1, 0.01]
         .iter()
         .map(|k| {
             let a = model.jacobian(&x0, &opts.steps.map(|h| h * k));
@@ -251,8 +251,8 @@ pub fn analyze_averaged(
             (a, modes)
         })
         .collect();
-    let change = |m: &[Mode], n: &[Mode]| {
-        let scale = m.iter().map(Mode::modulus).fold(0.0, f64::max);
+    let change = |m: &[Eigenmode], n: &[Eigenmode]| {
+        let scale = m.iter().map(Eigenmode::modulus).fold(0.0, f64::max);
         m.iter()
             .zip(n)
             .map(|(a, b)| (a.value - b.value).norm() / scale)

@@ -24,7 +24,7 @@
 //! state, never perturbed.
 
 use super::floquet::floquet_modes;
-use super::Mode;
+use super::Eigenmode;
 use crate::orbit::{find_periodic_orbit, PeriodicOrbit, ReturnMap, ShootingOptions};
 
 /// A periodic loop: its state at a period boundary, the coordinates of that state that the
@@ -86,7 +86,7 @@ pub struct ClosedLoopAnalysis {
     pub scales: Vec<f64>,
     pub orbit: PeriodicOrbit,
     /// Multipliers over one period, largest modulus first.
-    pub modes: Vec<Mode>,
+    pub modes: Vec<Eigenmode>,
     pub max_modulus: f64,
 }
 
@@ -123,7 +123,7 @@ pub fn analyze_loop<L: PeriodicLoop>(
     let orbit = find_periodic_orbit(&map, &x0, opts)
         .map_err(|e| anyhow::anyhow!("closed-loop periodic orbit: {e}"))?;
     let modes = floquet_modes(&orbit.monodromy);
-    let max_modulus = modes.iter().map(Mode::modulus).fold(0.0, f64::max);
+    let max_modulus = modes.iter().map(Eigenmode::modulus).fold(0.0, f64::max);
     Ok(ClosedLoopAnalysis {
         period: lp.period(),
         names: lp.names(),

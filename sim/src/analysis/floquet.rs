@@ -28,7 +28,7 @@
 //!   the states that the flight's symmetries leave meaningful: position (the air is uniform)
 //!   and, for the full state, heading are left out.
 
-use super::{eigen_modes, Mode};
+use super::{eigen_modes, Eigenmode};
 use crate::aero::AeroOptions;
 use crate::flight::{euler_rad, FlightSetup, FlightSim};
 use crate::fly::Fly;
@@ -43,7 +43,7 @@ pub use crate::flight::{FlightReturnMap, StateSpace};
 pub use crate::orbit::{find_periodic_orbit, monodromy, PeriodicOrbit, ReturnMap, ShootingOptions};
 
 /// Multipliers and their eigenvectors, largest modulus first.
-pub fn floquet_modes(monodromy: &DMatrix<f64>) -> Vec<Mode> {
+pub fn floquet_modes(monodromy: &DMatrix<f64>) -> Vec<Eigenmode> {
     let mut modes = eigen_modes(monodromy);
     modes.sort_by(|a, b| {
         b.modulus()
@@ -55,8 +55,8 @@ pub fn floquet_modes(monodromy: &DMatrix<f64>) -> Vec<Mode> {
 
 /// E-folding time (wingbeats) of the most unstable mode, `q / ln|mu|`, for multipliers over
 /// `q` wingbeats; `None` when no multiplier has modulus above 1.
-pub fn growth_wingbeats(modes: &[Mode], q: u32) -> Option<f64> {
-    let top = modes.iter().map(Mode::modulus).fold(0.0, f64::max);
+pub fn growth_wingbeats(modes: &[Eigenmode], q: u32) -> Option<f64> {
+    let top = modes.iter().map(Eigenmode::modulus).fold(0.0, f64::max);
     (top > 1.0).then(|| q as f64 / top.ln())
 }
 
@@ -95,7 +95,7 @@ pub struct FloquetAnalysis {
     pub frequency_hz: f64,
     pub orbit: PeriodicOrbit,
     /// Multipliers over `q` wingbeats with their eigenvectors, largest modulus first.
-    pub modes: Vec<Mode>,
+    pub modes: Vec<Eigenmode>,
     /// `q / ln|mu|` of the most unstable mode, wingbeats.
     pub growth_wingbeats: Option<f64>,
     /// Velocity of the body's centre of mass averaged over the orbit (every step), world, m/s.

@@ -21,14 +21,14 @@ use nalgebra::{Complex, DMatrix, DVector};
 
 /// An eigenvalue with its (right) eigenvector.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Mode {
+pub struct Eigenmode {
     pub value: Complex<f64>,
     /// Unit-length eigenvector (Euclidean norm in the units of the state), its largest
     /// component real and positive.
     pub vector: Vec<Complex<f64>>,
 }
 
-impl Mode {
+impl Eigenmode {
     pub fn modulus(&self) -> f64 {
         self.value.norm()
     }
@@ -37,7 +37,7 @@ impl Mode {
 /// Eigenvalues and eigenvectors of a real square matrix. The eigenvalues come from the real
 /// Schur form (nalgebra); each eigenvector is the right singular vector of `A - lambda I` with
 /// the smallest singular value (a null vector, exact up to the eigenvalue's error).
-pub fn eigen_modes(a: &DMatrix<f64>) -> Vec<Mode> {
+pub fn eigen_modes(a: &DMatrix<f64>) -> Vec<Eigenmode> {
     let n = a.nrows();
     assert_eq!(n, a.ncols(), "eigen_modes needs a square matrix");
     let values = a.clone().complex_eigenvalues();
@@ -61,7 +61,7 @@ pub fn eigen_modes(a: &DMatrix<f64>) -> Vec<Mode> {
                 }
                 None => vec![Complex::new(f64::NAN, 0.0); n],
             };
-            Mode {
+            Eigenmode {
                 value: lambda,
                 vector,
             }

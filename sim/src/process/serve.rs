@@ -9,6 +9,7 @@ use protocol::scenario::{section, FallbackConfig, FallbackPolicy};
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
 use protocol::sim_to_sensors::IntervalRecord;
+use protocol::stage::Take;
 use protocol::worker::{report, Next, PointInbox};
 use protocol::Header;
 use std::cell::Cell;
@@ -329,7 +330,7 @@ impl Ports {
                 return Ok(());
             }
             n += 1;
-            stage.accept_measurements(b)
+            stage.take(b)
         })?;
         Ok(n)
     }
@@ -342,7 +343,7 @@ impl Ports {
                 return Ok(());
             }
             n += 1;
-            stage.accept_commands(b)
+            stage.take(b)
         })?;
         Ok(n)
     }
