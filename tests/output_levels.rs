@@ -39,7 +39,8 @@ fn fly(dir: &Path, sets: &[&str], level: Option<&str>, in_process: bool) {
     run_ok(&a);
 }
 
-/// Files beside `summary.json` at every level; the CSV files from `series` on, the plots
+/// Files beside `summary.json` at every level; the CSV files (each with its column dictionary,
+/// `*.columns.json`) from `series` on, the plots
 /// only at `full`; multi-process runs also have `logs/` and `requests/`.
 fn expected_files(level: &str, multi: bool) -> Vec<String> {
     let mut v = vec![
@@ -51,7 +52,12 @@ fn expected_files(level: &str, multi: bool) -> Vec<String> {
         rundir::TIMING,
     ];
     if level != "summary" {
-        v.extend([rundir::TIMESERIES, rundir::EXCHANGES]);
+        v.extend([
+            rundir::TIMESERIES,
+            rundir::EXCHANGES,
+            rundir::TIMESERIES_COLUMNS,
+            rundir::EXCHANGES_COLUMNS,
+        ]);
     }
     if level == "full" {
         v.extend(["plot.png", "plot.svg"]);

@@ -325,12 +325,19 @@ fn replay_page_draws_the_fly_moves_the_wings_and_spans_the_run() {
         );
     }
 
+    check_playing(&exe, &d, &html);
+    check_screenshots(&exe, &d, &html);
+    check_frame_strip(&exe, &d, &run);
+}
+
+/// Playing the replay moves it on at the speed asked.
+fn check_playing(exe: &Path, d: &Path, html: &Path) {
     // Play: from wingbeat 10 at 1/250 of real time (one wingbeat a second) the replay moves
     // on by exactly the speed times the animation time it credited to playing. That time is
     // the wall clock's, at most a tenth of a second a frame, so it is positive and no more
     // than the 1.5 s waited (plus the report's own delay); how much of the 1.5 s a headless
     // browser on a loaded machine gets to draw is not asserted.
-    let p = page_state(&exe, &d, &html, "seek=10&speed=0.004&play=1500");
+    let p = page_state(exe, d, html, "seek=10&speed=0.004&play=1500");
     assert_eq!(p["playing"], Value::Bool(true), "{p}");
     let (w, played) = (f(&p["wingbeat"]), f(&p["played_s"]));
     assert!(
@@ -342,19 +349,22 @@ fn replay_page_draws_the_fly_moves_the_wings_and_spans_the_run() {
         (w - expected).abs() < 1e-3,
         "played {played} s at 1/250 of real time to wingbeat {w}, expected {expected}"
     );
+}
 
+/// Screenshots of two instants differ.
+fn check_screenshots(exe: &Path, d: &Path, html: &Path) {
     // Screenshots of two instants: real PNGs of the window's size, not the same picture.
     let mut shots = Vec::new();
     for wb in ["10", "10.25"] {
         let png = d.join(format!("shot-{wb}.png"));
         let out = chromium(
-            &exe,
-            &d,
+            exe,
+            d,
             &[
                 "--window-size=1000,700".to_string(),
                 format!("--screenshot={}", png.display()),
             ],
-            &format!("{}#seek={wb}", file_url(&html)),
+            &format!("{}#seek={wb}", file_url(html)),
         );
         assert!(
             png.is_file(),
@@ -366,7 +376,10 @@ fn replay_page_draws_the_fly_moves_the_wings_and_spans_the_run() {
         shots.push(bytes);
     }
     assert!(shots[0] != shots[1], "the two instants look the same");
+}
 
+/// `flyloop view --frames` writes the strip of key moments.
+fn check_frame_strip(exe: &Path, d: &Path, run: &Path) {
     // The frame strip through the command.
     let frames = d.join("frames");
     run_ok(&[

@@ -84,7 +84,7 @@ fn iox<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Erro
 /// Runs the circuit process to the end of the run (or of its part in it).
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
-    let run_id = u64::from_str_radix(args.run_id.trim_start_matches("0x"), 16)
+    let run_id = protocol::RunId::parse(&args.run_id)
         .with_context(|| format!("--run-id {:?}", args.run_id))?;
     let mut cfg: CircuitConfig = section(&table, "circuit")?;
     if let Some(f) = &args.circuit_file {

@@ -307,7 +307,7 @@ fn older_than(path: &Path, age: Duration) -> bool {
 
 fn run_id_of(name: &str) -> Option<u64> {
     let hex = name.strip_prefix("flyloop_")?.get(..16)?;
-    u64::from_str_radix(hex, 16).ok()
+    protocol::RunId::parse(hex).ok()
 }
 
 /// Run ids that have files: `/dev/shm/flyloop_<id>_*`, root paths and namespace locks.
@@ -325,7 +325,7 @@ fn runs_with_files() -> BTreeSet<u64> {
             let n = e.file_name().to_string_lossy().into_owned();
             let stem = n.strip_suffix(".lock").unwrap_or(&n);
             if stem.len() == 16 {
-                if let Ok(id) = u64::from_str_radix(stem, 16) {
+                if let Ok(id) = protocol::RunId::parse(stem) {
                     ids.insert(id);
                 }
             }

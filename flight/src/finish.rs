@@ -36,6 +36,7 @@ pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Su
         v["latency"] = lat;
     }
     v["delay_raised"] = json!(summary::raised_in_exchanges(&input.exchanges));
+    write_dictionaries(run_dir)?;
     let sp = run_dir.join(rundir::SUMMARY);
     std::fs::write(&sp, serde_json::to_string_pretty(&v)?)
         .with_context(|| format!("cannot write {}", sp.display()))?;
@@ -47,6 +48,31 @@ pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Su
         crate::plot::run_figure(run_dir, &input.series, info.reference_pitch_deg)?;
     }
     Ok(s)
+}
+
+/// The column dictionaries beside the CSV files the run wrote (`timeseries.columns.json`,
+/// `exchanges.columns.json`).
+fn write_dictionaries(run_dir: &Path) -> anyhow::Result<()> {
+    let pairs = [
+        (
+            rundir::TIMESERIES,
+            rundir::TIMESERIES_COLUMNS,
+            rundir::timeseries::dictionary(),
+        ),
+        (
+            rundir::EXCHANGES,
+            rundir::EXCHANGES_COLUMNS,
+            rundir::exchanges::dictionary(&protocol::modes::Mode::ALL),
+        ),
+    ];
+    for (csv, json, dict) in pairs {
+        if run_dir.join(csv).is_file() {
+            let p = run_dir.join(json);
+            std::fs::write(&p, rundir::dictionary_json(&dict))
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -35,7 +35,7 @@ struct Never;
 /// A ring member: receives on hop `n - 1`, answers on hop `n` (1: a record with a measurement
 /// batch, as the sensors do; 2: a measurement batch with a command batch, as the circuit does).
 pub fn relay(a: &RingRelayArgs) -> anyhow::Result<()> {
-    let run_id = u64::from_str_radix(&a.run_id, 16)?;
+    let run_id = protocol::RunId::parse(&a.run_id)?;
     let s = RelaySettings {
         node_name: if a.hop == 1 { "ring1" } else { "ring2" },
         input: Topic::Ring(a.hop - 1),

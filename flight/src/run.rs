@@ -75,23 +75,23 @@ pub struct Options {
 }
 
 /// Runs one flight and writes its run directory.
-pub fn run(resolved: &Resolved, run_dir: &Path, mode: Execution) -> anyhow::Result<Outcome> {
-    run_with(resolved, run_dir, mode, Options::default())
+pub fn run(resolved: &Resolved, run_dir: &Path, execution: Execution) -> anyhow::Result<Outcome> {
+    run_with(resolved, run_dir, execution, Options::default())
 }
 
 /// [`run`] with launcher options.
 pub fn run_with(
     resolved: &Resolved,
     run_dir: &Path,
-    mode: Execution,
+    execution: Execution,
     opts: Options,
 ) -> anyhow::Result<Outcome> {
     if resolved.scenario.clock.mode == protocol::scenario::ClockMode::Wall
-        && mode != Execution::MultiProcess
+        && execution != Execution::MultiProcess
     {
         bail!("clock.mode = \"wall\" measures real message latencies: it runs only multi-process (drop --in-process)");
     }
-    let fly = |scenario_path: &Path, run_id: u64, events: &mut EventLog| match mode {
+    let fly = |scenario_path: &Path, run_id: u64, events: &mut EventLog| match execution {
         Execution::MultiProcess => crate::supervise::run_processes(
             resolved,
             scenario_path,
@@ -104,15 +104,15 @@ pub fn run_with(
             &resolved.table,
             run_dir,
             run_id,
-            mode == Execution::OpenLoop,
+            execution == Execution::OpenLoop,
         ),
     };
-    let own_namespace = mode == Execution::MultiProcess;
+    let own_namespace = execution == Execution::MultiProcess;
     let manifest_extra = json!({"pinned_to_one_core": opts.pin_one_core});
     run_in_dir(
         resolved,
         run_dir,
-        mode.name(),
+        execution.name(),
         own_namespace,
         manifest_extra,
         fly,
@@ -127,7 +127,7 @@ pub fn run_with(
 pub fn run_in_dir(
     resolved: &Resolved,
     run_dir: &Path,
-    mode_name: &str,
+    execution_name: &str,
     own_namespace: bool,
     manifest_extra: serde_json::Value,
     fly: impl FnOnce(&Path, u64, &mut EventLog) -> anyhow::Result<()>,
@@ -156,14 +156,14 @@ pub fn run_in_dir(
     let mut events = EventLog::create(run_dir)?;
     events.log(
         "run_started",
-        json!({"mode": mode_name, "run_id": format!("{run_id:016x}"), "pid": std::process::id()}),
+        json!({"execution": execution_name, "run_id": protocol::RunId(run_id).to_string(), "pid": std::process::id()}),
     );
     let mut manifest = json!({
         "flyloop_version": env!("CARGO_PKG_VERSION"),
         "git_hash": git_hash(),
         "protocol_version": protocol::PROTOCOL_VERSION,
-        "mode": mode_name,
-        "run_id": format!("{run_id:016x}"),
+        "execution": execution_name,
+        "run_id": protocol::RunId(run_id).to_string(),
         "scenario_origin": resolved.origin,
         "wall_time_s": null,
         "complete": false,

@@ -7,7 +7,7 @@
 
 use anyhow::anyhow;
 use protocol::rundir::{Csv, Schema};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The columns of a time series needed for the summary and the plots.
@@ -184,16 +184,35 @@ pub fn read_input(run_dir: &Path) -> anyhow::Result<Input> {
     })
 }
 
-/// What `summary.json` reports.
-#[derive(Debug, Clone, Serialize)]
+/// How one body angle departed from its trimmed value through a flight, degrees: one entry of
+/// the summary per axis (pitch today; the three-dimensional fly adds roll and yaw).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisError {
+    /// At the first sample, unwrapped.
+    pub initial_deg: f64,
+    /// At the last sample, wrapped into [-180, 180).
+    pub final_deg: f64,
+    /// The largest size over the whole flight, unwrapped through full turns (may exceed 180).
+    pub max_abs_deg: f64,
+    /// RMS of the wrapped error over the second half of the run ("after the transient").
+    pub rms_deg: f64,
+    /// First wingbeat at which the wrapped error exceeded 30 degrees after having been within
+    /// 25 (how long an unstable flight holds on). A flight that starts 30 degrees or more off
+    /// counts only a later departure, after it came back within 25; `None`: none.
+    pub crossed_30deg_at_wingbeat: Option<f64>,
+    /// Net whole turns the body turned through about the axis by the end (0: it came back the
+    /// way it left).
+    pub turns: i64,
+}
+
+/// What `summary.json` reports (written through [`SummaryFile`], its keys unchanged).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "SummaryFile", from = "SummaryFile")]
 pub struct Summary {
     pub wingbeats_simulated: f64,
     pub reference_pitch_deg: f64,
-    pub initial_pitch_error_deg: f64,
-    pub final_pitch_error_deg: f64,
-    pub max_abs_pitch_error_deg: f64,
-    /// RMS of the pitch error over the second half of the run ("after the transient").
-    pub rms_pitch_error_deg: f64,
+    /// The pitch error from trim.
+    pub pitch: AxisError,
     /// Pitch error within 45 degrees and roll within 45 degrees over the whole second half.
     pub stayed_upright: bool,
     /// Pitch within 5 degrees of trim from some wingbeat to the end of the run.
@@ -207,12 +226,98 @@ pub struct Summary {
     /// e-folding time of the pitch error's growth, wingbeats, fitted while its envelope grows
     /// from 2 to 30 degrees (open-loop runs).
     pub growth_efold_wingbeats: Option<f64>,
-    /// First wingbeat at which the pitch error from trim exceeded 30 degrees after having been
-    /// within 25 (how long an unstable flight holds on). A flight that starts 30 degrees or
-    /// more off counts only a later departure, after it came back within 25; `None`: none.
+}
+
+/// `summary.json`'s keys as the file has them, in their order: one key per axis and quantity
+/// (`rms_pitch_error_deg`). Reading a file that lacks a key gives that key's default (zero,
+/// `false` or none) and a number written as `null` (not finite) reads as NaN: callers that
+/// must tell a missing metric check the file's keys ([`missing_keys`]).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SummaryFile {
+    #[serde(deserialize_with = "nan_if_null")]
+    pub wingbeats_simulated: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub reference_pitch_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub initial_pitch_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_pitch_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub max_abs_pitch_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rms_pitch_error_deg: f64,
+    pub stayed_upright: bool,
+    pub recovered: bool,
+    pub recovery_wingbeats: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub altitude_lost_m: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_horizontal_drift_m: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_horizontal_speed_m_s: f64,
+    pub growth_efold_wingbeats: Option<f64>,
     pub pitch_error_crossed_30deg_at_wingbeat: Option<f64>,
-    /// Net whole turns the body pitched through by the end (0: it came back the way it left).
     pub pitch_turns: i64,
+}
+
+/// A number of `summary.json`; `null` (how JSON writes a number that is not finite) is NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+impl From<Summary> for SummaryFile {
+    fn from(s: Summary) -> Self {
+        SummaryFile {
+            wingbeats_simulated: s.wingbeats_simulated,
+            reference_pitch_deg: s.reference_pitch_deg,
+            initial_pitch_error_deg: s.pitch.initial_deg,
+            final_pitch_error_deg: s.pitch.final_deg,
+            max_abs_pitch_error_deg: s.pitch.max_abs_deg,
+            rms_pitch_error_deg: s.pitch.rms_deg,
+            stayed_upright: s.stayed_upright,
+            recovered: s.recovered,
+            recovery_wingbeats: s.recovery_wingbeats,
+            altitude_lost_m: s.altitude_lost_m,
+            final_horizontal_drift_m: s.final_horizontal_drift_m,
+            final_horizontal_speed_m_s: s.final_horizontal_speed_m_s,
+            growth_efold_wingbeats: s.growth_efold_wingbeats,
+            pitch_error_crossed_30deg_at_wingbeat: s.pitch.crossed_30deg_at_wingbeat,
+            pitch_turns: s.pitch.turns,
+        }
+    }
+}
+
+impl From<SummaryFile> for Summary {
+    fn from(f: SummaryFile) -> Self {
+        Summary {
+            wingbeats_simulated: f.wingbeats_simulated,
+            reference_pitch_deg: f.reference_pitch_deg,
+            pitch: AxisError {
+                initial_deg: f.initial_pitch_error_deg,
+                final_deg: f.final_pitch_error_deg,
+                max_abs_deg: f.max_abs_pitch_error_deg,
+                rms_deg: f.rms_pitch_error_deg,
+                crossed_30deg_at_wingbeat: f.pitch_error_crossed_30deg_at_wingbeat,
+                turns: f.pitch_turns,
+            },
+            stayed_upright: f.stayed_upright,
+            recovered: f.recovered,
+            recovery_wingbeats: f.recovery_wingbeats,
+            altitude_lost_m: f.altitude_lost_m,
+            final_horizontal_drift_m: f.final_horizontal_drift_m,
+            final_horizontal_speed_m_s: f.final_horizontal_speed_m_s,
+            growth_efold_wingbeats: f.growth_efold_wingbeats,
+        }
+    }
+}
+
+/// The keys of `names` that the summary JSON `v` lacks.
+pub fn missing_keys<'a>(
+    v: &serde_json::Value,
+    names: impl IntoIterator<Item = &'a str>,
+) -> Vec<&'a str> {
+    names.into_iter().filter(|n| v.get(*n).is_none()).collect()
 }
 
 /// Pitch error from trim through the whole flight, unwrapped through full turns (see
@@ -293,10 +398,17 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     Summary {
         wingbeats_simulated: last_wb,
         reference_pitch_deg,
-        initial_pitch_error_deg: unwrapped.first().copied().unwrap_or(0.0),
-        final_pitch_error_deg: err.last().copied().unwrap_or(0.0),
-        max_abs_pitch_error_deg: unwrapped.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
-        rms_pitch_error_deg: rms,
+        pitch: AxisError {
+            initial_deg: unwrapped.first().copied().unwrap_or(0.0),
+            final_deg: err.last().copied().unwrap_or(0.0),
+            max_abs_deg: unwrapped.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
+            rms_deg: rms,
+            crossed_30deg_at_wingbeat: first_crossing(&err, 30.0, 5.0).map(|i| s.wingbeat[i]),
+            turns: unwrapped
+                .last()
+                .map(|e| (e / 360.0).round() as i64)
+                .unwrap_or(0),
+        },
         stayed_upright: upright,
         recovered,
         recovery_wingbeats: recovery,
@@ -304,12 +416,6 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
         final_horizontal_drift_m: drift,
         final_horizontal_speed_m_s: speed,
         growth_efold_wingbeats: efold(&s.wingbeat, &err),
-        pitch_turns: unwrapped
-            .last()
-            .map(|e| (e / 360.0).round() as i64)
-            .unwrap_or(0),
-        pitch_error_crossed_30deg_at_wingbeat: first_crossing(&err, 30.0, 5.0)
-            .map(|i| s.wingbeat[i]),
     }
 }
 

@@ -142,15 +142,15 @@ struct Supervisor<'a> {
     next_instance: u64,
     restarts: u32,
     failure: Option<String>,
-    latest_snapshot: Option<(u64, u64, String)>,
+    latest_snapshot: Option<CircuitSnapshot>,
     last_snapshot_at: Option<Instant>,
     intervals_per_wingbeat: u64,
     scripted: Vec<SwapConfig>,
     next_scripted: usize,
     /// Circuit instances that reported ready (so they listen to controls).
     ready: Vec<u64>,
-    /// Controls for processes that are not listening yet: (kind, target, successor, at).
-    pending_controls: Vec<(ControlKind, u64, u64, u64)>,
+    /// Controls for processes that are not listening yet.
+    pending_controls: Vec<PendingControl>,
     /// Where live swap requests arrive (`RUN_DIR/requests/`).
     requests: PathBuf,
     /// A circuit silent for longer than this is hung.
@@ -160,7 +160,37 @@ struct Supervisor<'a> {
     /// When the sim ended cleanly.
     sim_done_at: Option<Instant>,
     /// Restarts waiting out their backoff.
-    restart_due: Vec<(Instant, Role)>,
+    restart_due: Vec<DueRestart>,
+}
+
+/// The newest snapshot of the circuit in charge (what a restarted circuit inherits).
+#[derive(Debug, Clone)]
+struct CircuitSnapshot {
+    /// The circuit instance that published it.
+    from_instance: u64,
+    /// The interval after which it was taken.
+    interval: u64,
+    /// The snapshot, as the message carries it (JSON text).
+    json: String,
+}
+
+/// A control waiting for its circuit to listen.
+#[derive(Debug, Clone, Copy)]
+struct PendingControl {
+    kind: ControlKind,
+    /// The circuit instance it is for.
+    target: u64,
+    /// The successor instance of a hand-over.
+    successor: u64,
+    /// The interval it names.
+    at: u64,
+}
+
+/// A restart waiting out its backoff.
+#[derive(Debug, Clone, Copy)]
+struct DueRestart {
+    at: Instant,
+    role: Role,
 }
 
 /// Checks the scripted swaps of `resolved` and returns them in the order they happen.
@@ -351,7 +381,12 @@ impl Supervisor<'_> {
         if self.ready.contains(&target) {
             self.send_control(kind, target, successor, at)
         } else {
-            self.pending_controls.push((kind, target, successor, at));
+            self.pending_controls.push(PendingControl {
+                kind,
+                target,
+                successor,
+                at,
+            });
             Ok(())
         }
     }
@@ -554,11 +589,11 @@ impl Supervisor<'_> {
             .receive_each(|m: &SnapshotMsg| -> Result<(), TransportError> {
                 if Some(m.header.sender_instance_id) == current {
                     if let Some(t) = m.text() {
-                        newest = Some((
-                            m.header.sender_instance_id,
-                            m.header.interval,
-                            t.to_string(),
-                        ));
+                        newest = Some(CircuitSnapshot {
+                            from_instance: m.header.sender_instance_id,
+                            interval: m.header.interval,
+                            json: t.to_string(),
+                        });
                     }
                 }
                 Ok(())
@@ -617,12 +652,12 @@ impl Supervisor<'_> {
         let due: Vec<_> = self
             .pending_controls
             .iter()
-            .filter(|c| c.1 == instance)
+            .filter(|c| c.target == instance)
             .copied()
             .collect();
-        self.pending_controls.retain(|c| c.1 != instance);
-        for (kind, target, successor, at) in due {
-            self.send_control(kind, target, successor, at)?;
+        self.pending_controls.retain(|c| c.target != instance);
+        for c in due {
+            self.send_control(c.kind, c.target, c.successor, c.at)?;
         }
         let live = self
             .procs
@@ -781,8 +816,10 @@ impl Supervisor<'_> {
             let backoff = r.backoff_s * 2f64.powi(self.restarts as i32);
             self.restarts += 1;
             self.events.log("restart_scheduled", json!({"process": label, "in_s": backoff, "restart": self.restarts, "of": r.max_restarts}));
-            self.restart_due
-                .push((Instant::now() + Duration::from_secs_f64(backoff), role));
+            self.restart_due.push(DueRestart {
+                at: Instant::now() + Duration::from_secs_f64(backoff),
+                role,
+            });
         } else if s.fallback.policy == FallbackPolicy::Wait {
             self.failure = Some(format!(
                 "{label} is gone ({st}), the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
@@ -802,10 +839,10 @@ impl Supervisor<'_> {
         let due: Vec<Role> = self
             .restart_due
             .iter()
-            .filter(|(t, _)| *t <= now)
-            .map(|(_, r)| *r)
+            .filter(|d| d.at <= now)
+            .map(|d| d.role)
             .collect();
-        self.restart_due.retain(|(t, _)| *t > now);
+        self.restart_due.retain(|d| d.at > now);
         for role in due {
             if self.failure.is_some() {
                 break;
@@ -814,7 +851,12 @@ impl Supervisor<'_> {
             self.next_instance += 1;
             let mut extra = Vec::new();
             if role == Role::Circuit {
-                if let Some((from, interval, text)) = &self.latest_snapshot {
+                if let Some(CircuitSnapshot {
+                    from_instance: from,
+                    interval,
+                    json: text,
+                }) = &self.latest_snapshot
+                {
                     let dir = self.run_dir.join("snapshots");
                     std::fs::create_dir_all(&dir)?;
                     let f = dir.join(format!("circuit-{from}-interval-{interval}.json"));

@@ -61,7 +61,33 @@ macro_rules! columns {
         $( $(#[doc = $doc])* pub const $name: &str = $text; )*
         $(#[doc = $list_doc])*
         pub const $list: &[&str] = &[$($name),*];
+        /// Each column of the list with the lines of its doc comment (its dictionary entry).
+        pub const DOCS: &[(&str, &[&str])] = &[$(($text, &[$($doc),*])),*];
     };
+}
+
+/// `timeseries.columns.json`: what each column of `timeseries.csv` holds (beside it in a run
+/// directory that has the file).
+pub const TIMESERIES_COLUMNS: &str = "timeseries.columns.json";
+/// `exchanges.columns.json`: what each column of `exchanges.csv` holds.
+pub const EXCHANGES_COLUMNS: &str = "exchanges.columns.json";
+
+/// A column dictionary as its `*.columns.json` file has it: `{"columns": [{"column", "what"},
+/// ...]}`, in column order, as `results.columns.json` of a sweep.
+pub fn dictionary_json(columns: &[(String, String)]) -> String {
+    let cols: Vec<serde_json::Value> = columns
+        .iter()
+        .map(|(c, w)| serde_json::json!({"column": c, "what": w}))
+        .collect();
+    let mut text = serde_json::to_string_pretty(&serde_json::json!({ "columns": cols }))
+        .expect("a JSON value serializes");
+    text.push('\n');
+    text
+}
+
+/// The doc lines of a column as one sentence.
+fn doc_text(lines: &[&str]) -> String {
+    lines.iter().map(|l| l.trim()).collect::<Vec<_>>().join(" ")
 }
 
 /// The columns of `timeseries.csv`, in file order. Positions and velocities are in the world
@@ -131,6 +157,13 @@ pub mod timeseries {
     pub fn header() -> String {
         ALL.join(",")
     }
+
+    /// Every column with what it holds, in file order.
+    pub fn dictionary() -> Vec<(String, String)> {
+        DOCS.iter()
+            .map(|(c, d)| (c.to_string(), super::doc_text(d)))
+            .collect()
+    }
 }
 
 /// The columns of `exchanges.csv`: [`FIXED`], then one per afferent channel (its
@@ -189,6 +222,41 @@ pub mod exchanges {
     /// The header line (without its line end).
     pub fn header(modes: &[Mode]) -> String {
         columns(modes).join(",")
+    }
+
+    /// Every column of a file whose commands are `modes`, with what it holds, in file order.
+    pub fn dictionary(modes: &[Mode]) -> Vec<(String, String)> {
+        FIXED
+            .iter()
+            .map(|c| {
+                let d = DOCS
+                    .iter()
+                    .find(|(n, _)| n == c)
+                    .map_or(&[][..], |(_, d)| *d);
+                (c.to_string(), super::doc_text(d))
+            })
+            .chain(Afferent::ALL.iter().map(|a| {
+                (
+                    a.name().to_string(),
+                    format!(
+                        "afferent channel {}: the value the sensors measured for the circuit \
+                         (the name ends in its unit)",
+                        a.name()
+                    ),
+                )
+            }))
+            .chain(modes.iter().map(|m| {
+                (
+                    cmd_column(*m),
+                    format!(
+                        "the amplitude the command sets for mode {}, {} (what the sim took: a \
+                         rejected command's row holds the command kept instead)",
+                        m.name(),
+                        m.unit()
+                    ),
+                )
+            }))
+            .collect()
     }
 
     /// Whether `name` may head a column of `exchanges.csv`.
@@ -581,6 +649,26 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("unknown column \"pitch_deg\""), "{e}");
+    }
+
+    #[test]
+    fn every_column_of_both_files_is_in_its_dictionary_in_file_order() {
+        use crate::modes::Mode;
+        let t = timeseries::dictionary();
+        let names: Vec<&str> = t.iter().map(|(c, _)| c.as_str()).collect();
+        assert_eq!(names, timeseries::ALL);
+        let e = exchanges::dictionary(&Mode::ALL);
+        let names: Vec<String> = e.iter().map(|(c, _)| c.clone()).collect();
+        assert_eq!(names, exchanges::columns(&Mode::ALL));
+        for (c, what) in t.iter().chain(&e) {
+            assert!(what.len() > 10, "{c}: {what:?}");
+        }
+        let json: serde_json::Value = serde_json::from_str(&dictionary_json(&t)).unwrap();
+        assert_eq!(json["columns"][0]["column"], "step");
+        assert_eq!(
+            json["columns"][0]["what"],
+            "Integration step of the row (count from 0)."
+        );
     }
 
     #[test]

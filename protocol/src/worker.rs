@@ -129,6 +129,5 @@ pub fn report(
 
 /// Parses a hexadecimal id (`--trio`, `--run-id`).
 pub fn parse_hex(s: &str) -> Result<u64, String> {
-    u64::from_str_radix(s.trim_start_matches("0x"), 16)
-        .map_err(|e| format!("{s:?} is not a hexadecimal 64-bit number: {e}"))
+    crate::RunId::parse(s).map_err(|e| e.to_string())
 }

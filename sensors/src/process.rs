@@ -41,9 +41,7 @@ pub struct WorkerArgs {
 }
 
 fn parse_hex_u64(s: &str) -> Result<u64, String> {
-    let digits = s.strip_prefix("0x").unwrap_or(s);
-    u64::from_str_radix(digits, 16)
-        .map_err(|e| format!("run id {s:?} is not a hexadecimal 64-bit number: {e}"))
+    protocol::RunId::parse(s).map_err(|e| e.to_string())
 }
 
 /// The relay settings of a run of `table`.

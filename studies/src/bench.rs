@@ -216,10 +216,10 @@ fn fly(sweep: &Sweep, out: &Path, jobs: usize, mode: Execution) -> anyhow::Resul
     let r = exec::execute(
         sweep,
         out,
-        // The sweep's default execution: only the job count, the mode and no figures are set.
+        // The sweep's default execution: only the job count, the execution and no figures are set.
         ExecOptions {
             jobs,
-            mode,
+            execution: mode,
             shard: None,
             plots: false,
             progress: false,

@@ -25,7 +25,9 @@ use flight::scenario::set_dotted;
 use flight::twin::{Observer, Twin, Unobserved};
 use glam::{DQuat, DVec3};
 use protocol::sensors_to_circuit::Afferent;
-use sim::analysis::closed_loop::{analyze_loop, rational, ClosedLoopAnalysis, PeriodicLoop};
+use sim::analysis::closed_loop::{
+    analyze_loop, rational, ClosedLoopAnalysis, NoOrbit, PeriodicLoop,
+};
 use sim::analysis::floquet::ShootingOptions;
 use sim::process::{SimSettings, SimStage};
 use sim::{euler_rad, BodyState, FlightSim};
@@ -580,7 +582,7 @@ fn modulus_at(setup: &LoopSetup, td: f64, args: &ClosedLoopArgs) -> anyhow::Resu
     let s = setup.with(&[("schedule.delay_wingbeats", format!("{td}"))])?;
     match analyze(&s, args.max_period_wingbeats, args.fd_eps) {
         Ok((_, a)) => Ok(a.max_modulus),
-        Err(e) if e.to_string().contains("closed-loop periodic orbit") => Ok(f64::INFINITY),
+        Err(e) if e.downcast_ref::<NoOrbit>().is_some() => Ok(f64::INFINITY),
         Err(e) => Err(e),
     }
 }

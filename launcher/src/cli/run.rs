@@ -93,8 +93,8 @@ fn print_outcome(o: &run::Outcome) {
         "flyloop: run written to {} in {:.2} s: final pitch error {:.2} deg, RMS {:.2} deg, recovered {}{}",
         o.run_dir.display(),
         o.wall_s,
-        s.final_pitch_error_deg,
-        s.rms_pitch_error_deg,
+        s.pitch.final_deg,
+        s.pitch.rms_deg,
         s.recovered,
         s.recovery_wingbeats.map(|w| format!(" at wingbeat {w:.1}")).unwrap_or_default()
     );

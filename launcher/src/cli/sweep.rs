@@ -190,7 +190,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         &out,
         ExecOptions {
             jobs,
-            mode,
+            execution: mode,
             shard,
             plots: !a.no_plots,
             progress: true,

@@ -120,8 +120,7 @@ pub fn analyze_loop<L: PeriodicLoop>(
     let map = LoopMap { lp, base };
     // The base itself must run: a failure there is an error worth its own message.
     map.try_apply(&x0)?;
-    let orbit = find_periodic_orbit(&map, &x0, opts)
-        .map_err(|e| anyhow::anyhow!("closed-loop periodic orbit: {e}"))?;
+    let orbit = find_periodic_orbit(&map, &x0, opts).map_err(|e| NoOrbit(e.to_string()))?;
     let modes = floquet_modes(&orbit.monodromy);
     let max_modulus = modes.iter().map(Eigenmode::modulus).fold(0.0, f64::max);
     Ok(ClosedLoopAnalysis {
@@ -133,6 +132,12 @@ pub fn analyze_loop<L: PeriodicLoop>(
         max_modulus,
     })
 }
+
+/// No periodic orbit of the controlled loop was found near its state (the loop is not steady
+/// there): what a delay search counts as "unstable", unlike every other failure.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("closed-loop periodic orbit: {0}")]
+pub struct NoOrbit(pub String);
 
 /// `(p, q)` with `x = p / q` in lowest terms and `q <= max_den`, if `x` is such a fraction
 /// within `1e-9` (continued fractions).
@@ -315,6 +320,49 @@ mod tests {
         fn period(&self) -> f64 {
             self.ts
         }
+    }
+
+    /// A loop that drifts by one every period: `P(x) = x + 1` has no periodic orbit.
+    struct Drift;
+
+    impl PeriodicLoop for Drift {
+        type State = f64;
+        fn names(&self) -> Vec<String> {
+            vec!["x".into()]
+        }
+        fn scales(&self) -> Vec<f64> {
+            vec![1.0]
+        }
+        fn encode(&self, s: &f64) -> anyhow::Result<Vec<f64>> {
+            Ok(vec![*s])
+        }
+        fn decode(&self, _: &f64, x: &[f64]) -> anyhow::Result<f64> {
+            Ok(x[0])
+        }
+        fn run_period(&self, s: &mut f64) -> anyhow::Result<()> {
+            anyhow::ensure!(s.is_finite() && *s < 1e6, "the stage failed");
+            *s += 1.0;
+            Ok(())
+        }
+        fn period(&self) -> f64 {
+            1.0
+        }
+    }
+
+    #[test]
+    fn a_loop_without_an_orbit_fails_with_the_typed_no_orbit_error() {
+        let e = analyze_loop(&Drift, 0.0, &ShootingOptions::default()).unwrap_err();
+        assert!(e.downcast_ref::<NoOrbit>().is_some(), "{e:#}");
+        assert!(
+            e.to_string().starts_with("closed-loop periodic orbit: "),
+            "{e}"
+        );
+        // Through the context a caller adds, as a delay search sees it.
+        let e = e.context("at Td = 1");
+        assert!(e.downcast_ref::<NoOrbit>().is_some());
+        // A loop that cannot run from its base is another failure.
+        let e = analyze_loop(&Drift, 2e6, &ShootingOptions::default()).unwrap_err();
+        assert!(e.downcast_ref::<NoOrbit>().is_none(), "{e:#}");
     }
 
     fn multipliers(sys: &DelayedScalar) -> (ClosedLoopAnalysis, Vec<Complex<f64>>) {

@@ -35,8 +35,7 @@ pub struct ServeArgs {
 
 /// Parses a hexadecimal run id.
 pub fn parse_run_id(s: &str) -> anyhow::Result<u64> {
-    u64::from_str_radix(s.trim_start_matches("0x"), 16)
-        .with_context(|| format!("--run-id {s:?} is not a hexadecimal number"))
+    protocol::RunId::parse(s).with_context(|| format!("--run-id {s:?}"))
 }
 
 /// Waits, polling, until `ok()` holds (used only at start-up, before the first message).

@@ -36,7 +36,8 @@ use std::time::{Duration, Instant};
 pub struct ExecOptions {
     /// Points flown at once.
     pub jobs: usize,
-    pub mode: Execution,
+    /// How each point is flown.
+    pub execution: Execution,
     pub shard: Option<Shard>,
     /// Draw the figures at the end.
     pub plots: bool,
@@ -53,7 +54,7 @@ impl Default for ExecOptions {
     fn default() -> Self {
         Self {
             jobs: 1,
-            mode: Execution::MultiProcess,
+            execution: Execution::MultiProcess,
             shard: None,
             plots: true,
             progress: false,
@@ -119,7 +120,7 @@ fn clear_unfinished(dir: &Path) -> anyhow::Result<()> {
         for line in rundir::whole_lines(&text) {
             if let Ok(v) = serde_json::from_str::<serde_json::Value>(line) {
                 if let Some(id) = v["run_id"].as_str() {
-                    if let Ok(id) = u64::from_str_radix(id, 16) {
+                    if let Ok(id) = protocol::RunId::parse(id) {
                         protocol::services::RunNamespace::new(id).remove_files();
                     }
                 }
@@ -483,6 +484,100 @@ fn worker_loop(
     }
 }
 
+/// What [`write_results`] wrote: the results file and the points' fates counted.
+struct Written {
+    results_path: PathBuf,
+    ran: usize,
+    resumed: usize,
+    failed: Vec<(usize, String)>,
+}
+
+/// Writes the results, their columns, the timing (and, unsharded, the Parquet copy and the
+/// figures) of the points `mine` whose fates are `fates`.
+fn write_results(
+    sweep: &Sweep,
+    out: &Path,
+    opts: &ExecOptions,
+    mine: &[&Point],
+    fates: &[Option<Fate>],
+) -> anyhow::Result<Written> {
+    let mut results = results_header(&sweep.axes);
+    results.push('\n');
+    let mut timing = format!("{TIMING_HEADER}\n");
+    let mut failed = Vec::new();
+    let (mut ran, mut resumed) = (0, 0);
+    // Points kept from an earlier run whose summary lacks a metric of this version.
+    let mut lacking: Vec<(&str, Vec<&str>)> = Vec::new();
+    for (p, fate) in mine.iter().zip(fates) {
+        let fate = fate
+            .as_ref()
+            .ok_or_else(|| anyhow!("point {} was not run (a worker panicked)", p.label))?;
+        results.push_str(&results_row(
+            p,
+            match fate {
+                Fate::Done { summary, .. } => Ok(summary),
+                Fate::Failed { error, .. } => Err(error),
+            },
+        ));
+        results.push('\n');
+        timing.push_str(&timing_row(p, fate));
+        timing.push('\n');
+        if let Fate::Done {
+            summary,
+            resumed: true,
+            ..
+        } = fate
+        {
+            let (_, missing) = super::metrics::cells(summary);
+            if !missing.is_empty() {
+                lacking.push((p.label.as_str(), missing));
+            }
+        }
+        match fate {
+            Fate::Done { resumed: true, .. } => resumed += 1,
+            Fate::Done { .. } => ran += 1,
+            Fate::Failed { error, .. } => failed.push((p.index, error.clone())),
+        }
+    }
+    if let Some((first, names)) = lacking.first() {
+        eprintln!(
+            "sweep: {} point(s) kept from an earlier run have no {} in their summary.json \
+             (written by an older flyloop; first: {first}): their cells in results.csv are \
+             empty; remove their folders under points/ to fly them again",
+            lacking.len(),
+            names.join(", ")
+        );
+    }
+    let (rname, tname) = match opts.shard {
+        Some(s) => (
+            format!("results.{}.csv", s.tag()),
+            format!("timing.{}.csv", s.tag()),
+        ),
+        None => ("results.csv".to_string(), "timing.csv".to_string()),
+    };
+    let results_path = out.join(rname);
+    write_atomic(&results_path, &results)?;
+    write_atomic(
+        &out.join("results.columns.json"),
+        &results_columns(&sweep.axes),
+    )?;
+    write_atomic(&out.join(tname), &timing)?;
+    if opts.shard.is_none() {
+        super::parquet_out::write_beside(&results_path)?;
+    }
+    if opts.plots && opts.shard.is_none() {
+        if let Err(e) = super::plots::draw_all(out, &[out.to_path_buf()]) {
+            eprintln!("sweep: the figures could not be drawn: {e:#}");
+        }
+    }
+    Ok(Written {
+        results_path,
+        ran,
+        resumed,
+        failed,
+    })
+}
+
 /// Runs a sweep (or one shard of it) into `out`.
 pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<Report> {
     let sweep = &sweep.with_keep_runs(&opts.keep_runs)?;
@@ -502,7 +597,7 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         running: AtomicUsize::new(0),
         start: Instant::now(),
     });
-    let trios = opts.mode == Execution::MultiProcess && !opts.fresh_processes;
+    let trios = opts.execution == Execution::MultiProcess && !opts.fresh_processes;
     let pin = if trios {
         flight::trio::TrioPin::from_env()?
     } else {
@@ -521,7 +616,7 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
             TrioSlot::new(&dir)?;
             FlyerSpec::Trio(dir, pin.cpu_of(j, jobs), pin == flight::trio::TrioPin::All)
         } else {
-            FlyerSpec::Fresh(opts.mode)
+            FlyerSpec::Fresh(opts.execution)
         });
     }
     if let Ok(mut v) = FRESH_REASONS.lock() {
@@ -586,53 +681,12 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
     let fates = fates
         .into_inner()
         .map_err(|_| anyhow!("a sweep worker panicked"))?;
-    let mut results = results_header(&sweep.axes);
-    results.push('\n');
-    let mut timing = format!("{TIMING_HEADER}\n");
-    let mut failed = Vec::new();
-    let (mut ran, mut resumed) = (0, 0);
-    for (p, fate) in mine.iter().zip(&fates) {
-        let fate = fate
-            .as_ref()
-            .ok_or_else(|| anyhow!("point {} was not run (a worker panicked)", p.label))?;
-        results.push_str(&results_row(
-            p,
-            match fate {
-                Fate::Done { summary, .. } => Ok(summary),
-                Fate::Failed { error, .. } => Err(error),
-            },
-        ));
-        results.push('\n');
-        timing.push_str(&timing_row(p, fate));
-        timing.push('\n');
-        match fate {
-            Fate::Done { resumed: true, .. } => resumed += 1,
-            Fate::Done { .. } => ran += 1,
-            Fate::Failed { error, .. } => failed.push((p.index, error.clone())),
-        }
-    }
-    let (rname, tname) = match opts.shard {
-        Some(s) => (
-            format!("results.{}.csv", s.tag()),
-            format!("timing.{}.csv", s.tag()),
-        ),
-        None => ("results.csv".to_string(), "timing.csv".to_string()),
-    };
-    let results_path = out.join(rname);
-    write_atomic(&results_path, &results)?;
-    write_atomic(
-        &out.join("results.columns.json"),
-        &results_columns(&sweep.axes),
-    )?;
-    write_atomic(&out.join(tname), &timing)?;
-    if opts.shard.is_none() {
-        super::parquet_out::write_beside(&results_path)?;
-    }
-    if opts.plots && opts.shard.is_none() {
-        if let Err(e) = super::plots::draw_all(out, &[out.to_path_buf()]) {
-            eprintln!("sweep: the figures could not be drawn: {e:#}");
-        }
-    }
+    let Written {
+        results_path,
+        ran,
+        resumed,
+        failed,
+    } = write_results(sweep, out, &opts, &mine, &fates)?;
     Ok(Report {
         out: out.to_path_buf(),
         points: mine.len(),

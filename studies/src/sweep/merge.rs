@@ -131,6 +131,20 @@ fn gather_rows(rec: &SweepRecord, shard_files: &[ShardFiles]) -> anyhow::Result<
         let mut lines = text.lines();
         let h = lines.next();
         if h != Some(header.as_str()) && h != Some(legacy.as_str()) {
+            let have: Vec<&str> = h.unwrap_or_default().split(',').collect();
+            let lacking: Vec<&str> = super::metrics::METRICS
+                .iter()
+                .map(|m| m.name)
+                .filter(|m| !have.contains(m))
+                .collect();
+            if !lacking.is_empty() {
+                bail!(
+                    "sweep merge: {} has no column {} (written by an older flyloop): run that \
+                     shard again with this one",
+                    rp.display(),
+                    lacking.join(", ")
+                );
+            }
             bail!("sweep merge: {} has another header", rp.display());
         }
         for line in lines {

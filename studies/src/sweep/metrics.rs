@@ -1,19 +1,259 @@
 //! The summary metrics a sweep records for each point: the metric columns of `results.csv`,
-//! which the sweep file's checks (axis names, heatmap metrics) and the results table both
-//! name. A leaf: it imports nothing of the sweep.
+//! which the sweep file's checks (axis names, heatmap metrics), the results table, its column
+//! dictionary (`results.columns.json`), the figures and the merge all take from here. Each
+//! metric has its name, its meaning, the rule it is computed by, its unit, the colour scale of
+//! its heatmaps and a typed reader from the run's [`Summary`]: a misspelt name is refused
+//! where it is given (no metric resolves it) instead of leaving an empty column.
 
-/// The summary metrics in `results.csv`, with their units.
-pub const METRICS: &[(&str, &str)] = &[
-    (
-        "rms_pitch_error_deg",
-        "RMS pitch error after the transient (deg)",
-    ),
-    ("stayed_upright", "stayed upright"),
-    ("recovered", "recovered"),
-    ("recovery_wingbeats", "time to recover (wingbeats)"),
-    ("altitude_lost_m", "altitude lost (m)"),
-    ("max_abs_pitch_error_deg", "largest pitch error (deg)"),
-    ("final_pitch_error_deg", "final pitch error (deg)"),
-    ("final_horizontal_drift_m", "horizontal drift (m)"),
-    ("wingbeats_simulated", "wingbeats simulated"),
+use flight::summary::Summary;
+
+/// How a heatmap colours a metric (a sweep file's `vmin`/`vmax` override it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ColourScale {
+    /// From `min` to `max` whatever the data, so figures of different sweeps compare.
+    Fixed { min: f64, max: f64 },
+    /// From the data's least value to its largest (a yes/no metric: the fraction of yes).
+    Data,
+}
+
+/// A metric's value in one summary.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MetricValue {
+    Number(f64),
+    YesNo(bool),
+    /// No value (a run that did not recover has no recovery time).
+    Nothing,
+}
+
+impl MetricValue {
+    /// The cell of `results.csv`: a number in Rust's shortest round-trip form, `true` or
+    /// `false`, or empty (no value, or a number that is not finite, which JSON writes as
+    /// `null`).
+    pub fn cell(self) -> String {
+        match self {
+            MetricValue::Number(f) if f.is_finite() => format!("{f}"),
+            MetricValue::YesNo(b) => b.to_string(),
+            _ => String::new(),
+        }
+    }
+}
+
+/// One metric of a sweep's results.
+#[derive(Debug, Clone, Copy)]
+pub struct Metric {
+    /// The column's name in `results.csv` (and the key in `summary.json`).
+    pub name: &'static str,
+    /// What it is, with its unit, as figures label it.
+    pub meaning: &'static str,
+    /// How it is computed: which angles, over which part of the flight, what threshold.
+    pub rule: &'static str,
+    /// Its unit (`""` for a yes/no metric or a count).
+    pub unit: &'static str,
+    pub scale: ColourScale,
+    /// What an empty cell of its heatmap means.
+    pub empty_cell: &'static str,
+    /// Its value in a run's summary.
+    pub read: fn(&Summary) -> MetricValue,
+}
+
+const FAILED: &str = "no value (failed)";
+
+/// The summary metrics in `results.csv`, in column order.
+pub const METRICS: &[Metric] = &[
+    Metric {
+        name: "rms_pitch_error_deg",
+        meaning: "RMS pitch error after the transient (deg)",
+        rule: "root mean square of the body's pitch error from the trimmed hover pitch, wrapped \
+               into [-180, 180) degrees, over every time-series row from the first at or after \
+               half the last wingbeat written to the end (the second half of the run)",
+        unit: "deg",
+        scale: ColourScale::Fixed {
+            min: 0.0,
+            max: 45.0,
+        },
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.pitch.rms_deg),
+    },
+    Metric {
+        name: "stayed_upright",
+        meaning: "stayed upright",
+        rule: "true when at every time-series row of the second half of the run (as for \
+               rms_pitch_error_deg) the wrapped pitch error from trim and the roll angle are \
+               both smaller than 45 degrees in size",
+        unit: "",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::YesNo(s.stayed_upright),
+    },
+    Metric {
+        name: "recovered",
+        meaning: "recovered",
+        rule: "true when the wrapped pitch error from trim is smaller than 5 degrees in size at \
+               every row from some row to the end of the run and that stretch lasts at least 5 \
+               wingbeats (or the whole run stays within 5 degrees); roll is not looked at",
+        unit: "",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::YesNo(s.recovered),
+    },
+    Metric {
+        name: "recovery_wingbeats",
+        meaning: "time to recover (wingbeats)",
+        rule: "the wingbeat of the first row of the stretch that makes `recovered` true (0 when \
+               the whole run stays within 5 degrees); empty when the run did not recover",
+        unit: "wingbeats",
+        scale: ColourScale::Data,
+        empty_cell: "not recovered",
+        read: |s| match s.recovery_wingbeats {
+            Some(w) => MetricValue::Number(w),
+            None => MetricValue::Nothing,
+        },
+    },
+    Metric {
+        name: "altitude_lost_m",
+        meaning: "altitude lost (m)",
+        rule: "the centre of mass's height (world z) at the first row minus the lowest height \
+               of any row",
+        unit: "m",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.altitude_lost_m),
+    },
+    Metric {
+        name: "max_abs_pitch_error_deg",
+        meaning: "largest pitch error (deg)",
+        rule: "the largest size of the pitch error from trim over every row of the run, \
+               unwrapped through whole turns (a fly that tumbles exceeds 180)",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.pitch.max_abs_deg),
+    },
+    Metric {
+        name: "final_pitch_error_deg",
+        meaning: "final pitch error (deg)",
+        rule: "the pitch error from trim at the last row, wrapped into [-180, 180) degrees",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.pitch.final_deg),
+    },
+    Metric {
+        name: "final_horizontal_drift_m",
+        meaning: "horizontal drift (m)",
+        rule: "the horizontal (world x, y) distance from the centre of mass at the first row to \
+               its position at the last row",
+        unit: "m",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.final_horizontal_drift_m),
+    },
+    Metric {
+        name: "wingbeats_simulated",
+        meaning: "wingbeats simulated",
+        rule: "the wingbeat of the last time-series row (the run's length, or where a flight \
+               whose state stopped being finite was stopped)",
+        unit: "wingbeats",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.wingbeats_simulated),
+    },
 ];
+
+/// The metrics `lines-<axis>` figures draw against each axis, one panel each, in this order.
+pub const LINE_FIGURES: [&str; 4] = [
+    "rms_pitch_error_deg",
+    "max_abs_pitch_error_deg",
+    "recovery_wingbeats",
+    "altitude_lost_m",
+];
+
+/// The metric named `name`.
+pub fn find(name: &str) -> Option<&'static Metric> {
+    METRICS.iter().find(|m| m.name == name)
+}
+
+/// Every metric's name, in column order, comma-separated (for messages).
+pub fn names() -> String {
+    METRICS
+        .iter()
+        .map(|m| m.name)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The metric cells of one point's summary (`summary.json` as read), and the names of the
+/// metrics it lacks (a summary written by an older flyloop), whose cells are left empty.
+pub fn cells(summary: &serde_json::Value) -> (Vec<String>, Vec<&'static str>) {
+    let missing = flight::summary::missing_keys(summary, METRICS.iter().map(|m| m.name));
+    let typed: Summary = serde_json::from_value(summary.clone()).unwrap_or_else(|_| {
+        serde_json::from_value(serde_json::json!({})).expect("an empty summary reads")
+    });
+    let cells = METRICS
+        .iter()
+        .map(|m| {
+            if missing.contains(&m.name) {
+                String::new()
+            } else {
+                (m.read)(&typed).cell()
+            }
+        })
+        .collect();
+    (cells, missing)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary_json() -> serde_json::Value {
+        serde_json::json!({
+            "wingbeats_simulated": 120.0, "reference_pitch_deg": 40.5,
+            "initial_pitch_error_deg": 30.0, "final_pitch_error_deg": -0.25,
+            "max_abs_pitch_error_deg": 31.5, "rms_pitch_error_deg": 1.125,
+            "stayed_upright": true, "recovered": false, "recovery_wingbeats": null,
+            "altitude_lost_m": 0.003, "final_horizontal_drift_m": 0.5,
+            "final_horizontal_speed_m_s": 0.1, "growth_efold_wingbeats": null,
+            "pitch_error_crossed_30deg_at_wingbeat": null, "pitch_turns": 0,
+            "complete": true
+        })
+    }
+
+    #[test]
+    fn every_listed_metric_resolves_to_its_own_summary_key() {
+        let v = summary_json();
+        let (cells, missing) = cells(&v);
+        assert!(missing.is_empty(), "{missing:?}");
+        for (m, cell) in METRICS.iter().zip(&cells) {
+            assert_eq!(find(m.name).map(|f| f.name), Some(m.name));
+            // The typed reader reads the key of the metric's name, as the old untyped lookup
+            // did: the same text in every cell.
+            let want = match &v[m.name] {
+                serde_json::Value::Null => String::new(),
+                serde_json::Value::Bool(b) => b.to_string(),
+                serde_json::Value::Number(n) => format!("{}", n.as_f64().unwrap()),
+                other => panic!("{}: {other}", m.name),
+            };
+            assert_eq!(cell, &want, "{}", m.name);
+            assert!(!m.meaning.is_empty() && !m.rule.is_empty(), "{}", m.name);
+        }
+        assert!(find("rms_pitch_eror_deg").is_none());
+        for m in LINE_FIGURES {
+            assert!(find(m).is_some(), "{m}");
+        }
+    }
+
+    #[test]
+    fn a_summary_without_a_metric_says_which() {
+        let mut v = summary_json();
+        v.as_object_mut().unwrap().remove("altitude_lost_m");
+        let (cells, missing) = cells(&v);
+        assert_eq!(missing, vec!["altitude_lost_m"]);
+        let i = METRICS
+            .iter()
+            .position(|m| m.name == "altitude_lost_m")
+            .unwrap();
+        assert_eq!(cells[i], "");
+        assert_eq!(cells[0], "1.125");
+    }
+}

@@ -445,7 +445,7 @@ fn check_axis_names(axes: &[Axis], origin: &str) -> anyhow::Result<()> {
         // The name heads the axis's column of results.csv.
         let reserved = ["point", "label", "status", "error"]
             .into_iter()
-            .chain(metrics::METRICS.iter().map(|(m, _)| *m))
+            .chain(metrics::METRICS.iter().map(|m| m.name))
             .any(|r| r == a.name);
         if reserved || a.name.is_empty() || a.name.contains([',', '"', '\n', '\r']) {
             bail!(
@@ -676,16 +676,12 @@ impl Sweep {
                 self.axis_by_name(n)
                     .map_err(|e| anyhow!("sweep file {}: plot.heatmap: {e}", self.origin))?;
             }
-            if !metrics::METRICS.iter().any(|(m, _)| *m == h.metric) {
+            if metrics::find(&h.metric).is_none() {
                 bail!(
                     "sweep file {}: plot.heatmap metric {:?}: allowed {}",
                     self.origin,
                     h.metric,
-                    metrics::METRICS
-                        .iter()
-                        .map(|(m, _)| *m)
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    metrics::names()
                 );
             }
         }

@@ -10,7 +10,8 @@
 //! Where a figure has fewer dimensions than the sweep (repeats, other axes), the points that
 //! share a cell are averaged (a yes/no metric becomes the fraction of yes).
 
-use super::results::{path_unit, SweepRecord, Table, METRICS};
+use super::metrics;
+use super::results::{path_unit, SweepRecord, Table};
 use super::{axis_index, value_f64, HeatmapSpec};
 use anyhow::{anyhow, bail};
 use flight::plot::{Line, Panel};
@@ -34,11 +35,7 @@ fn mean(v: &[f64]) -> Option<f64> {
 }
 
 fn metric_label(m: &str) -> String {
-    METRICS
-        .iter()
-        .find(|(k, _)| *k == m)
-        .map(|(_, d)| d.to_string())
-        .unwrap_or_else(|| m.to_string())
+    metrics::find(m).map_or_else(|| m.to_string(), |k| k.meaning.to_string())
 }
 
 /// Draws every figure the sweep in `out` asks for (or its defaults). `search` lists the folders
@@ -632,11 +629,14 @@ pub fn heatmap_facets(
             grids.len()
         );
     }
-    let rms = h.metric == "rms_pitch_error_deg";
+    let (lo, hi) = match metrics::find(&h.metric).map(|m| m.scale) {
+        Some(metrics::ColourScale::Fixed { min, max }) => (Some(min), Some(max)),
+        _ => (None, None),
+    };
     let sc = Scale::shared(
         &grids.iter().collect::<Vec<_>>(),
-        h.vmin.or(rms.then_some(0.0)),
-        h.vmax.or(rms.then_some(45.0)),
+        h.vmin.or(lo),
+        h.vmax.or(hi),
     );
     let mut name = format!(
         "heatmap-{}-{}-{}",
@@ -658,11 +658,7 @@ pub fn heatmap_facets(
     let xl = format!("{} ({})", ax.name, ax.path);
     let yl = format!("{} ({})", ay.name, ay.path);
     let ml = metric_label(&h.metric);
-    let missing = if h.metric == "recovery_wingbeats" {
-        "not recovered"
-    } else {
-        "no value (failed)"
-    };
+    let missing = metrics::find(&h.metric).map_or("no value (failed)", |m| m.empty_cell);
     let labels = Labels {
         title: &title,
         x: &xl,
@@ -750,14 +746,8 @@ pub fn lines(rec: &SweepRecord, t: &Table, axis: &str, dir: &Path) -> anyhow::Re
         .collect::<anyhow::Result<_>>()?;
     let combos: usize = others.iter().map(|&k| rec.axes[k].values.len()).product();
     let split = !others.is_empty() && combos <= 8;
-    let metrics = [
-        "rms_pitch_error_deg",
-        "max_abs_pitch_error_deg",
-        "recovery_wingbeats",
-        "altitude_lost_m",
-    ];
     let mut panels = Vec::new();
-    for m in metrics {
+    for m in metrics::LINE_FIGURES {
         let cm = t.col(m)?;
         // curve key -> x -> values
         let mut acc: BTreeMap<String, BTreeMap<u64, (f64, Vec<f64>)>> = BTreeMap::new();

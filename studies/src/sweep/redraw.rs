@@ -2,7 +2,7 @@
 //! sweep asks for or the ones given on the command line.
 
 use super::plots::{self, Overlay};
-use super::results::{SweepRecord, Table, METRICS};
+use super::results::{SweepRecord, Table};
 use super::HeatmapSpec;
 use anyhow::bail;
 use std::path::{Path, PathBuf};
@@ -36,14 +36,10 @@ pub fn heatmap_flag(h: &str) -> anyhow::Result<HeatmapSpec> {
         [x, y, m] => (*x, *y, *m),
         _ => bail!("--heatmap {h:?}: expected X,Y or X,Y,METRIC"),
     };
-    if !METRICS.iter().any(|(m, _)| *m == metric) {
+    if super::metrics::find(metric).is_none() {
         bail!(
             "--heatmap {h:?}: metric {metric:?}: allowed {}",
-            METRICS
-                .iter()
-                .map(|(m, _)| *m)
-                .collect::<Vec<_>>()
-                .join(", ")
+            super::metrics::names()
         );
     }
     Ok(HeatmapSpec {

@@ -8,7 +8,7 @@ use anyhow::{anyhow, Context};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-pub use super::metrics::METRICS;
+use super::metrics::METRICS;
 
 /// What `sweep.json` records: enough to plot and merge without the sweep file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,7 +65,7 @@ pub fn results_row(p: &Point, outcome: Result<&serde_json::Value, &String>) -> S
         Ok(summary) => {
             r.push("ok".into());
             r.push(String::new());
-            r.extend(METRICS.iter().map(|(m, _)| metric_text(&summary[*m])));
+            r.extend(super::metrics::cells(summary).0);
         }
         Err(error) => {
             r.push("failed".into());
@@ -83,7 +83,7 @@ pub fn results_header(axes: &[Axis]) -> String {
     h.extend(axes.iter().map(|a| a.name.clone()));
     h.push("status".into());
     h.push("error".into());
-    h.extend(METRICS.iter().map(|(m, _)| m.to_string()));
+    h.extend(METRICS.iter().map(|m| m.name.to_string()));
     h.join(",")
 }
 
@@ -93,12 +93,13 @@ pub fn legacy_results_header(axes: &[Axis]) -> String {
     h.extend(axes.iter().map(|a| a.path.clone()));
     h.push("status".into());
     h.push("error".into());
-    h.extend(METRICS.iter().map(|(m, _)| m.to_string()));
+    h.extend(METRICS.iter().map(|m| m.name.to_string()));
     h.join(",")
 }
 
 /// `results.columns.json`: what each column of `results.csv` holds (axes with their scenario
-/// path and values' unit, metrics with their meaning), in column order.
+/// path and values' unit, metrics with their meaning, unit and the rule they are computed by),
+/// in column order.
 pub fn results_columns(axes: &[Axis]) -> String {
     use serde_json::json;
     let mut cols = vec![
@@ -115,25 +116,13 @@ pub fn results_columns(axes: &[Axis]) -> String {
     }
     cols.push(json!({"column": "status", "what": "ok or failed"}));
     cols.push(json!({"column": "error", "what": "why a failed point failed"}));
-    for (m, d) in METRICS {
-        cols.push(json!({"column": m, "what": d}));
+    for m in METRICS {
+        cols.push(json!({"column": m.name, "what": m.meaning, "unit": m.unit, "rule": m.rule}));
     }
     let mut text =
         serde_json::to_string_pretty(&json!({ "columns": cols })).expect("a JSON value serializes");
     text.push('\n');
     text
-}
-
-fn metric_text(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::Null => String::new(),
-        serde_json::Value::Bool(b) => b.to_string(),
-        serde_json::Value::Number(n) => match n.as_f64() {
-            Some(f) => format!("{f}"),
-            None => n.to_string(),
-        },
-        other => csv_clean(&other.to_string()),
-    }
 }
 
 /// `results.csv` as columns.
