@@ -1,6 +1,6 @@
-//! The settings as `flyloop settings` lists them (text, Markdown for the README, JSON for
-//! tools): every row of [`SETTINGS`] with its default, the embedded default scenario's value,
-//! unit, allowed range and meaning.
+//! The settings as `flyloop settings` lists them (text, Markdown for the guide's settings page,
+//! JSON for tools): every row of [`SETTINGS`] with its default, the embedded default scenario's
+//! value, unit, allowed range and meaning.
 
 use crate::scenario::{Scenario, DEFAULT_SCENARIO};
 use crate::settings::{shown, Ty, SETTINGS};
@@ -89,8 +89,8 @@ pub fn rows() -> Vec<SettingRow> {
                     } => Some(serde_json::json!({
                         "min": min, "max": max, "min_excluded": open, "zero_allowed": zero
                     })),
-                    Ty::Vec3 { max } => Some(serde_json::json!({
-                        "min": -max, "max": max, "min_excluded": false, "zero_allowed": true
+                    Ty::Vec3 { min, max } => Some(serde_json::json!({
+                        "min": min, "max": max, "min_excluded": false, "zero_allowed": min <= 0.0
                     })),
                     _ => None,
                 },
@@ -108,7 +108,7 @@ pub fn rows() -> Vec<SettingRow> {
         .collect()
 }
 
-/// The settings as a Markdown table (the README's).
+/// The settings as a Markdown table (the one in docs/guide/settings.md).
 pub fn markdown() -> String {
     let esc = |t: &str| t.replace('|', "\\|");
     let mut out = String::from(

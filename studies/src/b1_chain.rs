@@ -83,6 +83,7 @@ pub struct ChainRow {
 pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<Vec<ChainRow>> {
     let base = std::path::Path::new(".");
     let settings = SimSettings::from_table(table, base)?;
+    let wingbeats = settings.run.wingbeats;
     let run_id = 7;
     let sim = SimStage::new(settings, run_dir, run_id, 1)?;
     let twin = Twin::from_table(sim, table, base, run_id)?;
@@ -93,6 +94,7 @@ pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<V
         .map_or(0, |s| s.params().fields.len());
     let mut chain = Chain {
         n_fields,
+        wingbeats,
         rows: Vec::new(),
         last_step: None,
         offsets: [0.0; 2],
@@ -104,6 +106,8 @@ pub fn trace(table: &toml::Table, run_dir: &std::path::Path) -> anyhow::Result<V
 /// The rows as the twin flies: what each stage did, read after every interval.
 struct Chain {
     n_fields: usize,
+    /// The run's wingbeats (`run.wingbeats`).
+    wingbeats: u64,
     rows: Vec<ChainRow>,
     last_step: Option<u64>,
     offsets: [f64; 2],
@@ -125,6 +129,12 @@ impl Observer for Chain {
             }
             self.last_step = Some(s.step);
             let wb = s.wingbeat_phase.floor().max(0.0) as u64;
+            // The flight's last sample is the instant it ends (phase = run.wingbeats): the
+            // start of a wingbeat that is not flown, whose row would hold that one sample,
+            // in no field's window (a row of -inf peaks).
+            if wb >= self.wingbeats {
+                continue;
+            }
             while self.rows.len() as u64 <= wb {
                 self.rows.push(ChainRow {
                     wingbeat: self.rows.len() as u64,
@@ -211,9 +221,16 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
     let rows = trace(&r.table, &dir)?;
     let every = a.every.unwrap_or(10).max(1);
     println!("wingbeat,peak_L_nn,peak_R_nn,spikes_L,spikes_R,mnb1_L,mnb1_R,offset_L_rad,offset_R_rad,pitch_deg,roll_deg");
+    // A field whose window held no sample in the wingbeat has no peak: "-".
     let fmt_peaks = |v: &[f64]| {
         v.iter()
-            .map(|x| format!("{x:.2}"))
+            .map(|x| {
+                if x.is_finite() {
+                    format!("{x:.2}")
+                } else {
+                    "-".to_string()
+                }
+            })
             .collect::<Vec<_>>()
             .join("/")
     };
