@@ -11,7 +11,7 @@
 //! sign of progress for the launcher is a [`StatusKind::Progress`] report at most every
 //! [`PROGRESS_EVERY`] of wall time while it answers.
 
-use crate::{CircuitConfig, CircuitStage, Snapshot};
+use crate::{CircuitConfig, CircuitStage, FramedCircuit, Snapshot};
 use anyhow::{anyhow, bail, Context};
 use iceoryx2::prelude::*;
 use protocol::circuit_to_sim::CommandBatch;
@@ -20,6 +20,7 @@ use protocol::scenario::{section, FallbackConfig, RunConfig};
 use protocol::schedule::{Schedule, ScheduleConfig};
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
+use protocol::stage::Answer;
 use protocol::Header;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
@@ -63,63 +64,6 @@ pub struct ServeArgs {
     pub fault: Option<String>,
 }
 
-/// The circuit stage with its message framing: what both the process and the twin drive.
-#[derive(Debug, Clone)]
-pub struct FramedCircuit {
-    pub stage: CircuitStage,
-    pub run_id: u64,
-    pub instance_id: u64,
-    sequence: u64,
-    /// Protocol version written into headers (ours unless pretending, in tests).
-    pub protocol_version: u32,
-}
-
-impl FramedCircuit {
-    pub fn from_table(
-        table: &toml::Table,
-        base_dir: &std::path::Path,
-        run_id: u64,
-        instance_id: u64,
-    ) -> anyhow::Result<Self> {
-        let cfg: CircuitConfig = section(table, "circuit")?;
-        Ok(Self::new(
-            CircuitStage::new(&cfg, base_dir)?,
-            run_id,
-            instance_id,
-        ))
-    }
-
-    pub fn new(stage: CircuitStage, run_id: u64, instance_id: u64) -> Self {
-        Self {
-            stage,
-            run_id,
-            instance_id,
-            sequence: 0,
-            protocol_version: protocol::PROTOCOL_VERSION,
-        }
-    }
-
-    /// Answers one interval's measurements.
-    pub fn answer(
-        &mut self,
-        batch: &MeasurementBatch,
-        out: &mut CommandBatch,
-    ) -> Result<(), protocol::header::HeaderError> {
-        batch.header.check(self.run_id)?;
-        out.header = Header::new(
-            self.run_id,
-            self.instance_id,
-            batch.header.interval,
-            batch.header.sim_time_ns,
-            self.sequence,
-        );
-        out.header.protocol_version = self.protocol_version;
-        self.sequence += 1;
-        self.stage.process(batch, out);
-        Ok(())
-    }
-}
-
 use protocol::fault::Fault;
 
 fn parse_fault(arg: Option<&str>, instance: u64) -> anyhow::Result<Fault> {
@@ -140,7 +84,7 @@ fn iox<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Erro
 /// Runs the circuit process to the end of the run (or of its part in it).
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
-    let run_id = u64::from_str_radix(args.run_id.trim_start_matches("0x"), 16)
+    let run_id = protocol::RunId::parse(&args.run_id)
         .with_context(|| format!("--run-id {:?}", args.run_id))?;
     let mut cfg: CircuitConfig = section(&table, "circuit")?;
     if let Some(f) = &args.circuit_file {

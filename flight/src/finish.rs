@@ -44,6 +44,7 @@ pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Su
     if !warnings.is_empty() {
         v["warnings"] = json!(warnings);
     }
+    write_dictionaries(run_dir)?;
     let sp = run_dir.join(rundir::SUMMARY);
     std::fs::write(&sp, serde_json::to_string_pretty(&v)?)
         .with_context(|| format!("cannot write {}", sp.display()))?;
@@ -88,6 +89,31 @@ pub fn start_warnings(run_dir: &Path, info: &SimInfo) -> Vec<String> {
         ));
     }
     vec![w]
+}
+
+/// The column dictionaries beside the CSV files the run wrote (`timeseries.columns.json`,
+/// `exchanges.columns.json`).
+fn write_dictionaries(run_dir: &Path) -> anyhow::Result<()> {
+    let pairs = [
+        (
+            rundir::TIMESERIES,
+            rundir::TIMESERIES_COLUMNS,
+            rundir::timeseries::dictionary(),
+        ),
+        (
+            rundir::EXCHANGES,
+            rundir::EXCHANGES_COLUMNS,
+            rundir::exchanges::dictionary(&protocol::modes::Mode::ALL),
+        ),
+    ];
+    for (csv, json, dict) in pairs {
+        if run_dir.join(csv).is_file() {
+            let p = run_dir.join(json);
+            std::fs::write(&p, rundir::dictionary_json(&dict))
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

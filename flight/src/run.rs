@@ -9,11 +9,8 @@
 use crate::procs::{new_run_id, EventLog};
 use crate::scenario::{self, Resolved};
 use crate::summary;
+use crate::twin::{Observer, Twin};
 use anyhow::{bail, Context};
-use protocol::circuit_to_sim::CommandBatch;
-use protocol::header::Reusable;
-use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::sim_to_sensors::IntervalRecord;
 use serde_json::json;
 use sim::process::{SimSettings, SimStage};
 use std::path::{Path, PathBuf};
@@ -87,23 +84,23 @@ pub struct Options {
 }
 
 /// Runs one flight and writes its run directory.
-pub fn run(resolved: &Resolved, run_dir: &Path, mode: Execution) -> anyhow::Result<Outcome> {
-    run_with(resolved, run_dir, mode, Options::default())
+pub fn run(resolved: &Resolved, run_dir: &Path, execution: Execution) -> anyhow::Result<Outcome> {
+    run_with(resolved, run_dir, execution, Options::default())
 }
 
 /// [`run`] with launcher options.
 pub fn run_with(
     resolved: &Resolved,
     run_dir: &Path,
-    mode: Execution,
+    execution: Execution,
     opts: Options,
 ) -> anyhow::Result<Outcome> {
     if resolved.scenario.clock.mode == protocol::scenario::ClockMode::Wall
-        && mode != Execution::MultiProcess
+        && execution != Execution::MultiProcess
     {
         bail!("clock.mode = \"wall\" measures real message latencies: it runs only multi-process (drop --in-process)");
     }
-    let fly = |scenario_path: &Path, run_id: u64, events: &mut EventLog| match mode {
+    let fly = |scenario_path: &Path, run_id: u64, events: &mut EventLog| match execution {
         Execution::MultiProcess => crate::supervise::run_processes(
             resolved,
             scenario_path,
@@ -116,18 +113,18 @@ pub fn run_with(
             &resolved.table,
             run_dir,
             run_id,
-            mode == Execution::OpenLoop,
+            execution == Execution::OpenLoop,
         ),
     };
-    let own_namespace = mode == Execution::MultiProcess;
+    let own_namespace = execution == Execution::MultiProcess;
     let mut manifest_extra = json!({"pinned_to_one_core": opts.pin_one_core});
-    if mode == Execution::OpenLoop {
+    if execution == Execution::OpenLoop {
         manifest_extra["open_loop"] = json!(OPEN_LOOP_NOTE);
     }
     run_in_dir(
         resolved,
         run_dir,
-        mode.name(),
+        execution.name(),
         own_namespace,
         manifest_extra,
         fly,
@@ -142,7 +139,7 @@ pub fn run_with(
 pub fn run_in_dir(
     resolved: &Resolved,
     run_dir: &Path,
-    mode_name: &str,
+    execution_name: &str,
     own_namespace: bool,
     manifest_extra: serde_json::Value,
     fly: impl FnOnce(&Path, u64, &mut EventLog) -> anyhow::Result<()>,
@@ -167,19 +164,19 @@ pub fn run_in_dir(
         None
     };
     let scenario_path = run_dir.join("scenario.toml");
-    let note = (mode_name == Execution::OpenLoop.name()).then_some(OPEN_LOOP_NOTE);
+    let note = (execution_name == Execution::OpenLoop.name()).then_some(OPEN_LOOP_NOTE);
     scenario::write_resolved_noted(resolved, &scenario_path, note)?;
     let mut events = EventLog::create(run_dir)?;
     events.log(
         "run_started",
-        json!({"mode": mode_name, "run_id": format!("{run_id:016x}"), "pid": std::process::id()}),
+        json!({"execution": execution_name, "run_id": protocol::RunId(run_id).to_string(), "pid": std::process::id()}),
     );
     let mut manifest = json!({
         "flyloop_version": env!("CARGO_PKG_VERSION"),
         "git_hash": git_hash(),
         "protocol_version": protocol::PROTOCOL_VERSION,
-        "mode": mode_name,
-        "run_id": format!("{run_id:016x}"),
+        "execution": execution_name,
+        "run_id": protocol::RunId(run_id).to_string(),
         "scenario_origin": resolved.origin,
         "wall_time_s": null,
         "complete": false,
@@ -219,7 +216,8 @@ pub fn run_in_dir(
     })
 }
 
-/// The in-process twin: the same stages and schedule as the three processes, in one loop.
+/// The in-process twin: the same stages and schedule as the three processes, in one loop
+/// ([`crate::twin`]).
 pub fn run_twin(
     table: &toml::Table,
     run_dir: &Path,
@@ -228,38 +226,13 @@ pub fn run_twin(
 ) -> anyhow::Result<()> {
     let base = Path::new(".");
     let settings = SimSettings::from_table(table, base)?;
-    let mut sim = SimStage::new(settings, run_dir, run_id, 1)?;
-    let mut rec = IntervalRecord::boxed_zeroed();
+    let sim = SimStage::new(settings, run_dir, run_id, 1)?;
     if open_loop {
-        sim.set_open_loop();
-        while !sim.finished() {
-            sim.run_interval(&mut rec)?;
-        }
-        sim.finish()?;
-        return Ok(());
+        return crate::twin::fly_open_loop(sim);
     }
-    let mut sensors = sensors::process::ScheduledSensors::from_table(table, base, run_id, 2)?;
-    let mut circuit = circuit::process::FramedCircuit::from_table(table, base, run_id, 3)?;
+    let twin = Twin::from_table(sim, table, base, run_id)?;
     let mut swaps = TwinSwaps::from_table(table)?;
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    while !sim.finished() {
-        // Reused as the processes reuse their shared-memory slots (`Outbox::send_reused`):
-        // the header and scalars reset, the arrays written up to their counts and read no
-        // further, so the bytes read are those of a zeroed buffer (no 117 KiB memset per
-        // interval).
-        rec.reset();
-        sim.run_interval(&mut rec)?;
-        meas.reset();
-        sensors.answer(&rec, &mut meas)?;
-        sim.accept_measurements(&meas)?;
-        swaps.hand_over(meas.header.interval, &mut circuit, run_id)?;
-        cmds.reset();
-        circuit.answer(&meas, &mut cmds)?;
-        sim.accept_commands(&cmds)?;
-    }
-    sim.finish()?;
-    Ok(())
+    twin.fly(&mut swaps)
 }
 
 /// The scripted swaps (`[[swap]]`) as the in-process twin performs them: what the three
@@ -321,10 +294,10 @@ impl TwinSwaps {
     }
 
     /// Before the circuit answers interval `k`: hands over to every successor due by then.
-    pub fn hand_over(
+    fn hand_over_at(
         &mut self,
         k: u64,
-        circuit: &mut circuit::process::FramedCircuit,
+        circuit: &mut circuit::FramedCircuit,
         run_id: u64,
     ) -> anyhow::Result<()> {
         while self.pending.last().is_some_and(|(at, _)| *at <= k) {
@@ -335,7 +308,7 @@ impl TwinSwaps {
             };
             let stage = circuit::CircuitStage::new(&cfg, Path::new("."))
                 .with_context(|| format!("swap circuit {:?}", w.circuit))?;
-            let mut next = circuit::process::FramedCircuit::new(stage, run_id, self.next_instance);
+            let mut next = circuit::FramedCircuit::new(stage, run_id, self.next_instance);
             self.next_instance += 1;
             if w.inherit_state {
                 let text = serde_json::to_string(&circuit.stage.snapshot())?;
@@ -346,6 +319,14 @@ impl TwinSwaps {
             *circuit = next;
         }
         Ok(())
+    }
+}
+
+impl Observer for TwinSwaps {
+    fn hand_over(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
+        let k = twin.measurements().header.interval;
+        let run_id = twin.circuit.run_id;
+        self.hand_over_at(k, &mut twin.circuit, run_id)
     }
 }
 

@@ -18,7 +18,7 @@ const MAX_WINGBEATS: i64 = 100_000;
 /// The longest `run.name`, bytes: the run folder's name is the label and its time (about 25
 /// bytes more), and a file name may be at most 255 bytes.
 pub const MAX_LABEL_BYTES: usize = 128;
-pub use sim::process::{GUST_FORCE_SD_MAX_N, GUST_TORQUE_SD_MAX_NM};
+pub use sim::config::{GUST_FORCE_SD_MAX_N, GUST_TORQUE_SD_MAX_NM};
 
 /// What a setting holds.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -30,12 +30,15 @@ pub mod fault;
 pub mod header;
 pub mod modes;
 pub mod rng;
+pub mod run_id;
 pub mod rundir;
+pub use run_id::RunId;
 pub mod scenario;
 pub mod schedule;
 pub mod sensors_to_circuit;
 pub mod services;
 pub mod sim_to_sensors;
+pub mod stage;
 pub mod worker;
 
 pub use header::{Header, PROTOCOL_VERSION};

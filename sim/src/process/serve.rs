@@ -9,6 +9,7 @@ use protocol::scenario::{section, FallbackConfig, FallbackPolicy};
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
 use protocol::sim_to_sensors::IntervalRecord;
+use protocol::stage::Take;
 use protocol::worker::{report, Next, PointInbox};
 use protocol::Header;
 use std::cell::Cell;
@@ -34,8 +35,7 @@ pub struct ServeArgs {
 
 /// Parses a hexadecimal run id.
 pub fn parse_run_id(s: &str) -> anyhow::Result<u64> {
-    u64::from_str_radix(s.trim_start_matches("0x"), 16)
-        .with_context(|| format!("--run-id {s:?} is not a hexadecimal number"))
+    protocol::RunId::parse(s).with_context(|| format!("--run-id {s:?}"))
 }
 
 /// Waits, polling, until `ok()` holds (used only at start-up, before the first message).
@@ -331,7 +331,7 @@ impl Ports {
                 return Ok(());
             }
             n += 1;
-            stage.accept_measurements(b)
+            stage.take(b)
         })?;
         Ok(n)
     }
@@ -344,7 +344,7 @@ impl Ports {
                 return Ok(());
             }
             n += 1;
-            stage.accept_commands(b)
+            stage.take(b)
         })?;
         Ok(n)
     }

@@ -455,7 +455,7 @@ fn check_axis_names(axes: &[Axis], origin: &str) -> anyhow::Result<()> {
         // The name heads the axis's column of results.csv.
         let reserved = ["point", "label", "status", "error"]
             .into_iter()
-            .chain(metrics::METRICS.iter().map(|(m, _)| *m))
+            .chain(metrics::METRICS.iter().map(|m| m.name))
             .any(|r| r == a.name);
         if reserved || a.name.is_empty() || a.name.contains([',', '"', '\n', '\r']) {
             bail!(
@@ -775,14 +775,8 @@ impl Sweep {
     fn check_plot(&self) -> Vec<String> {
         let mut found = Vec::new();
         let origin = &self.origin;
-        let metric_names = || {
-            metrics::METRICS
-                .iter()
-                .map(|(m, _)| *m)
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let known = |m: &str| metrics::METRICS.iter().any(|(n, _)| *n == m);
+        let metric_names = metrics::names;
+        let known = |m: &str| metrics::find(m).is_some();
         let numeric = |what: &str, i: usize, found: &mut Vec<String>| {
             let a = &self.axes[i];
             if a.values.iter().any(|v| value_f64(v).is_none()) {
