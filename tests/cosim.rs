@@ -176,11 +176,13 @@ fn delay_of_exactly_one_interval_acts_at_the_next_boundary_but_one() {
     assert_eq!(first, step + 1);
 }
 
+/// A delay shorter than the wait for the next regular boundary acts at `t_s + Td` too (it was
+/// raised to the boundary, step 50 after the sample, before the schedule added boundaries).
 #[test]
-fn too_short_a_delay_is_raised_to_the_boundary_and_logged() {
-    let (first, step, raised) = first_reaction_step(1.0, 0.1, "delay-raised");
-    assert!(raised);
-    assert_eq!(step % 50, 0);
+fn a_delay_shorter_than_an_interval_acts_at_ts_plus_td() {
+    let (first, step, raised) = first_reaction_step(1.0, 0.1, "delay-short");
+    assert!(!raised);
+    assert_eq!(step % 100, 10);
     assert_eq!(first, step + 1);
 }
 
@@ -264,22 +266,35 @@ fn wall_clock_mode_measures_latency_and_lockstep_keeps_the_configured_delay() {
     let (h, rows) = read_csv(&wd.join("exchanges.csv"));
     let col = |n: &str| h.iter().position(|x| x == n).unwrap();
     assert!(rows.len() >= 9);
+    let mut late = 0;
     for r in &rows {
         let latency: f64 = r[col("latency_wall_s")]
             .parse()
             .expect("every wall-mode command has a latency");
         let delay: f64 = r[col("applied_delay_wb")].parse().unwrap();
-        // A command cannot act before its interval's record has been published (half a
-        // wingbeat here, 2 ms x 20 = 40 ms of wall time), and it arrives after that.
-        assert!(delay >= 0.5 - 1e-12, "{delay}");
-        assert!(latency > 0.035, "{latency}");
+        // A command acts when it arrives: after its sample was published (the exchange that
+        // publishes a sample on a boundary ends there), so never before its sensing time.
+        assert!(delay >= 0.0, "{delay}");
+        assert!(latency > 0.0, "{latency}");
+        // Later than asked is `raised`; samples on whole steps here, so exactly when the
+        // applied delay exceeds the requested one.
+        let raised = r[col("raised")] == "1";
+        assert_eq!(raised, delay > 0.5 + 1e-12, "{r:?}");
+        late += raised as u64;
     }
+    // The summary counts the commands that arrived later than asked.
     let s = summary(&wd);
+    assert_eq!(
+        s["delay_raised"]["measurements"].as_u64(),
+        Some(late),
+        "{s}"
+    );
+    assert_eq!(s["delay_raised_measurements"].as_u64(), Some(late), "{s}");
     assert!(
         s["latency"]["sensing_to_arrival_wall_ms"]["p50"]
             .as_f64()
             .unwrap()
-            > 35.0,
+            > 0.0,
         "{s}"
     );
     let (h, rows) = read_csv(&ld.join("exchanges.csv"));

@@ -360,7 +360,7 @@ impl Process {
         Ok(Process {
             ns,
             circuit,
-            intervals: schedule.intervals_for(run.wingbeats),
+            intervals: schedule.exchanges_for(run.wingbeats),
             silent_after: Duration::from_secs_f64(fallback.silent_after_s),
             active: true,
             inherit: false,

@@ -97,20 +97,29 @@ pub struct Measured {
     pub ahead_intervals: u64,
 }
 
-/// How many intervals the sim can integrate, under `cfg`, while a measurement's round trip is
-/// on its way: the fewest, over the first measurements, of the intervals between the one that
-/// publishes a measurement and the one before which its command must be held, less one. A
-/// measurement at an interval's start (step `kS`) is published with interval `k`; with a delay
-/// of exactly one interval its command acts at the boundary `(k+1)S`, so the sim must hold it
-/// before integrating interval `k+1`: no interval to spare, the round trip is on the critical
-/// path (docs/design.md §2). A pipeline needs more than one interval of delay there.
+/// How many exchanges the sim can integrate, under `cfg`, while a measurement's round trip is
+/// on its way: the fewest, over measurements of the steady run (the first few, which have no
+/// earlier exchange, left out), of the exchanges between the one that publishes a measurement
+/// and the one before which its command must be held, less one. A measurement on a regular
+/// boundary (step `kS`) is published with the interval that ends there; with a delay of one
+/// interval its command acts at `(k+1)S`, so the sim integrates interval `k` while the round
+/// trip runs: one to spare. A delay shorter than the wait for the next boundary leaves none:
+/// the round trip is on the critical path (docs/design.md §2).
 pub fn ahead_intervals(cfg: &protocol::schedule::ScheduleConfig) -> anyhow::Result<u64> {
     let s = protocol::schedule::Schedule::new(cfg)?;
-    let per = u64::from(s.steps_per_wingbeat()) / u64::from(cfg.exchanges_per_wingbeat);
-    Ok((0..32)
-        .map(|m| (s.action(m).step / per).saturating_sub(s.interval_of(m) + 1))
-        .min()
-        .unwrap_or(0))
+    let exchanges: Vec<_> = s.exchanges().take(4096).collect();
+    let mut fewest = None;
+    for m in 4..36 {
+        let published = s.exchange_of(m);
+        let a = s.action(m).step;
+        // The first exchange that integrates past the action step needs the command.
+        let Some(needed) = exchanges.iter().find(|e| e.end_step > a) else {
+            break;
+        };
+        let spare = needed.index.saturating_sub(published + 1);
+        fewest = Some(fewest.map_or(spare, |f: u64| f.min(spare)));
+    }
+    Ok(fewest.unwrap_or(0))
 }
 
 /// The verdict of one delay, from its medians, the ring's floor and the machine.
@@ -147,7 +156,7 @@ pub fn judge(m: &Measured, floor: &RingFloor, machine: &Machine) -> DelayRow {
             )
         };
         format!(
-            "{sequential}. The schedule makes this delay sequential: a measurement at an interval's start is published with that interval, and {delay_intervals:.0} interval(s) later its command acts at the next boundary, before which the sim must hold it, so no interval is left to overlap with the round trip; {verdict} (a pipeline needs a delay of more than one interval)"
+            "{sequential}. The schedule makes this delay sequential: {delay_intervals:.2} interval(s) after its sample a command is due before the exchange after the one that publishes its measurement ends, so no exchange is left to overlap with the round trip; {verdict} (a pipeline needs a command due at least one whole exchange after its measurement is published)"
         )
     } else {
         pipelined_reason(ratio, m.ahead_intervals, interval, overhead, floor, machine)
@@ -334,7 +343,9 @@ fn measure_delay(
         ahead_intervals: ahead,
         delay_wingbeats: delay,
         exchanges_per_wingbeat: per_wb,
-        exchanges: (wingbeats * per_wb as u64) as f64,
+        // As the schedule cuts them (a delay below the wait for the next boundary adds some).
+        exchanges: protocol::schedule::Schedule::new(&resolved.scenario.schedule)?
+            .exchanges_for(wingbeats) as f64,
         in_process_s: median(inproc),
         multi_process_s: median(free),
         multi_process_pinned_s: median(pinned),
@@ -349,8 +360,8 @@ mod tests {
 
     fn measured(delay_wb: f64, ip: f64, mp: f64) -> Measured {
         Measured {
-            // Measurements at interval starts: one interval of delay leaves none to spare.
-            ahead_intervals: ((delay_wb * 2.0).round() as u64).saturating_sub(1),
+            // Measurements on regular boundaries: one interval of delay leaves one to spare.
+            ahead_intervals: (delay_wb * 2.0).round() as u64,
             delay_wingbeats: delay_wb,
             exchanges_per_wingbeat: 2,
             exchanges: 2000.0,
@@ -385,9 +396,10 @@ mod tests {
 
     #[test]
     fn a_pipelined_delay_is_judged_against_the_target() {
-        // Two intervals of delay: one to spare, the floor is the send's.
-        let met = judge(&measured(1.0, 1.0, 1.008), &FLOOR, &QUIET);
-        assert_eq!((met.verdict.as_str(), met.delay_intervals), ("met", 2.0));
+        // One interval of delay from samples on the boundaries: one to spare, the floor is
+        // the send's.
+        let met = judge(&measured(0.5, 1.0, 1.008), &FLOOR, &QUIET);
+        assert_eq!((met.verdict.as_str(), met.delay_intervals), ("met", 1.0));
         assert_eq!(met.target_ratio, Some(PIPELINED_TARGET_RATIO));
         assert!(
             (met.floor_ratio - 1.016).abs() < 1e-12,
@@ -397,14 +409,14 @@ mod tests {
         assert!(met
             .reason
             .starts_with("pipelined: the sim runs 1 interval(s)"));
-        let missed = judge(&measured(1.0, 1.0, 1.2), &FLOOR, &QUIET);
+        let missed = judge(&measured(0.5, 1.0, 1.2), &FLOOR, &QUIET);
         assert_eq!(
             (missed.verdict.as_str(), missed.delay_intervals),
-            ("NOT met", 2.0)
+            ("NOT met", 1.0)
         );
         assert!(missed.reason.contains("own work"), "{}", missed.reason);
         let two = Machine { cores: 2, ..QUIET };
-        let r = judge(&measured(1.0, 1.0, 1.2), &FLOOR, &two);
+        let r = judge(&measured(0.5, 1.0, 1.2), &FLOOR, &two);
         assert!(r.reason.contains("share 2 cores"), "{}", r.reason);
         // Fewer cores than processes is said first even when the load is up as well.
         let busy = Machine {
@@ -412,7 +424,7 @@ mod tests {
             load_before: 0.7,
             ..QUIET
         };
-        let r = judge(&measured(1.0, 1.0, 1.2), &FLOOR, &busy);
+        let r = judge(&measured(0.5, 1.0, 1.2), &FLOOR, &busy);
         assert!(
             r.reason.contains("share 2 cores") && r.reason.contains("load average was 0.7"),
             "{}",
@@ -421,10 +433,18 @@ mod tests {
     }
 
     #[test]
-    fn one_interval_of_delay_is_sequential_by_the_schedule() {
-        // Measured on the 2-core AMD VM: 1.33x at Td = 1 interval with a round-trip floor of
-        // 1.33x. The target stays, the floor is the round trip's and the reason says why.
-        let r = judge(&measured(0.5, 1.0, 1.2), &FLOOR, &QUIET);
+    fn a_delay_with_no_exchange_to_spare_is_sequential_by_the_schedule() {
+        // One interval of delay from samples late in an interval (phase 0.4 at Ts = 0.5:
+        // ahead_intervals is 0). The target stays, the floor is the round trip's and the
+        // reason says why.
+        let r = judge(
+            &Measured {
+                ahead_intervals: 0,
+                ..measured(0.5, 1.0, 1.2)
+            },
+            &FLOOR,
+            &QUIET,
+        );
         assert_eq!((r.verdict.as_str(), r.target_ratio), ("NOT met", Some(1.1)));
         assert!((r.floor_ratio - 1.18).abs() < 1e-12, "{}", r.floor_ratio);
         assert!(
@@ -438,20 +458,22 @@ mod tests {
     }
 
     #[test]
-    fn the_schedule_leaves_an_interval_to_spare_only_beyond_one_interval_of_delay() {
+    fn the_schedule_leaves_an_interval_to_spare_from_one_interval_of_delay() {
         let cfg = |delay: f64, ts: f64, phase: f64| protocol::schedule::ScheduleConfig {
             delay_wingbeats: delay,
             sensing_interval_wingbeats: ts,
             sensing_phase_wingbeats: phase,
             ..Default::default()
         };
-        // Half-wingbeat intervals, sensing at every interval's start (the default scenario).
+        // Half-wingbeat intervals, sensing on every regular boundary (the default scenario):
+        // a sample there is published with the interval that ends there.
         assert_eq!(ahead_intervals(&cfg(0.0, 0.5, 0.0)).unwrap(), 0);
-        assert_eq!(ahead_intervals(&cfg(0.5, 0.5, 0.0)).unwrap(), 0);
-        assert_eq!(ahead_intervals(&cfg(1.0, 0.5, 0.0)).unwrap(), 1);
-        assert_eq!(ahead_intervals(&cfg(1.5, 0.5, 0.0)).unwrap(), 2);
-        // Sensing late in an interval: one interval of delay reaches past the next boundary
-        // but one, so the sim has an interval to spare.
+        assert_eq!(ahead_intervals(&cfg(0.25, 0.5, 0.0)).unwrap(), 0);
+        assert_eq!(ahead_intervals(&cfg(0.5, 0.5, 0.0)).unwrap(), 1);
+        assert_eq!(ahead_intervals(&cfg(1.0, 0.5, 0.0)).unwrap(), 2);
+        assert_eq!(ahead_intervals(&cfg(1.5, 0.5, 0.0)).unwrap(), 3);
+        // Sensing late in an interval: one interval of delay is due before the next
+        // exchange ends; half as much again leaves one to spare.
         assert_eq!(ahead_intervals(&cfg(0.5, 0.5, 0.4)).unwrap(), 0);
         assert_eq!(ahead_intervals(&cfg(0.75, 0.5, 0.4)).unwrap(), 1);
     }
@@ -459,12 +481,12 @@ mod tests {
     #[test]
     fn a_missed_target_names_its_reason() {
         // A 600 us round trip does not fit in the one 500 us interval the sim has to spare
-        // at two intervals of delay: the sim waits.
+        // at one interval of delay: the sim waits.
         let slow = RingFloor {
             round_trip_s: 600e-6,
             send_s: 8e-6,
         };
-        let r = judge(&measured(1.0, 1.0, 1.3), &slow, &QUIET);
+        let r = judge(&measured(0.5, 1.0, 1.3), &slow, &QUIET);
         assert!(
             r.reason.contains("exceeds the window") && r.reason.contains("impossible"),
             "{}",
@@ -476,7 +498,7 @@ mod tests {
             load_before: 6.0,
             load_after: 6.0,
         };
-        let r = judge(&measured(1.0, 1.0, 1.3), &FLOOR, &loaded);
+        let r = judge(&measured(0.5, 1.0, 1.3), &FLOOR, &loaded);
         assert!(
             r.reason.contains("load average 6.0") && r.reason.contains("not the cost"),
             "{}",

@@ -35,7 +35,15 @@ pub fn postprocess(run_dir: &Path, complete: bool) -> anyhow::Result<summary::Su
     if let Some(lat) = summary::latency_distribution(&input.exchanges)? {
         v["latency"] = lat;
     }
-    v["delay_raised"] = json!(summary::raised_in_exchanges(&input.exchanges));
+    let raised = summary::raised_in_exchanges(&input.exchanges);
+    // Flat, for the sweep's results table: the delay flown and how many commands acted later
+    // than asked.
+    if let Some(r) = &raised {
+        v["applied_delay_wingbeats_min"] = json!(r.every_applied_delay_wingbeats_min);
+        v["applied_delay_wingbeats_max"] = json!(r.every_applied_delay_wingbeats_max);
+        v["delay_raised_measurements"] = json!(r.measurements);
+    }
+    v["delay_raised"] = json!(raised);
     let sp = run_dir.join(rundir::SUMMARY);
     std::fs::write(&sp, serde_json::to_string_pretty(&v)?)
         .with_context(|| format!("cannot write {}", sp.display()))?;

@@ -251,7 +251,7 @@ pub fn run_twin(
 
 /// The scripted swaps (`[[swap]]`) as the in-process twin performs them: what the three
 /// processes do at a scripted hand-over, in the same order. The old circuit answers every
-/// interval before `at_wingbeat x exchanges_per_wingbeat`; from that interval on, a new circuit
+/// exchange before the first of wingbeat `at_wingbeat`; from that exchange on, a new circuit
 /// (instance 4, then 5, ...: the ids the launcher gives the successors) answers, built from the
 /// swap's circuit file alone (the scenario's `circuit.params` do not carry over) and, with
 /// `inherit_state`, restored from the old circuit's snapshot of the interval before, passed
@@ -272,11 +272,9 @@ impl TwinSwaps {
                 .context("the scenario's [[swap]] entries")?,
             None => Vec::new(),
         };
-        let per_wingbeat = table
-            .get("schedule")
-            .and_then(|s| s.get("exchanges_per_wingbeat"))
-            .and_then(|v| v.as_integer())
-            .unwrap_or(2) as u64;
+        let schedule = protocol::schedule::Schedule::new(&protocol::scenario::section::<
+            protocol::schedule::ScheduleConfig,
+        >(table, "schedule")?)?;
         let wingbeats = table
             .get("run")
             .and_then(|s| s.get("wingbeats"))
@@ -296,7 +294,7 @@ impl TwinSwaps {
                     "swap.binary = {b:?}: another circuit program runs only multi-process (drop --in-process)"
                 );
             }
-            pending.push((w.at_wingbeat * per_wingbeat, w));
+            pending.push((schedule.exchange_at_wingbeat(w.at_wingbeat), w));
         }
         // The launcher sorts the scripted swaps by wingbeat (a stable sort): so does the twin.
         pending.sort_by_key(|(k, _)| *k);

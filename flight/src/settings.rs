@@ -138,7 +138,7 @@ pub const SETTINGS: &[Setting] = &[
     s("schedule.sensing_interval_wingbeats", above(0.0, MAX_WINGBEATS as f64), "wingbeats", "sensing interval Ts (at least one integration step)"),
     s("schedule.sensing_offset_wingbeats", num(0.0, MAX_WINGBEATS as f64), "wingbeats", "time of the first measurement t0 (the older name of the sensing phase, allowed past a wingbeat); give it or sensing_phase_wingbeats, not both"),
     s("schedule.sensing_phase_wingbeats", num(0.0, 1.0), "wingbeats", "sensing phase: where in the wingbeat the first sample falls, less than 1 (0: the back stroke reversal, 0.5: the front one)"),
-    s("schedule.delay_wingbeats", num(0.0, MAX_DELAY_WINGBEATS), "wingbeats", "delay Td from sensing to action; at most 30 / exchanges_per_wingbeat (the message queues' depth); a command due before the next exchange boundary acts at it (raised)"),
+    s("schedule.delay_wingbeats", num(0.0, MAX_DELAY_WINGBEATS), "wingbeats", "delay Td from sensing to action, flown to the step from 0 up (a command due before the next exchange boundary adds one at its sample); at most 30 / exchanges_per_wingbeat (the message queues' depth)"),
     s("schedule.blend_wingbeats", above(0.0, 1.0), "wingbeats", "duration of the smooth (C2) blend of a command change"),
     s("fly.preset", Ty::Text, "", "a built-in fly (cornell, flybody, beatus-flysim) or a fly preset file"),
     opt("fly.kinematics", Ty::File, "", "a kinematics file (as `flyloop trim` writes); none: trim the preset at start"),

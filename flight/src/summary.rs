@@ -353,9 +353,10 @@ pub fn latency_distribution(log: &ExchangeLog) -> anyhow::Result<Option<serde_js
     })))
 }
 
-/// Measurements whose command the schedule let act later than `schedule.delay_wingbeats` asks:
-/// a command cannot act before the exchange boundary after its sensing time, so a shorter
-/// delay is raised to that boundary (`exchanges.csv`'s `raised` column).
+/// Measurements whose command acted later than `schedule.delay_wingbeats` asks
+/// (`exchanges.csv`'s `raised` column), and the delays every command acted with. In lockstep
+/// the schedule serves every delay, so none is raised; in `wall` clock mode a command acts when
+/// it arrives, and one that arrives after the step it asked for counts here.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RaisedDelays {
     /// Measurements whose delay was raised.
@@ -368,6 +369,10 @@ pub struct RaisedDelays {
     /// was raised).
     pub applied_delay_wingbeats_min: Option<f64>,
     pub applied_delay_wingbeats_max: Option<f64>,
+    /// The shortest and longest delay any command acted with, wingbeats (`None` without
+    /// measurements): `Td` rounded up to the next integration step when nothing is raised.
+    pub every_applied_delay_wingbeats_min: Option<f64>,
+    pub every_applied_delay_wingbeats_max: Option<f64>,
 }
 
 impl RaisedDelays {
@@ -378,11 +383,21 @@ impl RaisedDelays {
             requested_delay_wingbeats: requested,
             applied_delay_wingbeats_min: None,
             applied_delay_wingbeats_max: None,
+            every_applied_delay_wingbeats_min: None,
+            every_applied_delay_wingbeats_max: None,
         }
     }
 
     fn add(&mut self, raised: bool, applied: f64) {
         self.of += 1;
+        let lo = self
+            .every_applied_delay_wingbeats_min
+            .get_or_insert(applied);
+        *lo = lo.min(applied);
+        let hi = self
+            .every_applied_delay_wingbeats_max
+            .get_or_insert(applied);
+        *hi = hi.max(applied);
         if raised {
             self.measurements += 1;
             let lo = self.applied_delay_wingbeats_min.get_or_insert(applied);
@@ -404,9 +419,8 @@ impl RaisedDelays {
             format!("{} to {}", round6(lo), round6(hi))
         };
         Some(format!(
-            "flyloop: note: schedule.delay_wingbeats = {} is raised for {} of {} measurements: \
-             a command cannot act before the next exchange boundary after its sensing time, so \
-             they act {applied} wingbeats after sensing (summary.json delay_raised; \
+            "flyloop: note: schedule.delay_wingbeats = {}: {} of {} commands acted later than \
+             asked, {applied} wingbeats after sensing (summary.json delay_raised; \
              exchanges.csv column raised)",
             round6(self.requested_delay_wingbeats),
             self.measurements,
@@ -424,11 +438,10 @@ fn round6(x: f64) -> f64 {
 pub fn raised_by_schedule(schedule: &protocol::schedule::Schedule, wingbeats: u64) -> RaisedDelays {
     let mut r = RaisedDelays::new(schedule.delay_wb);
     let spw = schedule.steps_per_wingbeat() as f64;
-    let intervals = schedule.intervals_for(wingbeats);
     // As `exchanges.csv` logs them: the commands that act before the run ends.
-    let end = intervals * schedule.steps_per_interval as u64;
-    for k in 0..intervals {
-        for req in schedule.requests_in_interval(k) {
+    let end = wingbeats * schedule.steps_per_wingbeat() as u64;
+    for e in schedule.exchanges().take_while(|e| e.end_step <= end) {
+        for req in schedule.requests_in(&e) {
             let a = schedule.action(req.index);
             if a.step < end {
                 r.add(a.raised, a.step as f64 / spw - req.t_wb);

@@ -14,6 +14,7 @@ use crate::scenario::{Resolved, SwapConfig};
 use anyhow::{anyhow, bail, Context};
 use protocol::control::{Control, ControlKind, SnapshotMsg, Status, StatusKind, AT_NEXT_INTERVAL};
 use protocol::scenario::FallbackPolicy;
+use protocol::schedule::Schedule;
 use protocol::services::Ipc;
 use protocol::services::{Inbox, Outbox, RunNamespace, Topic, TransportError};
 use protocol::Header;
@@ -80,12 +81,12 @@ struct SwapTicket {
 }
 
 impl SwapTicket {
-    fn scripted(w: &SwapConfig, intervals_per_wingbeat: u64) -> Self {
+    fn scripted(w: &SwapConfig, schedule: &Schedule) -> Self {
         Self {
             id: format!("scripted@{}", w.at_wingbeat),
             circuit: w.circuit.clone(),
             inherit: w.inherit_state,
-            at_interval: Some(w.at_wingbeat * intervals_per_wingbeat),
+            at_interval: Some(schedule.exchange_at_wingbeat(w.at_wingbeat)),
             result_file: None,
         }
     }
@@ -144,7 +145,8 @@ struct Supervisor<'a> {
     failure: Option<String>,
     latest_snapshot: Option<(u64, u64, String)>,
     last_snapshot_at: Option<Instant>,
-    intervals_per_wingbeat: u64,
+    /// The run's schedule: which exchange a wingbeat starts with.
+    schedule: Schedule,
     scripted: Vec<SwapConfig>,
     next_scripted: usize,
     /// Circuit instances that reported ready (so they listen to controls).
@@ -225,7 +227,7 @@ pub fn run_processes(
         failure: None,
         latest_snapshot: None,
         last_snapshot_at: None,
-        intervals_per_wingbeat: s.schedule.exchanges_per_wingbeat as u64,
+        schedule: Schedule::new(&s.schedule)?,
         scripted,
         next_scripted: 0,
         ready: Vec::new(),
@@ -260,6 +262,11 @@ pub fn run_processes(
 }
 
 impl Supervisor<'_> {
+    /// The wingbeat (from time zero) at which exchange `k` starts.
+    fn exchange_wingbeat(&self, k: u64) -> f64 {
+        self.schedule.exchange(k).start_step as f64 / self.schedule.steps_per_wingbeat() as f64
+    }
+
     fn spawn(
         &mut self,
         role: Role,
@@ -394,7 +401,11 @@ impl Supervisor<'_> {
         // A later scripted swap: this successor hands over in its turn.
         if let Some(next) = self.scripted.get(self.next_scripted) {
             extra.push("--hand-over-at".into());
-            extra.push((next.at_wingbeat * self.intervals_per_wingbeat).to_string());
+            extra.push(
+                self.schedule
+                    .exchange_at_wingbeat(next.at_wingbeat)
+                    .to_string(),
+            );
         }
         let program = self.circuit_program(binary);
         let i = self.spawn(Role::Standby, instance, &extra, program.as_ref())?;
@@ -437,7 +448,9 @@ impl Supervisor<'_> {
         if let Some(w) = self.scripted.first() {
             first = vec![
                 "--hand-over-at".to_string(),
-                (w.at_wingbeat * self.intervals_per_wingbeat).to_string(),
+                self.schedule
+                    .exchange_at_wingbeat(w.at_wingbeat)
+                    .to_string(),
             ];
         }
         let prog = self.circuit_program(None);
@@ -450,7 +463,7 @@ impl Supervisor<'_> {
         }
         if let Some(w) = self.scripted.first().cloned() {
             self.next_scripted = 1;
-            let t = SwapTicket::scripted(&w, self.intervals_per_wingbeat);
+            let t = SwapTicket::scripted(&w, &self.schedule);
             self.start_standby(t, w.binary.as_deref())?;
         }
         // With a scripted swap, the sim starts only when the circuits listen, so the hand-over
@@ -460,7 +473,7 @@ impl Supervisor<'_> {
         }
         // Tell the old circuit whom it hands over to (it may have missed the successor's ready).
         if let (Some(w), Some(succ)) = (self.scripted.first(), self.standby()) {
-            let at = w.at_wingbeat * self.intervals_per_wingbeat;
+            let at = self.schedule.exchange_at_wingbeat(w.at_wingbeat);
             self.control_circuit(ControlKind::HandOver, 3, succ, at)?;
         }
         let rd = self.run_dir.to_string_lossy().into_owned();
@@ -586,7 +599,7 @@ impl Supervisor<'_> {
                     if let Some(p) = self.procs.iter_mut().find(|p| p.instance == r.instance) {
                         p.role = Role::Retired;
                     }
-                    self.events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
+                    self.events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": self.exchange_wingbeat(r.interval)}));
                 }
                 Some(StatusKind::TookOver) => {
                     self.finish_swap(
@@ -594,10 +607,10 @@ impl Supervisor<'_> {
                         true,
                         &format!("took over at interval {}", r.interval),
                     );
-                    self.events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
+                    self.events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": self.exchange_wingbeat(r.interval)}));
                     if let Some(w) = self.scripted.get(self.next_scripted).cloned() {
                         self.next_scripted += 1;
-                        let t = SwapTicket::scripted(&w, self.intervals_per_wingbeat);
+                        let t = SwapTicket::scripted(&w, &self.schedule);
                         self.start_standby(t, w.binary.as_deref())?;
                     }
                 }
@@ -924,8 +937,18 @@ mod tests {
             s.iter().map(|w| w.at_wingbeat).collect::<Vec<_>>(),
             [20, 60]
         );
-        let t = SwapTicket::scripted(&s[0], 2);
+        let sched = Schedule::new(&r.scenario.schedule).unwrap();
+        let t = SwapTicket::scripted(&s[0], &sched);
         assert_eq!(t.at_interval, Some(40));
+        // A delay that adds an exchange per wingbeat (samples mid-interval, Td below the
+        // wait for the next boundary): wingbeat 20 starts at exchange 60.
+        let short = Schedule::new(&protocol::schedule::ScheduleConfig {
+            sensing_phase_wingbeats: 0.3,
+            delay_wingbeats: 0.1,
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(SwapTicket::scripted(&s[0], &short).at_interval, Some(60));
         assert_eq!(t.id, "scripted@20");
         assert!(t.inherit && t.result_file.is_none());
         for at in [0, 100, 150] {

@@ -2,19 +2,24 @@
 //! them, and when their commands act.
 //!
 //! Simulated time is cut into exchange intervals of `1/n` wingbeat (`n` =
-//! `exchanges_per_wingbeat`, default 2: half a wingbeat), each integrated in
-//! `steps_per_interval` fixed steps. Global step `j` sits at `t = j * dt`; interval `k` covers
-//! steps `k*S .. (k+1)*S` and its record carries the states at steps `k*S ..= (k+1)*S`.
+//! `exchanges_per_wingbeat`, default 2: half a wingbeat), each `steps_per_interval` fixed
+//! steps: the regular rhythm. Global step `j` sits at `t = j * dt`.
 //!
 //! - Measurement `m` is taken at `t_s = t0 + m * Ts` and uses the last sample at or before
-//!   `t_s` (step `floor(t_s / dt)`). It belongs to the interval `k` with
-//!   `k*S <= floor(t_s/dt) < (k+1)*S` and is published with that interval's measurements.
-//! - Its command is requested to act at `t_s + Td`, i.e. at the first step at or after that
-//!   time. It cannot act before the next exchange boundary `(k+1)*S`: if it would, it acts at
-//!   that boundary and the delay is *raised* by the schedule.
-//! - Lockstep: before integrating interval `k`, the sim must hold every command whose action
-//!   step lies before `(k+1)*S`. All of them answer measurements of earlier intervals, so the
-//!   loop is always causal.
+//!   `t_s` (step `s = floor(t_s / dt)`).
+//! - Its command acts at `t_s + Td`, at the first step `a` at or after that time, for every
+//!   `Td >= 0`. It can act only after the exchange that publishes its measurement has ended,
+//!   so the schedule needs an exchange boundary `b` with `s <= b <= a`. The boundaries are the
+//!   regular ones (multiples of `steps_per_interval`) and, where the first regular boundary
+//!   after `s` comes later than `a`, the sample step `s` itself. An exchange runs from one
+//!   boundary to the next (the first from step 0, which may be a boundary of its own: then the
+//!   first exchange has no step) and its record carries the states of both ends.
+//! - Measurement `m` is published by the exchange that ends at the first boundary at or after
+//!   `s`: a sample on a regular boundary goes with the interval that ends there.
+//! - Lockstep: before integrating an exchange, the sim must hold every command whose action
+//!   step lies before the exchange's end. All of them answer measurements of earlier
+//!   exchanges, so the loop is always causal. With `Td` of at least one interval no boundary
+//!   is added and the exchanges are the regular intervals.
 //!
 //! The first sensing time `t0` is set by `sensing_phase_wingbeats` (the sensing phase: where in
 //! the wingbeat the first sample falls, 0 to less than 1) or, under its older name,
@@ -129,7 +134,8 @@ pub struct Action {
     pub requested_step: u64,
     /// Requested action time, wingbeats.
     pub requested_wb: f64,
-    /// True when the schedule raised the delay to the next exchange boundary.
+    /// True when the command acted later than it asked: never in lockstep (the schedule serves
+    /// every delay); in `wall` clock mode, a command that arrived after its requested step.
     pub raised: bool,
 }
 
@@ -243,14 +249,21 @@ impl Schedule {
         self.steps_per_interval * self.exchanges_per_wingbeat
     }
 
-    /// First step of interval `k`.
-    pub fn interval_start_step(&self, k: u64) -> u64 {
-        k * self.steps_per_interval as u64
+    /// Steps per interval of the regular rhythm, as `u64`.
+    fn interval_steps(&self) -> u64 {
+        self.steps_per_interval as u64
     }
 
-    /// Number of whole intervals in `wingbeats` wingbeats.
-    pub fn intervals_for(&self, wingbeats: u64) -> u64 {
-        wingbeats * self.exchanges_per_wingbeat as u64
+    /// The first regular boundary (a multiple of the interval, not time zero) after `step`.
+    fn regular_boundary_after(&self, step: u64) -> u64 {
+        (step / self.interval_steps() + 1) * self.interval_steps()
+    }
+
+    /// Number of exchanges in `wingbeats` wingbeats: the regular intervals and the boundaries
+    /// added for delays shorter than the wait for the next regular boundary.
+    pub fn exchanges_for(&self, wingbeats: u64) -> u64 {
+        let end = wingbeats * self.steps_per_wingbeat() as u64;
+        self.exchanges().take_while(|e| e.end_step <= end).count() as u64
     }
 
     fn time_to_steps(&self, t_wb: f64) -> f64 {
@@ -273,18 +286,107 @@ impl Schedule {
         }
     }
 
-    /// Interval that publishes measurement `m`.
-    pub fn interval_of(&self, m: u64) -> u64 {
-        self.request(m).sample_step / self.steps_per_interval as u64
+    /// The step a command answering measurement `m` asks to act at: `t_s + Td`, rounded up to
+    /// a step (never before the measurement's own sample).
+    fn requested_step(&self, m: u64) -> u64 {
+        let t = self.time_to_steps(self.sensing_time_wb(m) + self.delay_wb);
+        ((t - STEP_EPS).ceil().max(0.0) as u64).max(self.request(m).sample_step)
     }
 
-    /// Measurements published with interval `k`, in index order.
-    pub fn requests_in_interval(&self, k: u64) -> impl Iterator<Item = MeasurementRequest> + '_ {
-        let first = self.first_measurement_at_or_after_step(self.interval_start_step(k));
-        let end = self.interval_start_step(k + 1);
+    /// The exchange `index` that starts at `start_step`: where it ends. The end is the first
+    /// boundary after `start_step` (for the first exchange, at or after it). The boundaries are
+    /// the regular ones (every `steps_per_interval` steps) and the sample step `s` of every
+    /// measurement whose command is due (`a`, [`Schedule::action`]) before the first regular
+    /// boundary after `s`: a command can act only after the exchange that publishes its
+    /// measurement has ended, so such a measurement ends an exchange of its own. Measurement
+    /// `m` is published by the exchange that ends at the first boundary at or after its sample.
+    pub fn exchange_end(&self, index: u64, start_step: u64) -> u64 {
+        let regular = self.regular_boundary_after(start_step);
+        let from = if index == 0 {
+            start_step
+        } else {
+            start_step + 1
+        };
+        let m = self.first_measurement_at_or_after_step(from);
+        let s = self.request(m).sample_step;
+        if s < regular && self.requested_step(m) < regular {
+            s
+        } else {
+            regular
+        }
+    }
+
+    /// The first exchange of a run.
+    pub fn first_exchange(&self) -> Exchange {
+        Exchange {
+            index: 0,
+            start_step: 0,
+            end_step: self.exchange_end(0, 0),
+        }
+    }
+
+    /// The exchange after `e`.
+    pub fn next_exchange(&self, e: &Exchange) -> Exchange {
+        let index = e.index + 1;
+        Exchange {
+            index,
+            start_step: e.end_step,
+            end_step: self.exchange_end(index, e.end_step),
+        }
+    }
+
+    /// Every exchange from the start of the run, in order (an endless iterator).
+    pub fn exchanges(&self) -> impl Iterator<Item = Exchange> + '_ {
+        std::iter::successors(Some(self.first_exchange()), move |e| {
+            Some(self.next_exchange(e))
+        })
+    }
+
+    /// The exchange of index `k` (found by walking the exchanges from the start).
+    pub fn exchange(&self, k: u64) -> Exchange {
+        self.exchanges()
+            .nth(k as usize)
+            .expect("the exchanges never end")
+    }
+
+    /// The first exchange that starts at or after `step` (a scripted swap at a wingbeat: the
+    /// regular boundaries are always exchange boundaries, so at a whole wingbeat it starts
+    /// there).
+    pub fn exchange_starting_at_or_after(&self, step: u64) -> u64 {
+        self.exchanges()
+            .find(|e| e.start_step >= step)
+            .map(|e| e.index)
+            .expect("the exchanges never end")
+    }
+
+    /// The first exchange of wingbeat `w` (its start is the wingbeat's first step).
+    pub fn exchange_at_wingbeat(&self, w: u64) -> u64 {
+        self.exchange_starting_at_or_after(w * self.steps_per_wingbeat() as u64)
+    }
+
+    /// The exchange that publishes measurement `m`: the one that ends at the first boundary at
+    /// or after its sample step.
+    pub fn exchange_of(&self, m: u64) -> u64 {
+        let s = self.request(m).sample_step;
+        self.exchanges()
+            .find(|e| e.end_step >= s)
+            .map(|e| e.index)
+            .expect("the exchanges never end")
+    }
+
+    /// Measurements published with exchange `e`, in index order: those whose sample step lies
+    /// after its start (for the first exchange, at or after) and at or before its end.
+    pub fn requests_in(&self, e: &Exchange) -> impl Iterator<Item = MeasurementRequest> + '_ {
+        let from = if e.index == 0 {
+            e.start_step
+        } else {
+            e.start_step + 1
+        };
+        let first = self.first_measurement_at_or_after_step(from);
+        let end = e.end_step;
         (first..)
             .map(move |m| self.request(m))
-            .take_while(move |r| r.sample_step < end)
+            .take_while(move |r| r.sample_step <= end)
     }
 
     /// Smallest `m` whose sample step is at or after `step`.
@@ -294,48 +396,63 @@ impl Schedule {
             .floor()
             .max(0.0) as u64;
         let mut m = approx.saturating_sub(2);
+        while m > 0 && self.request(m).sample_step >= step {
+            m -= 1;
+        }
         while self.request(m).sample_step < step {
             m += 1;
         }
         m
     }
 
-    /// When the command answering measurement `m` acts.
+    /// When the command answering measurement `m` acts: at `t_s + Td`, to the step, for every
+    /// delay from zero up (the exchange boundaries make room for it, [`Schedule::exchange_end`]).
     pub fn action(&self, m: u64) -> Action {
         let r = self.request(m);
         let requested_wb = r.t_wb + self.delay_wb;
-        let requested_step = (self.time_to_steps(requested_wb) - STEP_EPS)
-            .ceil()
-            .max(0.0) as u64;
-        let boundary = self.interval_start_step(r.sample_step / self.steps_per_interval as u64 + 1);
+        let requested_step = self.requested_step(m);
         Action {
-            step: requested_step.max(boundary),
+            step: requested_step,
             requested_step,
             requested_wb,
-            raised: requested_step < boundary,
+            raised: false,
         }
     }
 
-    /// Number of measurements whose commands must be held before integrating interval `k`:
-    /// every `m` below the returned count acts before the end of interval `k`.
-    pub fn commands_needed_before(&self, k: u64) -> u64 {
-        let end = self.interval_start_step(k + 1);
-        // Action steps grow with m; find the first m acting at or after `end`.
-        let mut m = self.first_measurement_at_or_after_step(
-            end.saturating_sub(self.delay_steps_upper() + self.steps_per_interval as u64),
-        );
-        while self.action(m).step < end {
-            m += 1;
-        }
-        // Step back over any m that also acts at or after `end` (m was a lower bound).
-        while m > 0 && self.action(m - 1).step >= end {
+    /// Number of measurements whose commands must be held before integrating up to
+    /// `end_step` (the end of the next exchange): every `m` below the returned count acts
+    /// before `end_step`. Each of them was published by an exchange that ended at or before
+    /// the exchange that ends at `end_step` starts, so the loop is causal.
+    pub fn commands_due_before(&self, end_step: u64) -> u64 {
+        let delay = self.time_to_steps(self.delay_wb).ceil() as u64 + 1;
+        let mut m = self.first_measurement_at_or_after_step(end_step.saturating_sub(delay));
+        while m > 0 && self.requested_step(m - 1) >= end_step {
             m -= 1;
+        }
+        while self.requested_step(m) < end_step {
+            m += 1;
         }
         m
     }
+}
 
-    fn delay_steps_upper(&self) -> u64 {
-        self.time_to_steps(self.delay_wb).ceil() as u64 + 1
+/// One exchange: the sim integrates from `start_step` to `end_step` and publishes the states of
+/// steps `start_step..=end_step` with the exchange's measurements; then the commands due before
+/// the next exchange's end must be held. Exchanges are the regular intervals, cut where a
+/// delay shorter than the wait for the next regular boundary needs it
+/// ([`Schedule::exchange_end`]); the first exchange may have no step at all (a measurement at
+/// time zero whose command is due before the first regular boundary).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Exchange {
+    pub index: u64,
+    pub start_step: u64,
+    pub end_step: u64,
+}
+
+impl Exchange {
+    /// Integration steps in the exchange.
+    pub fn steps(&self) -> u64 {
+        self.end_step - self.start_step
     }
 }
 
@@ -352,17 +469,58 @@ mod tests {
         .unwrap()
     }
 
+    fn sched_at(ts: f64, td: f64, phase: f64) -> Schedule {
+        Schedule::new(&ScheduleConfig {
+            sensing_interval_wingbeats: ts,
+            delay_wingbeats: td,
+            sensing_phase_wingbeats: phase,
+            ..Default::default()
+        })
+        .unwrap()
+    }
+
+    /// (Ts, Td, phase) triples covering samples on and off the boundaries, delays of zero,
+    /// below an interval, exactly one and more.
+    const CASES: &[(f64, f64, f64)] = &[
+        (0.25, 0.3, 0.0),
+        (0.5, 0.0, 0.0),
+        (0.5, 0.1, 0.0),
+        (0.7, 0.3, 0.0),
+        (1.0, 0.0, 0.0),
+        (1.0, 0.125, 0.0),
+        (1.0, 0.375, 0.0),
+        (1.0, 0.5, 0.0),
+        (1.0, 1.0, 0.3),
+        (1.0625, 0.0, 0.0),
+        (1.0625, 0.25, 0.3),
+        (1.3, 0.0, 0.3),
+        (0.0625, 0.0, 0.0),
+        (0.0625, 0.4, 0.1),
+        (0.01, 0.2, 0.0),
+        (0.25, 2.2, 0.0),
+        (3.0, 0.1, 0.0),
+        (3.7, 0.3, 0.9),
+    ];
+
     #[test]
-    fn every_measurement_is_in_exactly_one_interval() {
-        for &ts in &[0.25, 0.5, 0.7, 1.0, 1.3, 3.7] {
-            let s = sched(ts, 0.3);
+    fn every_measurement_is_in_exactly_one_exchange() {
+        for &(ts, td, phase) in CASES {
+            let s = sched_at(ts, td, phase);
             let mut next = 0;
-            for k in 0..200 {
-                for r in s.requests_in_interval(k) {
-                    assert_eq!(r.index, next, "Ts={ts} interval {k}");
-                    assert_eq!(s.interval_of(r.index), k);
+            let mut last_end = 0;
+            for e in s.exchanges().take(300) {
+                assert_eq!(e.start_step, last_end, "{ts} {td} {phase}: contiguous");
+                assert!(e.end_step >= e.start_step);
+                assert!(e.steps() <= s.steps_per_interval as u64);
+                // Only the first exchange may have no step.
+                assert!(e.steps() > 0 || e.index == 0, "{ts} {td} {phase} {e:?}");
+                for r in s.requests_in(&e) {
+                    assert_eq!(r.index, next, "Ts={ts} Td={td} exchange {e:?}");
+                    assert_eq!(s.exchange_of(r.index), e.index);
+                    assert!(r.sample_step <= e.end_step);
                     next += 1;
                 }
+                last_end = e.end_step;
             }
             assert!(next > 0);
         }
@@ -380,48 +538,97 @@ mod tests {
     }
 
     #[test]
-    fn delay_inside_an_interval_acts_at_ts_plus_td() {
-        // Ts = 0.5: measurements at interval starts; Td = 0.7 wb = 70 steps: acts inside the
-        // interval after next.
-        let s = sched(0.5, 0.7);
-        let a = s.action(3);
-        assert_eq!(a.step, 150 + 70);
-        assert!(!a.raised);
+    fn every_delay_acts_at_ts_plus_td_to_the_step() {
+        for &(ts, td, phase) in CASES {
+            let s = sched_at(ts, td, phase);
+            for m in 0..200 {
+                let a = s.action(m);
+                let t = (s.sensing_time_wb(m) + td) * 100.0;
+                assert!(!a.raised);
+                assert_eq!(a.step, a.requested_step);
+                // The first step at or after t_s + Td (never before the sample itself).
+                assert!(a.step as f64 >= t - 1e-6, "{ts} {td} {phase} m={m}");
+                assert!((a.step as f64) < t + 1.0, "{ts} {td} {phase} m={m}");
+            }
+        }
+        // Ts = 0.5: samples at the interval starts; Td = 0.7 wb = 70 steps.
+        assert_eq!(sched(0.5, 0.7).action(3).step, 150 + 70);
+        // Td = 0 at a sample on a boundary acts at the sample itself.
+        assert_eq!(sched(1.0, 0.0).action(2).step, 200);
+        assert_eq!(sched(0.5, 0.1).action(3).step, 160);
     }
 
     #[test]
-    fn delay_of_one_interval_acts_at_the_next_boundary() {
-        let s = sched(0.5, 0.5);
-        let a = s.action(3);
-        assert_eq!(a.step, 200);
-        assert!(!a.raised);
+    fn delays_of_an_interval_or_more_keep_the_regular_exchanges() {
+        for &(ts, td, phase) in &[
+            (1.0, 0.5, 0.0),
+            (0.7, 0.5, 0.3),
+            (0.25, 2.2, 0.0),
+            (3.0, 1.0, 0.6),
+        ] {
+            let s = sched_at(ts, td, phase);
+            for e in s.exchanges().take(100) {
+                assert_eq!(
+                    (e.start_step, e.end_step),
+                    (e.index * 50, e.index * 50 + 50)
+                );
+            }
+            assert_eq!(s.exchanges_for(7), 14);
+            assert_eq!(s.exchange_at_wingbeat(3), 6);
+        }
     }
 
     #[test]
-    fn too_short_a_delay_is_raised_to_the_boundary() {
-        let s = sched(0.5, 0.1);
-        let a = s.action(3);
-        assert_eq!(a.requested_step, 160);
-        assert_eq!(a.step, 200);
-        assert!(a.raised);
-        let z = sched(1.0, 0.0).action(0);
-        assert_eq!((z.step, z.raised), (50, true));
+    fn a_short_delay_ends_an_exchange_at_its_sample() {
+        // Td = 0 with a sample at time zero: a first exchange of no step publishes it, and
+        // its command acts before the first step; later samples fall on regular boundaries.
+        let s = sched(1.0, 0.0);
+        let e: Vec<_> = s
+            .exchanges()
+            .take(4)
+            .map(|e| (e.start_step, e.end_step))
+            .collect();
+        assert_eq!(e, [(0, 0), (0, 50), (50, 100), (100, 150)]);
+        assert_eq!(s.exchanges_for(2), 5);
+        assert_eq!(s.exchange_at_wingbeat(1), 3);
+        assert_eq!(s.commands_due_before(0), 0);
+        assert_eq!(s.commands_due_before(50), 1);
+        assert_eq!(s.commands_due_before(100), 1);
+        assert_eq!(s.commands_due_before(101), 2);
+        // Td = 0.125 at phase 0.3: the sample at step 30 ends an exchange (its command acts at
+        // 43, before the boundary at 50); the one at 130 too.
+        let s = sched_at(1.0, 0.125, 0.3);
+        let e: Vec<_> = s
+            .exchanges()
+            .take(5)
+            .map(|e| (e.start_step, e.end_step))
+            .collect();
+        assert_eq!(e, [(0, 30), (30, 50), (50, 100), (100, 130), (130, 150)]);
+        // Td = 0.25 at phase 0.3 acts at 55, after the boundary at 50: nothing added.
+        let s = sched_at(1.0, 0.25, 0.3);
+        assert_eq!(
+            s.exchange(1),
+            Exchange {
+                index: 1,
+                start_step: 50,
+                end_step: 100
+            }
+        );
     }
 
     #[test]
-    fn commands_needed_is_the_count_acting_before_the_interval_end() {
-        for &(ts, td) in &[(0.5, 0.0), (0.7, 0.3), (1.0, 1.0), (0.25, 2.2), (3.0, 0.1)] {
-            let s = sched(ts, td);
-            for k in 0..100 {
-                let need = s.commands_needed_before(k);
-                let end = s.interval_start_step(k + 1);
+    fn commands_due_are_those_acting_before_the_exchange_end_and_published_before_it() {
+        for &(ts, td, phase) in CASES {
+            let s = sched_at(ts, td, phase);
+            for e in s.exchanges().take(200) {
+                let need = s.commands_due_before(e.end_step);
                 for m in 0..need {
-                    assert!(s.action(m).step < end);
+                    assert!(s.action(m).step < e.end_step);
                 }
-                assert!(s.action(need).step >= end, "Ts={ts} Td={td} k={k}");
-                // Every needed command answers a measurement of an earlier interval: causal.
+                assert!(s.action(need).step >= e.end_step, "Ts={ts} Td={td} {e:?}");
+                // Every needed command answers a measurement of an earlier exchange: causal.
                 if need > 0 {
-                    assert!(s.interval_of(need - 1) < k);
+                    assert!(s.exchange_of(need - 1) < e.index, "Ts={ts} Td={td} {e:?}");
                 }
             }
         }
@@ -463,7 +670,7 @@ mod tests {
             let r = s.request(m);
             assert_eq!(r.sample_step, 100 * m + 25, "m = {m}");
         }
-        // Td = 0.5 from a mid-downstroke sample acts at mid-upstroke, not raised.
+        // Td = 0.5 from a mid-downstroke sample acts at mid-upstroke.
         let a = s.action(3);
         assert_eq!((a.step, a.raised), (375, false));
     }

@@ -86,8 +86,20 @@ impl ScheduledSensors {
     ) -> Result<(), protocol::header::HeaderError> {
         rec.header.check(self.run_id)?;
         let k = rec.header.interval;
+        // The exchange starts at the record's first sample; where it ends, and so which
+        // measurements it publishes, the schedule says.
+        let start = if rec.n_samples > 0 {
+            rec.samples[0].step
+        } else {
+            0
+        };
+        let exchange = protocol::schedule::Exchange {
+            index: k,
+            start_step: start,
+            end_step: self.schedule.exchange_end(k, start),
+        };
         self.requests.clear();
-        self.requests.extend(self.schedule.requests_in_interval(k));
+        self.requests.extend(self.schedule.requests_in(&exchange));
         out.header = Header::new(
             self.run_id,
             self.instance_id,
@@ -118,7 +130,7 @@ fn relay_settings(
         output: Topic::Measurements,
         // The circuit, and the sim's exchange log.
         output_subscribers: 2,
-        intervals: sensors.schedule.intervals_for(run.wingbeats),
+        intervals: sensors.schedule.exchanges_for(run.wingbeats),
         silent_after: Duration::from_secs_f64(fallback.silent_after_s),
     })
 }

@@ -104,7 +104,7 @@ fn measure() {
         let mut out = Box::new(MeasurementBatch::empty(Header::default()));
         let spi = clock.steps_per_interval();
         let requests: Vec<Vec<_>> = (0..40)
-            .map(|k| sched.requests_in_interval(k).collect())
+            .map(|k| sched.requests_in(&sched.exchange(k)).collect())
             .collect();
         let mut counted = 0;
         for (k, reqs) in requests.iter().enumerate() {

@@ -121,7 +121,7 @@ fn measurements_follow_the_schedule() {
     .unwrap();
     let m = motion();
     let mut st = stage(SensorKind::Gyro);
-    let reqs = |k: u64| sched.requests_in_interval(k).collect::<Vec<_>>();
+    let reqs = |k: u64| sched.requests_in(&sched.exchange(k)).collect::<Vec<_>>();
     let ms = fly(&mut st, &clock, 20, &|s| m.sample(&clock, s), &reqs, 0.0);
     assert!(ms.len() > 20);
     for (i, x) in ms.iter().enumerate() {

@@ -467,7 +467,7 @@ impl SimStage {
                  the held-body mean instead (sim.json says so)"
             );
         }
-        let intervals = settings.schedule.intervals_for(settings.run.wingbeats);
+        let intervals = settings.schedule.exchanges_for(settings.run.wingbeats);
         let used_modes: Vec<Mode> = Mode::ALL.to_vec();
         let (timeseries, exchanges, record) = Self::create_files(&settings, run_dir, &used_modes)?;
         let info = SimInfo {
@@ -689,6 +689,13 @@ impl SimStage {
         self.wall_slowdown.is_some()
     }
 
+    /// The step at which the next exchange ends ([`Schedule::exchange_end`]).
+    pub fn next_exchange_end(&self) -> u64 {
+        self.settings
+            .schedule
+            .exchange_end(self.next_interval, self.flight.step_index())
+    }
+
     /// Commands that must have arrived before the next interval can be integrated.
     pub fn commands_needed(&self) -> u64 {
         if self.finished() || self.open_loop || self.is_wall_clock() {
@@ -696,7 +703,7 @@ impl SimStage {
         }
         self.settings
             .schedule
-            .commands_needed_before(self.next_interval)
+            .commands_due_before(self.next_exchange_end())
     }
 
     pub fn commands_received(&self) -> u64 {
@@ -726,7 +733,7 @@ impl SimStage {
         let mut by_interval: BTreeMap<u64, Vec<Measurement>> = BTreeMap::new();
         for (i, m) in self.unlogged_measurements.range(self.commands_received..) {
             by_interval
-                .entry(self.settings.schedule.interval_of(*i))
+                .entry(self.settings.schedule.exchange_of(*i))
                 .or_default()
                 .push(*m);
         }
@@ -805,20 +812,23 @@ impl SimStage {
         };
         let mut n = 0;
         // The commands the schedule has due: in lockstep exactly what the sim waits for
-        // before the next interval; in wall mode those due an interval earlier (whose
-        // measurements have had an interval to arrive), so a lost circuit leaves one row per
+        // before the next exchange; in wall mode those due before the present step (whose
+        // measurements have had an exchange to arrive), so a lost circuit leaves one row per
         // measurement in both clock modes.
         let due = if self.open_loop {
             0
         } else if self.is_wall_clock() {
-            let k = self.next_interval.min(self.intervals).saturating_sub(1);
-            self.settings.schedule.commands_needed_before(k)
+            if self.next_interval == 0 {
+                0
+            } else {
+                self.settings
+                    .schedule
+                    .commands_due_before(self.flight.step_index())
+            }
         } else if self.finished() {
             0
         } else {
-            self.settings
-                .schedule
-                .commands_needed_before(self.next_interval)
+            self.commands_needed()
         };
         while self.commands_received < due {
             let m = self.commands_received;
@@ -875,10 +885,12 @@ impl SimStage {
                     .loop_started
                     .map(|t| t.elapsed().as_secs_f64())
                     .unwrap_or(0.0);
+                // A command that arrives after the step it asked for acts late: `raised`
+                // in the exchange log, counted in the summary.
                 (
                     Action {
                         step: current_step,
-                        raised: false,
+                        raised: current_step > scheduled.requested_step,
                         ..scheduled
                     },
                     Some(now - sensed_at),
@@ -976,7 +988,8 @@ impl SimStage {
     }
 
     fn write_exchange(&mut self, m: &Measurement, t: &Taken) -> anyhow::Result<()> {
-        let total_steps = self.intervals * self.settings.schedule.steps_per_interval as u64;
+        let total_steps =
+            self.settings.run.wingbeats * self.settings.schedule.steps_per_wingbeat() as u64;
         if t.action.step >= total_steps {
             return Ok(());
         }
@@ -1110,9 +1123,9 @@ impl SimStage {
         let k = self.next_interval;
         self.loop_started
             .get_or_insert_with(std::time::Instant::now);
+        let end_step = self.next_exchange_end();
         let sched = &self.settings.schedule;
-        let steps = sched.steps_per_interval as usize;
-        let end_step = sched.interval_start_step(k + 1);
+        let steps = (end_step - self.flight.step_index()) as usize;
         let every = (sched.steps_per_wingbeat() / self.settings.output.samples_per_wingbeat) as u64;
         rec.n_samples = (steps + 1) as u32;
         rec.wingbeat_frequency_hz = self.flight.wingbeat_frequency_hz();
@@ -1199,7 +1212,7 @@ impl SimStage {
         let timing = serde_json::json!({
             "loop_wall_s": loop_wall_s,
             "intervals": self.next_interval,
-            "wingbeats_per_wall_s": self.next_interval as f64 / self.settings.schedule.exchanges_per_wingbeat as f64 / loop_wall_s.max(1e-12),
+            "wingbeats_per_wall_s": self.flight.step_index() as f64 / self.settings.schedule.steps_per_wingbeat() as f64 / loop_wall_s.max(1e-12),
         });
         let p = self.run_dir.join(rundir::TIMING);
         std::fs::write(&p, serde_json::to_string_pretty(&timing)?)

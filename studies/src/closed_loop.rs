@@ -40,6 +40,50 @@ const RUN_ID: u64 = 0xF10C_0E7A_0000_0001;
 /// Largest denominator of `Ts = p/q` accepted.
 pub const MAX_DENOMINATOR: u64 = 1024;
 
+/// The delays the commands of one period act with, as the schedule flies them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AppliedDelay {
+    /// Smallest and largest applied delay over the period's measurements, wingbeats.
+    pub min_wb: f64,
+    pub max_wb: f64,
+    /// Commands acting later than asked (0 on every schedule this version flies).
+    pub raised: u64,
+}
+
+impl AppliedDelay {
+    /// "0.25 wingbeat(s)", or the range when the rounding to a step differs between samples.
+    pub fn describe(&self) -> String {
+        let r = |x: f64| (x * 1e6).round() / 1e6;
+        if (self.max_wb - self.min_wb).abs() < 1e-9 {
+            format!("{} wingbeat(s)", r(self.min_wb))
+        } else {
+            format!(
+                "{} to {} wingbeat(s) (Td rounded up to the next integration step)",
+                r(self.min_wb),
+                r(self.max_wb)
+            )
+        }
+    }
+}
+
+/// The applied delay of the first `measurements` measurements of `sched`.
+pub fn applied_delay(sched: &protocol::schedule::Schedule, measurements: u64) -> AppliedDelay {
+    let spw = sched.steps_per_wingbeat() as f64;
+    let mut out = AppliedDelay {
+        min_wb: f64::INFINITY,
+        max_wb: f64::NEG_INFINITY,
+        raised: 0,
+    };
+    for m in 0..measurements.max(1) {
+        let a = sched.action(m);
+        let d = a.step as f64 / spw - sched.sensing_time_wb(m);
+        out.min_wb = out.min_wb.min(d);
+        out.max_wb = out.max_wb.max(d);
+        out.raised += a.raised as u64;
+    }
+    out
+}
+
 /// The loop's period for a sensing interval `ts` (wingbeats), `p` for `ts = p/q`.
 pub fn period_of(ts: f64) -> Option<u64> {
     rational(ts, MAX_DENOMINATOR).map(|(p, _)| p)
@@ -95,7 +139,7 @@ enum CircuitKey {
 #[derive(Debug, Clone)]
 pub struct FlyLoop {
     period_wb: u64,
-    intervals_per_period: u64,
+
     measurements_per_period: u64,
     slots: Vec<(usize, &'static str)>,
     levels: usize,
@@ -139,12 +183,15 @@ fn exchange(
     Ok(())
 }
 
-/// Runs `n` exchange intervals.
-pub fn run_intervals(st: &mut FlyState, n: u64) -> anyhow::Result<()> {
+/// Runs the exchanges of the next `wingbeats` wingbeats (however many the schedule has:
+/// the regular boundaries are always exchange boundaries, so a whole wingbeat ends on one).
+pub fn run_wingbeats(st: &mut FlyState, wingbeats: u64) -> anyhow::Result<()> {
     let mut rec = IntervalRecord::boxed_zeroed();
     let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
     let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    for _ in 0..n {
+    let end =
+        st.sim.flight().step_index() + wingbeats * st.sim.schedule().steps_per_wingbeat() as u64;
+    while st.sim.flight().step_index() < end {
         exchange(st, &mut rec, &mut meas, &mut cmds)?;
     }
     Ok(())
@@ -172,7 +219,6 @@ impl FlyLoop {
                  --max-period-wingbeats = {max_period_wb}"
             );
         }
-        let n = sched.exchanges_per_wingbeat as u64;
         let sim = SimStage::headless(setup.flight.clone(), settings, RUN_ID);
         let sensors = ScheduledSensors::from_table(&setup.table, &setup.base_dir, RUN_ID, 2)?;
         let circuit = FramedCircuit::from_table(&setup.table, &setup.base_dir, RUN_ID, 3)?;
@@ -203,7 +249,7 @@ impl FlyLoop {
         // blends have their steady number (and the circuit's delay lines are full).
         let warm_wb = sched.delay_wb + ts + sched.blend_wb + 2.0;
         let periods = ((warm_wb / p as f64).ceil() as u64).max(1);
-        run_intervals(&mut st, periods * p * n)?;
+        run_wingbeats(&mut st, periods * p)?;
         st.sensors
             .stage
             .clone()
@@ -226,7 +272,6 @@ impl FlyLoop {
             .unwrap_or(0);
         let lp = FlyLoop {
             period_wb: p,
-            intervals_per_period: p * n,
             measurements_per_period: q,
             slots,
             levels,
@@ -356,7 +401,7 @@ impl PeriodicLoop for FlyLoop {
     }
 
     fn run_period(&self, st: &mut FlyState) -> anyhow::Result<()> {
-        run_intervals(st, self.intervals_per_period)
+        run_wingbeats(st, self.period_wb)
     }
 
     fn period(&self) -> f64 {
@@ -369,7 +414,6 @@ impl PeriodicLoop for FlyLoop {
 /// the trimmed pitch, degrees, at every whole wingbeat `0..=wingbeats`.
 pub fn fly_pitch(setup: &LoopSetup, pitch_deg: f64, wingbeats: u64) -> anyhow::Result<Vec<f64>> {
     let settings = SimSettings::from_table(&setup.table, &setup.base_dir)?;
-    let n = settings.schedule.exchanges_per_wingbeat as u64;
     let mut flight = setup.flight.clone();
     let s = flight.state();
     let pitch = euler_rad(s.attitude)[0] + pitch_deg.to_radians();
@@ -391,7 +435,7 @@ pub fn fly_pitch(setup: &LoopSetup, pitch_deg: f64, wingbeats: u64) -> anyhow::R
     };
     let mut out = vec![error(&st)];
     for _ in 0..wingbeats {
-        run_intervals(&mut st, n)?;
+        run_wingbeats(&mut st, 1)?;
         out.push(error(&st));
     }
     Ok(out)
@@ -455,23 +499,34 @@ pub fn pitch_modulus(a: &ClosedLoopAnalysis) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The mean body pitch over the next `n` exchange intervals of `st`, rad: every integration
-/// step the sim publishes, each interval's samples as the sensors receive them.
-fn mean_pitch_rad(st: &mut FlyState, n: u64) -> anyhow::Result<f64> {
+/// The mean body pitch over the next `wingbeats` wingbeats of `st`, rad: every integration
+/// step of each regular interval, both ends included, as the sensors receive them when no
+/// boundary is added (a boundary the schedule adds inside an interval does not count its
+/// sample twice, so the mean does not depend on the delay's exchanges).
+fn mean_pitch_rad(st: &mut FlyState, wingbeats: u64) -> anyhow::Result<f64> {
     let mut rec = IntervalRecord::boxed_zeroed();
     let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
     let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
     let (mut sum, mut count) = (0.0, 0usize);
-    for _ in 0..n {
+    let regular = st.sim.schedule().steps_per_interval as u64;
+    let end =
+        st.sim.flight().step_index() + wingbeats * st.sim.schedule().steps_per_wingbeat() as u64;
+    while st.sim.flight().step_index() < end {
+        let start = st.sim.flight().step_index();
         exchange(st, &mut rec, &mut meas, &mut cmds)?;
-        for s in rec.samples() {
+        if st.sim.flight().step_index() == start {
+            // An exchange of no step (a sample at time zero with a short delay).
+            continue;
+        }
+        let skip_first = !start.is_multiple_of(regular);
+        for s in rec.samples().iter().skip(skip_first as usize) {
             let q = s.quaternion_wxyz;
             sum += euler_rad(DQuat::from_xyzw(q[1], q[2], q[3], q[0]))[0];
             count += 1;
         }
     }
     if count == 0 {
-        bail!("no body samples over {n} exchange intervals");
+        bail!("no body samples over {wingbeats} wingbeats");
     }
     Ok(sum / count as f64)
 }
@@ -500,7 +555,7 @@ pub fn steady_pitch_offset_deg(
     a: &ClosedLoopAnalysis,
 ) -> anyhow::Result<f64> {
     let mut st = lp.decode(base, &a.orbit.x)?;
-    let orbit = mean_pitch_rad(&mut st, lp.intervals_per_period)?;
+    let orbit = mean_pitch_rad(&mut st, lp.period_wb)?;
     Ok((orbit - hover_mean_pitch_rad(setup, lp.period_wb)).to_degrees())
 }
 
@@ -683,10 +738,23 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
         None
     };
     let residual = a.orbit.residual.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+    let applied = applied_delay(&sched, lp.measurements_per_period());
+    if applied.raised > 0 {
+        bail!(
+            "schedule.delay_wingbeats = {}: {} of the period's {} commands would act later than              asked ({} to {} wingbeats after sensing); the analysis refuses a delay it cannot fly",
+            sched.delay_wb,
+            applied.raised,
+            lp.measurements_per_period(),
+            applied.min_wb,
+            applied.max_wb
+        );
+    }
     if args.json {
         let mut v = serde_json::json!({
             "sensing_interval_wingbeats": sched.sensing_interval_wb,
             "delay_wingbeats": sched.delay_wb,
+            "applied_delay_wingbeats_min": applied.min_wb,
+            "applied_delay_wingbeats_max": applied.max_wb,
             "period_wingbeats": lp.period_wingbeats(),
             "measurements_per_period": lp.measurements_per_period(),
             "state": a.names,
@@ -712,11 +780,12 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
     }
     println!(
         "closed loop: Ts = {} wingbeat(s), Td = {} wingbeat(s): periodic over {} wingbeat(s), \
-         {} measurement(s)",
+         {} measurement(s); every command acts {} after its sensing time",
         sched.sensing_interval_wb,
         sched.delay_wb,
         lp.period_wingbeats(),
-        lp.measurements_per_period()
+        lp.measurements_per_period(),
+        applied.describe()
     );
     println!(
         "orbit: Newton shooting, {} iteration(s), residual {residual:.1e}{}",

@@ -171,3 +171,51 @@ fn the_files_gains_are_the_gain_rules_optimum() {
         }
     }
 }
+
+/// Delays below one exchange interval are analysed as they are flown: at Ts = 1 the loops of
+/// Td = 0, 0.25 and 0.5 are three loops (before the schedule served delays below an interval,
+/// 0 and 0.25 were raised to 0.5 and the three answers were one), each linear verdict is the
+/// verdict of a nonlinear flight, and so is the verdict beyond the critical delay.
+#[test]
+fn delays_below_an_interval_are_three_loops_each_agreeing_with_its_flight() {
+    let base = setup(&[]);
+    let at = |td: f64| {
+        base.with(&[("schedule.delay_wingbeats", format!("{td}"))])
+            .unwrap()
+    };
+    let period = studies::closed_loop::period_of(1.0).unwrap() as usize;
+    let verdict = |td: f64| -> (f64, bool) {
+        let s = at(td);
+        let m = analyze(&s, 64, 1e-5)
+            .map(|(_, a)| a.max_modulus)
+            .unwrap_or(f64::INFINITY);
+        let settles = flight_decays(&fly_pitch(&s, 5.0, 240).unwrap(), period);
+        (m, settles)
+    };
+    let mut moduli = Vec::new();
+    for td in [0.0, 0.25, 0.5] {
+        let (m, settles) = verdict(td);
+        assert_eq!(
+            settles,
+            m < 1.0,
+            "Td {td}: max |mu| {m}, flight settles {settles}"
+        );
+        moduli.push(m);
+    }
+    for i in 0..3 {
+        for j in i + 1..3 {
+            assert!(
+                (moduli[i] - moduli[j]).abs() > 1e-6,
+                "two delays gave one loop: {moduli:?}"
+            );
+        }
+    }
+    // The other side of the critical delay: the first unstable delay of a quarter-wingbeat
+    // scan, and its flight.
+    let (td, (m, settles)) = (3..=16)
+        .map(|k| 0.25 * k as f64)
+        .map(|td| (td, verdict(td)))
+        .find(|(_, (m, _))| *m >= 1.0)
+        .expect("the loop loses stability below Td = 4");
+    assert!(!settles, "Td {td}: max |mu| {m}, yet the flight settles");
+}

@@ -127,7 +127,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| scenario::default_run_dir(&resolved.scenario.run.name));
-    // Once per run, before it flies: a delay shorter than the schedule allows is raised.
+    // Once per run, before it flies: whether the schedule lets any command act later than
+    // asked (it serves every delay in lockstep, so this says nothing unless that changes).
     if let Ok(sched) = protocol::schedule::Schedule::new(&resolved.scenario.schedule) {
         let raised = flight::summary::raised_by_schedule(&sched, resolved.scenario.run.wingbeats);
         if let Some(w) = raised.warning() {
@@ -148,7 +149,30 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         },
     )?;
     print_outcome(&o);
+    if resolved.scenario.clock.mode == protocol::scenario::ClockMode::Wall {
+        say_late_commands(&o.run_dir);
+    }
     Ok(())
+}
+
+/// Wall clock mode: how many commands arrived later than they asked to act (they acted when
+/// they arrived), from the run's summary.
+fn say_late_commands(run_dir: &Path) {
+    let Ok(v) = protocol::rundir::read_json(&run_dir.join(protocol::rundir::SUMMARY)) else {
+        return;
+    };
+    let r = &v["delay_raised"];
+    let (Some(late), Some(of)) = (r["measurements"].as_u64(), r["of"].as_u64()) else {
+        return;
+    };
+    eprintln!(
+        "flyloop: wall clock: {late} of {of} commands arrived later than asked (Td = {} wingbeats) \
+         and acted on arrival, at {} to {} wingbeats after sensing (summary.json delay_raised; \
+         measured latencies in exchanges.csv latency_wall_s)",
+        r["requested_delay_wingbeats"],
+        r["every_applied_delay_wingbeats_min"],
+        r["every_applied_delay_wingbeats_max"]
+    );
 }
 
 pub fn fly(a: &FlyArgs) -> anyhow::Result<()> {

@@ -618,6 +618,7 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         ),
         None => ("results.csv".to_string(), "timing.csv".to_string()),
     };
+    say_raised(&fates);
     let results_path = out.join(rname);
     write_atomic(&results_path, &results)?;
     write_atomic(
@@ -642,4 +643,27 @@ pub fn execute(sweep: &Sweep, out: &Path, opts: ExecOptions) -> anyhow::Result<R
         wall_s: progress.start.elapsed().as_secs_f64(),
         results: results_path,
     })
+}
+
+/// Says on stderr how many points had commands acting later than their delay asks (the
+/// `delay_raised_measurements` of their summary; none in lockstep, where the schedule serves
+/// every delay).
+fn say_raised(fates: &[Option<Fate>]) {
+    let raised = fates
+        .iter()
+        .flatten()
+        .filter(|f| match f {
+            Fate::Done { summary, .. } => summary["delay_raised_measurements"]
+                .as_u64()
+                .is_some_and(|n| n > 0),
+            Fate::Failed { .. } => false,
+        })
+        .count();
+    if raised > 0 {
+        eprintln!(
+            "sweep: {raised} point(s) had commands acting later than their delay asks \
+             (results.csv delay_raised_measurements, applied_delay_wingbeats_min/max; \
+             crossed in the heatmaps)"
+        );
+    }
 }

@@ -16,4 +16,16 @@ pub const METRICS: &[(&str, &str)] = &[
     ("final_pitch_error_deg", "final pitch error (deg)"),
     ("final_horizontal_drift_m", "horizontal drift (m)"),
     ("wingbeats_simulated", "wingbeats simulated"),
+    (
+        "applied_delay_wingbeats_min",
+        "shortest delay a command acted with (wingbeats)",
+    ),
+    (
+        "applied_delay_wingbeats_max",
+        "longest delay a command acted with (wingbeats)",
+    ),
+    (
+        "delay_raised_measurements",
+        "commands that acted later than asked",
+    ),
 ];

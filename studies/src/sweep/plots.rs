@@ -121,6 +121,9 @@ pub struct Grid {
     pub ys: Vec<f64>,
     pub value: Vec<Vec<Option<f64>>>,
     pub stable: Vec<Vec<Option<bool>>>,
+    /// Cells with a point whose commands acted later than its delay asks
+    /// (`delay_raised_measurements` above 0): marked with a cross.
+    pub raised: Vec<Vec<bool>>,
 }
 
 /// Averages the table into the cells of two axes.
@@ -155,9 +158,12 @@ fn grid_where(
         Some(b) => Some(t.col(b)?),
         None => None,
     };
+    // Tables written before the column existed have none: nothing to mark.
+    let craised = t.col("delay_raised_measurements").ok();
     let xs = sorted_unique(rec.axes[ax].values.iter().filter_map(value_f64));
     let ys = sorted_unique(rec.axes[ay].values.iter().filter_map(value_f64));
     let mut acc: BTreeMap<(usize, usize), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    let mut raised = vec![vec![false; ys.len()]; xs.len()];
     for r in &t.rows {
         if only.is_some_and(|(c, v)| r.get(c).map(String::as_str) != Some(v)) {
             continue;
@@ -171,6 +177,9 @@ fn grid_where(
         ) else {
             continue;
         };
+        if craised.and_then(|c| num(&r[c])).is_some_and(|n| n > 0.0) {
+            raised[i][j] = true;
+        }
         let e = acc.entry((i, j)).or_default();
         if let Some(m) = num(&r[cm]) {
             e.0.push(m);
@@ -190,6 +199,7 @@ fn grid_where(
         ys,
         value,
         stable,
+        raised,
     })
 }
 
@@ -404,6 +414,30 @@ where
     }
     chart.draw_series(cells).map_err(e)?;
     let mut legend = false;
+    // A cell flown at another delay than its label says so: a cross over it.
+    let mut crosses = Vec::new();
+    for i in 0..g.xs.len() {
+        for j in 0..g.ys.len() {
+            if g.raised[i][j] {
+                let (a, b) = ((ex[i], ey[j]), (ex[i + 1], ey[j + 1]));
+                crosses.push(vec![a, b]);
+                crosses.push(vec![(a.0, b.1), (b.0, a.1)]);
+            }
+        }
+    }
+    if !crosses.is_empty() {
+        let series = chart
+            .draw_series(
+                crosses
+                    .into_iter()
+                    .map(|c| PathElement::new(c, BLACK.stroke_width(2))),
+            )
+            .map_err(e)?;
+        legend = first;
+        series
+            .label("crossed: commands acted later than the cell's delay")
+            .legend(|(x, y)| PathElement::new(vec![(x, y - 5), (x + 20, y + 5)], BLACK));
+    }
     let segs = boundary_segments(g);
     if !segs.is_empty() {
         let white = WHITE.stroke_width(5);
@@ -949,6 +983,7 @@ mod tests {
             ys: vec![0.0, 1.0],
             value: vec![vec![Some(1.0); 2]; 2],
             stable: vec![vec![Some(true), Some(false)], vec![Some(true), Some(true)]],
+            raised: vec![vec![false; 2]; 2],
         };
         let s = boundary_segments(&g);
         // Cell (0,1) is unstable: it borders (0,0) below and (1,1) to the right.
@@ -963,6 +998,7 @@ mod tests {
             ys: vec![0.0],
             value: values.iter().map(|v| vec![*v]).collect(),
             stable: vec![vec![None]; values.len()],
+            raised: vec![vec![false]; values.len()],
         }
     }
 
