@@ -192,7 +192,7 @@ fn delays_below_an_interval_are_three_loops_each_agreeing_with_its_flight() {
         let settles = flight_decays(&fly_pitch(&s, 5.0, 240).unwrap(), period);
         (m, settles)
     };
-    let mut moduli = Vec::new();
+    let mut pitch = Vec::new();
     for td in [0.0, 0.25, 0.5] {
         let (m, settles) = verdict(td);
         assert_eq!(
@@ -200,13 +200,15 @@ fn delays_below_an_interval_are_three_loops_each_agreeing_with_its_flight() {
             m < 1.0,
             "Td {td}: max |mu| {m}, flight settles {settles}"
         );
-        moduli.push(m);
+        // The pitch modes (the heave mode, the largest, hardly feels the delay).
+        let (_, a) = analyze(&at(td), 64, 1e-5).unwrap();
+        pitch.push(studies::closed_loop::pitch_modulus(&a));
     }
     for i in 0..3 {
         for j in i + 1..3 {
             assert!(
-                (moduli[i] - moduli[j]).abs() > 1e-6,
-                "two delays gave one loop: {moduli:?}"
+                (pitch[i] - pitch[j]).abs() > 1e-5,
+                "two delays gave one loop: pitch modes {pitch:?}"
             );
         }
     }
