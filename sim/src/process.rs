@@ -973,6 +973,18 @@ impl SimStage {
                 self.write_row()?;
             }
         }
+        if let Some(slow) = self.wall_slowdown {
+            // The record is published no earlier than the wall time of its last sample: a
+            // measurement of the exchange's end (a sample on a boundary, or one the schedule
+            // ends an exchange at) cannot reach the circuit before it was sensed.
+            let due = end_step as f64 * self.flight.dt_s() * slow;
+            if let Some(started) = self.files.loop_started {
+                let ahead = due - started.elapsed().as_secs_f64();
+                if ahead > 0.0 {
+                    std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+                }
+            }
+        }
         let mut n = 0;
         while let Some((c, a)) = self.state.scheduled.front() {
             if a.step >= end_step {
