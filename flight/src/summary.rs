@@ -228,6 +228,21 @@ pub struct Summary {
     /// e-folding time of the pitch error's growth, wingbeats, fitted while its envelope grows
     /// from 2 to 30 degrees (open-loop runs).
     pub growth_efold_wingbeats: Option<f64>,
+    /// The delays the commands acted with, from the exchange log (see
+    /// [`raised_in_exchanges`]): none in a summary computed from the time series alone; the
+    /// run's post-processing writes them beside the rest.
+    pub delay_flown: Option<DelayFlown>,
+}
+
+/// The delays the commands of a run acted with, as `summary.json` writes them flat.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DelayFlown {
+    /// Shortest delay a command acted with, wingbeats.
+    pub applied_min_wingbeats: Option<f64>,
+    /// Longest delay a command acted with, wingbeats.
+    pub applied_max_wingbeats: Option<f64>,
+    /// Commands that acted later than asked.
+    pub raised_measurements: u64,
 }
 
 /// `summary.json`'s keys as the file has them, in their order: one key per axis and quantity
@@ -261,6 +276,12 @@ pub struct SummaryFile {
     pub growth_efold_wingbeats: Option<f64>,
     pub pitch_error_crossed_30deg_at_wingbeat: Option<f64>,
     pub pitch_turns: i64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_delay_wingbeats_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_delay_wingbeats_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delay_raised_measurements: Option<u64>,
 }
 
 /// A number of `summary.json`; `null` (how JSON writes a number that is not finite) is NaN.
@@ -286,6 +307,9 @@ impl From<Summary> for SummaryFile {
             growth_efold_wingbeats: s.growth_efold_wingbeats,
             pitch_error_crossed_30deg_at_wingbeat: s.pitch.crossed_30deg_at_wingbeat,
             pitch_turns: s.pitch.turns,
+            applied_delay_wingbeats_min: s.delay_flown.and_then(|d| d.applied_min_wingbeats),
+            applied_delay_wingbeats_max: s.delay_flown.and_then(|d| d.applied_max_wingbeats),
+            delay_raised_measurements: s.delay_flown.map(|d| d.raised_measurements),
         }
     }
 }
@@ -310,6 +334,11 @@ impl From<SummaryFile> for Summary {
             final_horizontal_drift_m: f.final_horizontal_drift_m,
             final_horizontal_speed_m_s: f.final_horizontal_speed_m_s,
             growth_efold_wingbeats: f.growth_efold_wingbeats,
+            delay_flown: f.delay_raised_measurements.map(|n| DelayFlown {
+                applied_min_wingbeats: f.applied_delay_wingbeats_min,
+                applied_max_wingbeats: f.applied_delay_wingbeats_max,
+                raised_measurements: n,
+            }),
         }
     }
 }
@@ -450,6 +479,7 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64, wingbeat_frequency_hz: f6
         final_horizontal_drift_m: drift,
         final_horizontal_speed_m_s: speed,
         growth_efold_wingbeats: efold(&s.wingbeat, &err),
+        delay_flown: None,
     }
 }
 
@@ -493,9 +523,10 @@ pub fn latency_distribution(log: &ExchangeLog) -> anyhow::Result<Option<serde_js
     })))
 }
 
-/// Measurements whose command the schedule let act later than `schedule.delay_wingbeats` asks:
-/// a command cannot act before the exchange boundary after its sensing time, so a shorter
-/// delay is raised to that boundary (`exchanges.csv`'s `raised` column).
+/// Measurements whose command acted later than `schedule.delay_wingbeats` asks
+/// (`exchanges.csv`'s `raised` column), and the delays every command acted with. In lockstep
+/// the schedule serves every delay, so none is raised; in `wall` clock mode a command acts when
+/// it arrives, and one that arrives after the step it asked for counts here.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RaisedDelays {
     /// Measurements whose delay was raised.
@@ -508,6 +539,10 @@ pub struct RaisedDelays {
     /// was raised).
     pub applied_delay_wingbeats_min: Option<f64>,
     pub applied_delay_wingbeats_max: Option<f64>,
+    /// The shortest and longest delay any command acted with, wingbeats (`None` without
+    /// measurements): `Td` rounded up to the next integration step when nothing is raised.
+    pub every_applied_delay_wingbeats_min: Option<f64>,
+    pub every_applied_delay_wingbeats_max: Option<f64>,
 }
 
 impl RaisedDelays {
@@ -518,11 +553,21 @@ impl RaisedDelays {
             requested_delay_wingbeats: requested,
             applied_delay_wingbeats_min: None,
             applied_delay_wingbeats_max: None,
+            every_applied_delay_wingbeats_min: None,
+            every_applied_delay_wingbeats_max: None,
         }
     }
 
     fn add(&mut self, raised: bool, applied: f64) {
         self.of += 1;
+        let lo = self
+            .every_applied_delay_wingbeats_min
+            .get_or_insert(applied);
+        *lo = lo.min(applied);
+        let hi = self
+            .every_applied_delay_wingbeats_max
+            .get_or_insert(applied);
+        *hi = hi.max(applied);
         if raised {
             self.measurements += 1;
             let lo = self.applied_delay_wingbeats_min.get_or_insert(applied);
@@ -544,9 +589,8 @@ impl RaisedDelays {
             format!("{} to {}", round6(lo), round6(hi))
         };
         Some(format!(
-            "flyloop: note: schedule.delay_wingbeats = {} is raised for {} of {} measurements: \
-             a command cannot act before the next exchange boundary after its sensing time, so \
-             they act {applied} wingbeats after sensing (summary.json delay_raised; \
+            "flyloop: note: schedule.delay_wingbeats = {}: {} of {} commands acted later than \
+             asked, {applied} wingbeats after sensing (summary.json delay_raised; \
              exchanges.csv column raised)",
             round6(self.requested_delay_wingbeats),
             self.measurements,
@@ -564,11 +608,10 @@ fn round6(x: f64) -> f64 {
 pub fn raised_by_schedule(schedule: &protocol::schedule::Schedule, wingbeats: u64) -> RaisedDelays {
     let mut r = RaisedDelays::new(schedule.delay_wb);
     let spw = schedule.steps_per_wingbeat() as f64;
-    let intervals = schedule.intervals_for(wingbeats);
     // As `exchanges.csv` logs them: the commands that act before the run ends.
-    let end = intervals * schedule.steps_per_interval as u64;
-    for k in 0..intervals {
-        for req in schedule.requests_in_interval(k) {
+    let end = wingbeats * schedule.steps_per_wingbeat() as u64;
+    for e in schedule.exchanges().take_while(|e| e.end_step <= end) {
+        for req in schedule.requests_in(&e) {
             let a = schedule.action(req.index);
             if a.step < end {
                 r.add(a.raised, a.step as f64 / spw - req.t_wb);

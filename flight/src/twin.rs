@@ -150,6 +150,18 @@ impl Twin {
         Ok(())
     }
 
+    /// The exchanges of the next `wingbeats` wingbeats: however many the schedule cuts them
+    /// into (a delay shorter than the wait for the next boundary adds some); a whole wingbeat
+    /// always ends on an exchange boundary.
+    pub fn wingbeats(&mut self, wingbeats: u64, obs: &mut dyn Observer) -> anyhow::Result<()> {
+        let end = self.sim.flight().step_index()
+            + wingbeats * u64::from(self.sim.schedule().steps_per_wingbeat());
+        while self.sim.flight().step_index() < end {
+            self.interval(obs)?;
+        }
+        Ok(())
+    }
+
     /// Every interval to the run's end, then the sim's files finished ([`SimStage::finish`]).
     pub fn fly(mut self, obs: &mut dyn Observer) -> anyhow::Result<()> {
         while !self.sim.finished() {

@@ -825,8 +825,20 @@ impl Answer<IntervalRecord> for ScheduledSensors {
     ) -> Result<(), protocol::header::HeaderError> {
         rec.header.check(self.run_id)?;
         let k = rec.header.interval;
+        // The exchange starts at the record's first sample; where it ends, and so which
+        // measurements it publishes, the schedule says.
+        let start = if rec.n_samples > 0 {
+            rec.samples[0].step
+        } else {
+            0
+        };
+        let exchange = protocol::schedule::Exchange {
+            index: k,
+            start_step: start,
+            end_step: self.schedule.exchange_end(k, start),
+        };
         self.requests.clear();
-        self.requests.extend(self.schedule.requests_in_interval(k));
+        self.requests.extend(self.schedule.requests_in(&exchange));
         out.header = Header::new(
             self.run_id,
             self.instance_id,

@@ -316,7 +316,7 @@ impl SimStage {
                  the held-body mean instead (sim.json says so)"
             );
         }
-        let intervals = settings.schedule.intervals_for(settings.run.wingbeats);
+        let intervals = settings.schedule.exchanges_for(settings.run.wingbeats);
         let files = Self::create_files(&settings, run_dir, &Mode::ALL)?;
         let info = SimInfo {
             reference_pitch_deg: flight.reference_pitch_rad().to_degrees(),
@@ -478,6 +478,13 @@ impl SimStage {
         self.wall_slowdown.is_some()
     }
 
+    /// The step at which the next exchange ends ([`Schedule::exchange_end`]).
+    pub fn next_exchange_end(&self) -> u64 {
+        self.settings
+            .schedule
+            .exchange_end(self.state.next_interval, self.flight.step_index())
+    }
+
     /// Commands that must have arrived before the next interval can be integrated.
     pub fn commands_needed(&self) -> u64 {
         if self.finished() || self.state.open_loop || self.is_wall_clock() {
@@ -485,7 +492,7 @@ impl SimStage {
         }
         self.settings
             .schedule
-            .commands_needed_before(self.state.next_interval)
+            .commands_due_before(self.next_exchange_end())
     }
 
     pub fn commands_received(&self) -> u64 {
@@ -519,7 +526,7 @@ impl SimStage {
             .range(self.state.commands_received..)
         {
             by_interval
-                .entry(self.settings.schedule.interval_of(*i))
+                .entry(self.settings.schedule.exchange_of(*i))
                 .or_default()
                 .push(*m);
         }
@@ -603,24 +610,23 @@ impl SimStage {
         };
         let mut n = 0;
         // The commands the schedule has due: in lockstep exactly what the sim waits for
-        // before the next interval; in wall mode those due an interval earlier (whose
-        // measurements have had an interval to arrive), so a lost circuit leaves one row per
+        // before the next exchange; in wall mode those due before the present step (whose
+        // measurements have had an exchange to arrive), so a lost circuit leaves one row per
         // measurement in both clock modes.
         let due = if self.state.open_loop {
             0
         } else if self.is_wall_clock() {
-            let k = self
-                .state
-                .next_interval
-                .min(self.intervals)
-                .saturating_sub(1);
-            self.settings.schedule.commands_needed_before(k)
+            if self.state.next_interval == 0 {
+                0
+            } else {
+                self.settings
+                    .schedule
+                    .commands_due_before(self.flight.step_index())
+            }
         } else if self.finished() {
             0
         } else {
-            self.settings
-                .schedule
-                .commands_needed_before(self.state.next_interval)
+            self.commands_needed()
         };
         while self.state.commands_received < due {
             let m = self.state.commands_received;
@@ -678,10 +684,8 @@ impl SimStage {
         };
         let step = self.flight.step_index();
         let k = self.state.next_interval;
-        let last_step = self
-            .settings
-            .schedule
-            .interval_start_step(self.intervals)
+        let last_step = (self.settings.run.wingbeats
+            * self.settings.schedule.steps_per_wingbeat() as u64)
             .saturating_sub(1);
         let mut n = 0;
         loop {
@@ -691,7 +695,7 @@ impl SimStage {
                 break;
             }
             let arrived = m < self.state.next_measurement;
-            let old = sched.interval_of(m) + 1 < k;
+            let old = sched.exchange_of(m) + 1 < k;
             if !(arrived || old || step >= last_step) {
                 break;
             }
@@ -739,10 +743,12 @@ impl SimStage {
                     .loop_started
                     .map(|t| t.elapsed().as_secs_f64())
                     .unwrap_or(0.0);
+                // A command that arrives after the step it asked for acts late: `raised`
+                // in the exchange log, counted in the summary.
                 (
                     Action {
                         step: current_step,
-                        raised: false,
+                        raised: current_step > scheduled.requested_step,
                         ..scheduled
                     },
                     Some(now - sensed_at),
@@ -843,7 +849,8 @@ impl SimStage {
     }
 
     fn write_exchange(&mut self, m: &Measurement, t: &Taken) -> anyhow::Result<()> {
-        let total_steps = self.intervals * self.settings.schedule.steps_per_interval as u64;
+        let total_steps =
+            self.settings.run.wingbeats * self.settings.schedule.steps_per_wingbeat() as u64;
         if t.action.step >= total_steps {
             return Ok(());
         }
@@ -978,9 +985,9 @@ impl SimStage {
         self.files
             .loop_started
             .get_or_insert_with(std::time::Instant::now);
+        let end_step = self.next_exchange_end();
         let sched = &self.settings.schedule;
-        let steps = sched.steps_per_interval as usize;
-        let end_step = sched.interval_start_step(k + 1);
+        let steps = (end_step - self.flight.step_index()) as usize;
         let every = (sched.steps_per_wingbeat() / self.settings.output.samples_per_wingbeat) as u64;
         rec.n_samples = (steps + 1) as u32;
         rec.wingbeat_frequency_hz = self.flight.wingbeat_frequency_hz();
@@ -1018,6 +1025,18 @@ impl SimStage {
             }
             if self.flight.step_index().is_multiple_of(every) {
                 self.write_row()?;
+            }
+        }
+        if let Some(slow) = self.wall_slowdown {
+            // The record is published no earlier than the wall time of its last sample: a
+            // measurement of the exchange's end (a sample on a boundary, or one the schedule
+            // ends an exchange at) cannot reach the circuit before it was sensed.
+            let due = end_step as f64 * self.flight.dt_s() * slow;
+            if let Some(started) = self.files.loop_started {
+                let ahead = due - started.elapsed().as_secs_f64();
+                if ahead > 0.0 {
+                    std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+                }
             }
         }
         let mut n = 0;
@@ -1075,7 +1094,7 @@ impl SimStage {
         let timing = serde_json::json!({
             "loop_wall_s": loop_wall_s,
             "intervals": self.state.next_interval,
-            "wingbeats_per_wall_s": self.state.next_interval as f64 / self.settings.schedule.exchanges_per_wingbeat as f64 / loop_wall_s.max(1e-12),
+            "wingbeats_per_wall_s": self.flight.step_index() as f64 / self.settings.schedule.steps_per_wingbeat() as f64 / loop_wall_s.max(1e-12),
         });
         let p = self.run_dir.join(rundir::TIMING);
         std::fs::write(&p, serde_json::to_string_pretty(&timing)?)

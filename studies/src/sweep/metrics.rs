@@ -158,6 +158,47 @@ pub const METRICS: &[Metric] = &[
         empty_cell: FAILED,
         read: |s| MetricValue::Number(s.wingbeats_simulated),
     },
+    Metric {
+        name: "applied_delay_wingbeats_min",
+        meaning: "shortest delay a command acted with (wingbeats)",
+        rule: "over every measurement of the run's exchange log, the smallest difference between \
+               the step its command started acting and its sensing time, in wingbeats; equal to \
+               the requested delay rounded up to the next integration step when nothing was \
+               raised",
+        unit: "wingbeats",
+        scale: ColourScale::Data,
+        empty_cell: "no command acted",
+        read: |s| match s.delay_flown.and_then(|d| d.applied_min_wingbeats) {
+            Some(w) => MetricValue::Number(w),
+            None => MetricValue::Nothing,
+        },
+    },
+    Metric {
+        name: "applied_delay_wingbeats_max",
+        meaning: "longest delay a command acted with (wingbeats)",
+        rule: "as applied_delay_wingbeats_min, the largest over the run's measurements",
+        unit: "wingbeats",
+        scale: ColourScale::Data,
+        empty_cell: "no command acted",
+        read: |s| match s.delay_flown.and_then(|d| d.applied_max_wingbeats) {
+            Some(w) => MetricValue::Number(w),
+            None => MetricValue::Nothing,
+        },
+    },
+    Metric {
+        name: "delay_raised_measurements",
+        meaning: "commands that acted later than asked",
+        rule: "the number of measurements of the exchange log marked raised: their command \
+               started acting after the step its delay asked for (0 in lockstep; in wall mode, \
+               a command that arrived late)",
+        unit: "",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| match s.delay_flown {
+            Some(d) => MetricValue::Number(d.raised_measurements as f64),
+            None => MetricValue::Nothing,
+        },
+    },
 ];
 
 /// The metrics `lines-<axis>` figures draw against each axis, one panel each, in this order.
