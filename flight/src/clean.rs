@@ -134,6 +134,28 @@ pub fn lock_run_dir(run_dir: &Path) -> anyhow::Result<FileLock> {
     }
 }
 
+/// The lock of a sweep's output folder (`lock_name` in it: one per shard, so the tasks of a
+/// job array share the folder): a second sweep into the same folder at once is refused, naming
+/// the folder and the holder, before it writes anything.
+pub fn lock_sweep_dir(out: &Path, lock_name: &str) -> anyhow::Result<FileLock> {
+    let path = out.join(lock_name);
+    match FileLock::try_take(&path, Some(&holder_text(out, None)))? {
+        Ok(l) => Ok(l),
+        Err(holder) => {
+            let who = serde_json::from_str::<serde_json::Value>(&holder)
+                .ok()
+                .and_then(|v| v["pid"].as_u64())
+                .map(|p| format!("flyloop process {p}"))
+                .unwrap_or_else(|| "another flyloop process".into());
+            bail!(
+                "{} is in use by another sweep ({who} holds {}): nothing was changed; wait for it, or choose another --out",
+                out.display(),
+                path.display()
+            )
+        }
+    }
+}
+
 fn iox_dir() -> PathBuf {
     std::env::temp_dir().join("flyloop-iox2")
 }
@@ -307,7 +329,7 @@ fn older_than(path: &Path, age: Duration) -> bool {
 
 fn run_id_of(name: &str) -> Option<u64> {
     let hex = name.strip_prefix("flyloop_")?.get(..16)?;
-    u64::from_str_radix(hex, 16).ok()
+    protocol::RunId::parse(hex).ok()
 }
 
 /// Run ids that have files: `/dev/shm/flyloop_<id>_*`, root paths and namespace locks.
@@ -325,7 +347,7 @@ fn runs_with_files() -> BTreeSet<u64> {
             let n = e.file_name().to_string_lossy().into_owned();
             let stem = n.strip_suffix(".lock").unwrap_or(&n);
             if stem.len() == 16 {
-                if let Ok(id) = u64::from_str_radix(stem, 16) {
+                if let Ok(id) = protocol::RunId::parse(stem) {
                     ids.insert(id);
                 }
             }

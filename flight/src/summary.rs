@@ -7,7 +7,7 @@
 
 use anyhow::anyhow;
 use protocol::rundir::{Csv, Schema};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The columns of a time series needed for the summary and the plots.
@@ -184,19 +184,40 @@ pub fn read_input(run_dir: &Path) -> anyhow::Result<Input> {
     })
 }
 
-/// What `summary.json` reports.
-#[derive(Debug, Clone, Serialize)]
+/// How one body angle departed from its trimmed value through a flight, degrees: one entry of
+/// the summary per axis (pitch today; the three-dimensional fly adds roll and yaw).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisError {
+    /// At the first sample, unwrapped.
+    pub initial_deg: f64,
+    /// At the last sample, wrapped into [-180, 180).
+    pub final_deg: f64,
+    /// The largest size over the whole flight, unwrapped through full turns (may exceed 180).
+    pub max_abs_deg: f64,
+    /// RMS of the wrapped error over the second half of the run ("after the transient").
+    pub rms_deg: f64,
+    /// First wingbeat at which the wrapped error exceeded 30 degrees after having been within
+    /// 25 (how long an unstable flight holds on). A flight that starts 30 degrees or more off
+    /// counts only a later departure, after it came back within 25; `None`: none.
+    pub crossed_30deg_at_wingbeat: Option<f64>,
+    /// Net whole turns the body turned through about the axis by the end (0: it came back the
+    /// way it left).
+    pub turns: i64,
+}
+
+/// What `summary.json` reports (written through [`SummaryFile`], its keys unchanged).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "SummaryFile", from = "SummaryFile")]
 pub struct Summary {
     pub wingbeats_simulated: f64,
     pub reference_pitch_deg: f64,
-    pub initial_pitch_error_deg: f64,
-    pub final_pitch_error_deg: f64,
-    pub max_abs_pitch_error_deg: f64,
-    /// RMS of the pitch error over the second half of the run ("after the transient").
-    pub rms_pitch_error_deg: f64,
-    /// Pitch error within 45 degrees and roll within 45 degrees over the whole second half.
+    /// The pitch error from trim.
+    pub pitch: AxisError,
+    /// Pitch error within 45 degrees and roll within 45 degrees over the whole second half,
+    /// and the fly not falling ([`falling`]).
     pub stayed_upright: bool,
-    /// Pitch within 5 degrees of trim from some wingbeat to the end of the run.
+    /// Pitch within 5 degrees of trim from some wingbeat to the end of the run, and the fly
+    /// not falling ([`falling`]).
     pub recovered: bool,
     /// The first wingbeat from which pitch stays within 5 degrees of trim.
     pub recovery_wingbeats: Option<f64>,
@@ -207,12 +228,127 @@ pub struct Summary {
     /// e-folding time of the pitch error's growth, wingbeats, fitted while its envelope grows
     /// from 2 to 30 degrees (open-loop runs).
     pub growth_efold_wingbeats: Option<f64>,
-    /// First wingbeat at which the pitch error from trim exceeded 30 degrees after having been
-    /// within 25 (how long an unstable flight holds on). A flight that starts 30 degrees or
-    /// more off counts only a later departure, after it came back within 25; `None`: none.
+    /// The delays the commands acted with, from the exchange log (see
+    /// [`raised_in_exchanges`]): none in a summary computed from the time series alone; the
+    /// run's post-processing writes them beside the rest.
+    pub delay_flown: Option<DelayFlown>,
+}
+
+/// The delays the commands of a run acted with, as `summary.json` writes them flat.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DelayFlown {
+    /// Shortest delay a command acted with, wingbeats.
+    pub applied_min_wingbeats: Option<f64>,
+    /// Longest delay a command acted with, wingbeats.
+    pub applied_max_wingbeats: Option<f64>,
+    /// Commands that acted later than asked.
+    pub raised_measurements: u64,
+}
+
+/// `summary.json`'s keys as the file has them, in their order: one key per axis and quantity
+/// (`rms_pitch_error_deg`). Reading a file that lacks a key gives that key's default (zero,
+/// `false` or none) and a number written as `null` (not finite) reads as NaN: callers that
+/// must tell a missing metric check the file's keys ([`missing_keys`]).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SummaryFile {
+    #[serde(deserialize_with = "nan_if_null")]
+    pub wingbeats_simulated: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub reference_pitch_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub initial_pitch_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_pitch_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub max_abs_pitch_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rms_pitch_error_deg: f64,
+    pub stayed_upright: bool,
+    pub recovered: bool,
+    pub recovery_wingbeats: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub altitude_lost_m: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_horizontal_drift_m: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_horizontal_speed_m_s: f64,
+    pub growth_efold_wingbeats: Option<f64>,
     pub pitch_error_crossed_30deg_at_wingbeat: Option<f64>,
-    /// Net whole turns the body pitched through by the end (0: it came back the way it left).
     pub pitch_turns: i64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_delay_wingbeats_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_delay_wingbeats_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delay_raised_measurements: Option<u64>,
+}
+
+/// A number of `summary.json`; `null` (how JSON writes a number that is not finite) is NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+impl From<Summary> for SummaryFile {
+    fn from(s: Summary) -> Self {
+        SummaryFile {
+            wingbeats_simulated: s.wingbeats_simulated,
+            reference_pitch_deg: s.reference_pitch_deg,
+            initial_pitch_error_deg: s.pitch.initial_deg,
+            final_pitch_error_deg: s.pitch.final_deg,
+            max_abs_pitch_error_deg: s.pitch.max_abs_deg,
+            rms_pitch_error_deg: s.pitch.rms_deg,
+            stayed_upright: s.stayed_upright,
+            recovered: s.recovered,
+            recovery_wingbeats: s.recovery_wingbeats,
+            altitude_lost_m: s.altitude_lost_m,
+            final_horizontal_drift_m: s.final_horizontal_drift_m,
+            final_horizontal_speed_m_s: s.final_horizontal_speed_m_s,
+            growth_efold_wingbeats: s.growth_efold_wingbeats,
+            pitch_error_crossed_30deg_at_wingbeat: s.pitch.crossed_30deg_at_wingbeat,
+            pitch_turns: s.pitch.turns,
+            applied_delay_wingbeats_min: s.delay_flown.and_then(|d| d.applied_min_wingbeats),
+            applied_delay_wingbeats_max: s.delay_flown.and_then(|d| d.applied_max_wingbeats),
+            delay_raised_measurements: s.delay_flown.map(|d| d.raised_measurements),
+        }
+    }
+}
+
+impl From<SummaryFile> for Summary {
+    fn from(f: SummaryFile) -> Self {
+        Summary {
+            wingbeats_simulated: f.wingbeats_simulated,
+            reference_pitch_deg: f.reference_pitch_deg,
+            pitch: AxisError {
+                initial_deg: f.initial_pitch_error_deg,
+                final_deg: f.final_pitch_error_deg,
+                max_abs_deg: f.max_abs_pitch_error_deg,
+                rms_deg: f.rms_pitch_error_deg,
+                crossed_30deg_at_wingbeat: f.pitch_error_crossed_30deg_at_wingbeat,
+                turns: f.pitch_turns,
+            },
+            stayed_upright: f.stayed_upright,
+            recovered: f.recovered,
+            recovery_wingbeats: f.recovery_wingbeats,
+            altitude_lost_m: f.altitude_lost_m,
+            final_horizontal_drift_m: f.final_horizontal_drift_m,
+            final_horizontal_speed_m_s: f.final_horizontal_speed_m_s,
+            growth_efold_wingbeats: f.growth_efold_wingbeats,
+            delay_flown: f.delay_raised_measurements.map(|n| DelayFlown {
+                applied_min_wingbeats: f.applied_delay_wingbeats_min,
+                applied_max_wingbeats: f.applied_delay_wingbeats_max,
+                raised_measurements: n,
+            }),
+        }
+    }
+}
+
+/// The keys of `names` that the summary JSON `v` lacks.
+pub fn missing_keys<'a>(
+    v: &serde_json::Value,
+    names: impl IntoIterator<Item = &'a str>,
+) -> Vec<&'a str> {
+    names.into_iter().filter(|n| v.get(*n).is_none()).collect()
 }
 
 /// Pitch error from trim through the whole flight, unwrapped through full turns (see
@@ -252,8 +388,39 @@ fn first_crossing(err: &[f64], limit: f64, margin: f64) -> Option<usize> {
     None
 }
 
-/// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`.
-pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
+/// Standard gravity, m/s^2: the scale of [`falling`].
+const G_M_S2: f64 = 9.80665;
+
+/// Whether the fly is falling: over the second half of the run its vertical velocity (the
+/// least-squares slope of `vz_m_s` against time) grows downward faster than half of gravity,
+/// so its wings carry less than half its weight. A fly with no aerodynamic force falls at g; a
+/// hovering or recovering fly's mean vertical acceleration is near zero. A falling fly is
+/// neither upright nor recovered, whatever its attitude (issue 32, item 9).
+pub fn falling(s: &Series, wingbeat_frequency_hz: f64) -> bool {
+    let n = s.wingbeat.len().min(s.vz_m_s.len());
+    let last = s.wingbeat.get(n.wrapping_sub(1)).copied().unwrap_or(0.0);
+    let pts: Vec<(f64, f64)> = (0..n)
+        .filter(|&i| s.wingbeat[i] >= last / 2.0)
+        .map(|i| (s.wingbeat[i] / wingbeat_frequency_hz, s.vz_m_s[i]))
+        .filter(|(t, v)| t.is_finite() && v.is_finite())
+        .collect();
+    if pts.len() < 3 {
+        return false;
+    }
+    let m = pts.len() as f64;
+    let (tm, vm) = pts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (t, v)| (a + t / m, b + v / m));
+    let (stt, stv) = pts.iter().fold((0.0, 0.0), |(a, b), (t, v)| {
+        (a + (t - tm) * (t - tm), b + (t - tm) * (v - vm))
+    });
+    stt > 0.0 && stv / stt < -0.5 * G_M_S2
+}
+
+/// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`; with the
+/// wingbeat frequency, a falling fly ([`falling`]) is neither upright nor recovered.
+pub fn summarize(s: &Series, reference_pitch_deg: f64, wingbeat_frequency_hz: f64) -> Summary {
+    let fell = falling(s, wingbeat_frequency_hz);
     let n = s.wingbeat.len();
     // Distance from upright (wrapped), from the unwrapped pitch; the unwrapped one for extremes.
     let unwrapped = pitch_from_trim_deg(s, reference_pitch_deg);
@@ -270,10 +437,11 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     } else {
         (second.iter().map(|e| e * e).sum::<f64>() / second.len() as f64).sqrt()
     };
-    let upright = (half..n).all(|i| err[i].abs() < 45.0 && s.roll_deg[i].abs() < 45.0);
+    let upright = !fell && (half..n).all(|i| err[i].abs() < 45.0 && s.roll_deg[i].abs() < 45.0);
     // Recovery: the last sample outside the band, then the next one starts the recovered stretch.
     let outside = (0..n).rev().find(|&i| err[i].abs() >= 5.0);
     let (recovered, recovery) = match outside {
+        _ if fell => (false, None),
         None => (true, Some(0.0)),
         Some(i) if i + 1 < n && s.wingbeat[n - 1] - s.wingbeat[i + 1] >= 5.0 => {
             (true, Some(s.wingbeat[i + 1]))
@@ -293,10 +461,17 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     Summary {
         wingbeats_simulated: last_wb,
         reference_pitch_deg,
-        initial_pitch_error_deg: unwrapped.first().copied().unwrap_or(0.0),
-        final_pitch_error_deg: err.last().copied().unwrap_or(0.0),
-        max_abs_pitch_error_deg: unwrapped.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
-        rms_pitch_error_deg: rms,
+        pitch: AxisError {
+            initial_deg: unwrapped.first().copied().unwrap_or(0.0),
+            final_deg: err.last().copied().unwrap_or(0.0),
+            max_abs_deg: unwrapped.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
+            rms_deg: rms,
+            crossed_30deg_at_wingbeat: first_crossing(&err, 30.0, 5.0).map(|i| s.wingbeat[i]),
+            turns: unwrapped
+                .last()
+                .map(|e| (e / 360.0).round() as i64)
+                .unwrap_or(0),
+        },
         stayed_upright: upright,
         recovered,
         recovery_wingbeats: recovery,
@@ -304,12 +479,7 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
         final_horizontal_drift_m: drift,
         final_horizontal_speed_m_s: speed,
         growth_efold_wingbeats: efold(&s.wingbeat, &err),
-        pitch_turns: unwrapped
-            .last()
-            .map(|e| (e / 360.0).round() as i64)
-            .unwrap_or(0),
-        pitch_error_crossed_30deg_at_wingbeat: first_crossing(&err, 30.0, 5.0)
-            .map(|i| s.wingbeat[i]),
+        delay_flown: None,
     }
 }
 
@@ -353,9 +523,10 @@ pub fn latency_distribution(log: &ExchangeLog) -> anyhow::Result<Option<serde_js
     })))
 }
 
-/// Measurements whose command the schedule let act later than `schedule.delay_wingbeats` asks:
-/// a command cannot act before the exchange boundary after its sensing time, so a shorter
-/// delay is raised to that boundary (`exchanges.csv`'s `raised` column).
+/// Measurements whose command acted later than `schedule.delay_wingbeats` asks
+/// (`exchanges.csv`'s `raised` column), and the delays every command acted with. In lockstep
+/// the schedule serves every delay, so none is raised; in `wall` clock mode a command acts when
+/// it arrives, and one that arrives after the step it asked for counts here.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RaisedDelays {
     /// Measurements whose delay was raised.
@@ -368,6 +539,10 @@ pub struct RaisedDelays {
     /// was raised).
     pub applied_delay_wingbeats_min: Option<f64>,
     pub applied_delay_wingbeats_max: Option<f64>,
+    /// The shortest and longest delay any command acted with, wingbeats (`None` without
+    /// measurements): `Td` rounded up to the next integration step when nothing is raised.
+    pub every_applied_delay_wingbeats_min: Option<f64>,
+    pub every_applied_delay_wingbeats_max: Option<f64>,
 }
 
 impl RaisedDelays {
@@ -378,11 +553,21 @@ impl RaisedDelays {
             requested_delay_wingbeats: requested,
             applied_delay_wingbeats_min: None,
             applied_delay_wingbeats_max: None,
+            every_applied_delay_wingbeats_min: None,
+            every_applied_delay_wingbeats_max: None,
         }
     }
 
     fn add(&mut self, raised: bool, applied: f64) {
         self.of += 1;
+        let lo = self
+            .every_applied_delay_wingbeats_min
+            .get_or_insert(applied);
+        *lo = lo.min(applied);
+        let hi = self
+            .every_applied_delay_wingbeats_max
+            .get_or_insert(applied);
+        *hi = hi.max(applied);
         if raised {
             self.measurements += 1;
             let lo = self.applied_delay_wingbeats_min.get_or_insert(applied);
@@ -404,9 +589,8 @@ impl RaisedDelays {
             format!("{} to {}", round6(lo), round6(hi))
         };
         Some(format!(
-            "flyloop: note: schedule.delay_wingbeats = {} is raised for {} of {} measurements: \
-             a command cannot act before the next exchange boundary after its sensing time, so \
-             they act {applied} wingbeats after sensing (summary.json delay_raised; \
+            "flyloop: note: schedule.delay_wingbeats = {}: {} of {} commands acted later than \
+             asked, {applied} wingbeats after sensing (summary.json delay_raised; \
              exchanges.csv column raised)",
             round6(self.requested_delay_wingbeats),
             self.measurements,
@@ -424,11 +608,10 @@ fn round6(x: f64) -> f64 {
 pub fn raised_by_schedule(schedule: &protocol::schedule::Schedule, wingbeats: u64) -> RaisedDelays {
     let mut r = RaisedDelays::new(schedule.delay_wb);
     let spw = schedule.steps_per_wingbeat() as f64;
-    let intervals = schedule.intervals_for(wingbeats);
     // As `exchanges.csv` logs them: the commands that act before the run ends.
-    let end = intervals * schedule.steps_per_interval as u64;
-    for k in 0..intervals {
-        for req in schedule.requests_in_interval(k) {
+    let end = wingbeats * schedule.steps_per_wingbeat() as u64;
+    for e in schedule.exchanges().take_while(|e| e.end_step <= end) {
+        for req in schedule.requests_in(&e) {
             let a = schedule.action(req.index);
             if a.step < end {
                 r.add(a.raised, a.step as f64 / spw - req.t_wb);
@@ -581,12 +764,44 @@ mod tests {
             q: vec![],
             pitch_from_trim_deg: vec![],
         };
-        let sum = summarize(&s, 45.0);
+        let sum = summarize(&s, 45.0, 200.0);
         assert!(sum.recovered);
         // 30 exp(-w/3) = 5 at w = 3 ln 6 = 5.375: the first sample after that is 5.5.
         assert_eq!(sum.recovery_wingbeats, Some(5.5));
         assert!(sum.stayed_upright);
         assert_eq!(wrap_deg(190.0), -170.0);
+    }
+
+    /// Issue 32, item 9: a fly in free fall at trim attitude (no aerodynamic force) was
+    /// summarised as upright and recovered. The same series hovering is both.
+    #[test]
+    fn a_falling_fly_is_neither_upright_nor_recovered() {
+        let f = 200.0;
+        let wb: Vec<f64> = (0..200).map(|i| i as f64 * 0.1).collect();
+        let series = |vz: &dyn Fn(f64) -> f64| Series {
+            wingbeat: wb.clone(),
+            pitch_deg: vec![45.0; 200],
+            roll_deg: vec![0.0; 200],
+            yaw_deg: vec![0.0; 200],
+            x_m: vec![0.0; 200],
+            y_m: vec![0.0; 200],
+            z_m: wb.iter().map(|w| -0.5 * G_M_S2 * (w / f).powi(2)).collect(),
+            vx_m_s: vec![0.0; 200],
+            vy_m_s: vec![0.0; 200],
+            vz_m_s: wb.iter().map(|w| vz(*w)).collect(),
+            q: vec![],
+            pitch_from_trim_deg: vec![],
+        };
+        let free_fall = series(&|w| -G_M_S2 * w / f);
+        assert!(falling(&free_fall, f));
+        let sum = summarize(&free_fall, 45.0, f);
+        assert!(!sum.stayed_upright && !sum.recovered, "{sum:?}");
+        assert_eq!(sum.recovery_wingbeats, None);
+        // Hovering: vertical velocity oscillating within the wingbeat around zero.
+        let hover = series(&|w| 0.02 * (std::f64::consts::TAU * w).sin());
+        assert!(!falling(&hover, f));
+        let sum = summarize(&hover, 45.0, f);
+        assert!(sum.stayed_upright && sum.recovered, "{sum:?}");
     }
 
     #[test]

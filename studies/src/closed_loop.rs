@@ -1,5 +1,5 @@
 //! The fly's closed loop as a [`PeriodicLoop`]: the sim, sensor and circuit stages of the
-//! in-process twin, driven interval by interval in the twin's order, restarted from copies of
+//! in-process twin ([`flight::twin::Twin`]), driven interval by interval in the twin's order, restarted from copies of
 //! one state at a period boundary (see [`sim::analysis::closed_loop`] for the method).
 //!
 //! The period is the least common multiple of the wingbeat and `Ts` (`Ts = p/q` wingbeats in
@@ -22,14 +22,13 @@
 
 use crate::bounds::{above, number, whole};
 use anyhow::{bail, Context};
-use circuit::process::FramedCircuit;
 use flight::scenario::set_dotted;
+use flight::twin::{Observer, Twin, Unobserved};
 use glam::{DQuat, DVec3};
-use protocol::circuit_to_sim::CommandBatch;
-use protocol::sensors_to_circuit::{Afferent, MeasurementBatch};
-use protocol::sim_to_sensors::IntervalRecord;
-use sensors::process::ScheduledSensors;
-use sim::analysis::closed_loop::{analyze_loop, rational, ClosedLoopAnalysis, PeriodicLoop};
+use protocol::sensors_to_circuit::Afferent;
+use sim::analysis::closed_loop::{
+    analyze_loop, rational, ClosedLoopAnalysis, NoOrbit, PeriodicLoop,
+};
 use sim::analysis::floquet::ShootingOptions;
 use sim::process::{SimSettings, SimStage};
 use sim::{euler_rad, BodyState, FlightSim};
@@ -40,6 +39,50 @@ const RUN_ID: u64 = 0xF10C_0E7A_0000_0001;
 
 /// Largest denominator of `Ts = p/q` accepted.
 pub const MAX_DENOMINATOR: u64 = 1024;
+
+/// The delays the commands of one period act with, as the schedule flies them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AppliedDelay {
+    /// Smallest and largest applied delay over the period's measurements, wingbeats.
+    pub min_wb: f64,
+    pub max_wb: f64,
+    /// Commands acting later than asked (0 on every schedule this version flies).
+    pub raised: u64,
+}
+
+impl AppliedDelay {
+    /// "0.25 wingbeat(s)", or the range when the rounding to a step differs between samples.
+    pub fn describe(&self) -> String {
+        let r = |x: f64| (x * 1e6).round() / 1e6;
+        if (self.max_wb - self.min_wb).abs() < 1e-9 {
+            format!("{} wingbeat(s)", r(self.min_wb))
+        } else {
+            format!(
+                "{} to {} wingbeat(s) (Td rounded up to the next integration step)",
+                r(self.min_wb),
+                r(self.max_wb)
+            )
+        }
+    }
+}
+
+/// The applied delay of the first `measurements` measurements of `sched`.
+pub fn applied_delay(sched: &protocol::schedule::Schedule, measurements: u64) -> AppliedDelay {
+    let spw = sched.steps_per_wingbeat() as f64;
+    let mut out = AppliedDelay {
+        min_wb: f64::INFINITY,
+        max_wb: f64::NEG_INFINITY,
+        raised: 0,
+    };
+    for m in 0..measurements.max(1) {
+        let a = sched.action(m);
+        let d = a.step as f64 / spw - sched.sensing_time_wb(m);
+        out.min_wb = out.min_wb.min(d);
+        out.max_wb = out.max_wb.max(d);
+        out.raised += a.raised as u64;
+    }
+    out
+}
 
 /// The loop's period for a sensing interval `ts` (wingbeats), `p` for `ts = p/q`.
 pub fn period_of(ts: f64) -> Option<u64> {
@@ -96,7 +139,6 @@ enum CircuitKey {
 #[derive(Debug, Clone)]
 pub struct FlyLoop {
     period_wb: u64,
-    intervals_per_period: u64,
     measurements_per_period: u64,
     slots: Vec<(usize, &'static str)>,
     levels: usize,
@@ -104,58 +146,16 @@ pub struct FlyLoop {
     frequency_hz: f64,
 }
 
-/// The loop's whole state at a period boundary: the three stages as the twin holds them.
-pub struct FlyState {
-    pub sim: SimStage,
-    pub sensors: ScheduledSensors,
-    pub circuit: FramedCircuit,
-}
-
-impl Clone for FlyState {
-    fn clone(&self) -> Self {
-        Self {
-            sim: self.sim.fork(),
-            sensors: self.sensors.clone(),
-            circuit: self.circuit.clone(),
-        }
-    }
-}
-
-/// One exchange interval in the in-process twin's order (`run::run_twin`): the sim integrates
-/// and publishes its record, the sensors answer it, the circuit answers the measurements.
-fn exchange(
-    st: &mut FlyState,
-    rec: &mut IntervalRecord,
-    meas: &mut MeasurementBatch,
-    cmds: &mut CommandBatch,
-) -> anyhow::Result<()> {
-    rec.clear();
-    st.sim.run_interval(rec)?;
-    *meas = MeasurementBatch::empty(protocol::Header::default());
-    st.sensors.answer(rec, meas)?;
-    st.sim.accept_measurements(meas)?;
-    *cmds = CommandBatch::empty(protocol::Header::default());
-    st.circuit.answer(meas, cmds)?;
-    st.sim.accept_commands(cmds)?;
-    Ok(())
-}
-
-/// Runs `n` exchange intervals.
-pub fn run_intervals(st: &mut FlyState, n: u64) -> anyhow::Result<()> {
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    for _ in 0..n {
-        exchange(st, &mut rec, &mut meas, &mut cmds)?;
-    }
-    Ok(())
+/// Runs the exchanges of the next `wingbeats` wingbeats ([`Twin::wingbeats`]).
+pub fn run_wingbeats(st: &mut Twin, wingbeats: u64) -> anyhow::Result<()> {
+    st.wingbeats(wingbeats, &mut Unobserved)
 }
 
 impl FlyLoop {
     /// The loop of `setup`'s scenario and its state at a period boundary after enough periods
     /// from the hover start for the delay line to fill. Refuses a `Ts` that is not `p/q` with
     /// `q <= 1024`, or whose period exceeds `max_period_wb` wingbeats.
-    pub fn new(setup: &LoopSetup, max_period_wb: u64) -> anyhow::Result<(FlyLoop, FlyState)> {
+    pub fn new(setup: &LoopSetup, max_period_wb: u64) -> anyhow::Result<(FlyLoop, Twin)> {
         let settings = SimSettings::from_table(&setup.table, &setup.base_dir)?;
         let sched = settings.schedule.clone();
         let ts = sched.sensing_interval_wb;
@@ -173,10 +173,9 @@ impl FlyLoop {
                  --max-period-wingbeats = {max_period_wb}"
             );
         }
-        let n = sched.exchanges_per_wingbeat as u64;
         let sim = SimStage::headless(setup.flight.clone(), settings, RUN_ID);
-        let sensors = ScheduledSensors::from_table(&setup.table, &setup.base_dir, RUN_ID, 2)?;
-        let circuit = FramedCircuit::from_table(&setup.table, &setup.base_dir, RUN_ID, 3)?;
+        let mut st = Twin::from_table(sim, &setup.table, &setup.base_dir, RUN_ID)?;
+        let circuit = &st.circuit;
         if circuit
             .stage
             .circuit()
@@ -195,16 +194,11 @@ impl FlyLoop {
             .iter()
             .map(|m| (m.slot(), m.name()))
             .collect();
-        let mut st = FlyState {
-            sim,
-            sensors,
-            circuit,
-        };
         // Warm up: whole periods from the hover start until the commands in the delay and the
         // blends have their steady number (and the circuit's delay lines are full).
         let warm_wb = sched.delay_wb + ts + sched.blend_wb + 2.0;
         let periods = ((warm_wb / p as f64).ceil() as u64).max(1);
-        run_intervals(&mut st, periods * p * n)?;
+        run_wingbeats(&mut st, periods * p)?;
         st.sensors
             .stage
             .clone()
@@ -227,7 +221,6 @@ impl FlyLoop {
             .unwrap_or(0);
         let lp = FlyLoop {
             period_wb: p,
-            intervals_per_period: p * n,
             measurements_per_period: q,
             slots,
             levels,
@@ -247,7 +240,7 @@ impl FlyLoop {
 }
 
 impl PeriodicLoop for FlyLoop {
-    type State = FlyState;
+    type State = Twin;
 
     fn names(&self) -> Vec<String> {
         let mut v: Vec<String> = [
@@ -280,7 +273,7 @@ impl PeriodicLoop for FlyLoop {
         vec![1.0; self.names().len()]
     }
 
-    fn encode(&self, st: &FlyState) -> anyhow::Result<Vec<f64>> {
+    fn encode(&self, st: &Twin) -> anyhow::Result<Vec<f64>> {
         let b = st.sim.flight().state();
         let mut x = vec![
             b.velocity_m_s.x,
@@ -311,7 +304,7 @@ impl PeriodicLoop for FlyLoop {
         Ok(x)
     }
 
-    fn decode(&self, base: &FlyState, x: &[f64]) -> anyhow::Result<FlyState> {
+    fn decode(&self, base: &Twin, x: &[f64]) -> anyhow::Result<Twin> {
         let mut st = base.clone();
         let b = st.sim.flight().state();
         st.sim.set_body_state(BodyState {
@@ -356,8 +349,8 @@ impl PeriodicLoop for FlyLoop {
         Ok(st)
     }
 
-    fn run_period(&self, st: &mut FlyState) -> anyhow::Result<()> {
-        run_intervals(st, self.intervals_per_period)
+    fn run_period(&self, st: &mut Twin) -> anyhow::Result<()> {
+        run_wingbeats(st, self.period_wb)
     }
 
     fn period(&self) -> f64 {
@@ -370,7 +363,6 @@ impl PeriodicLoop for FlyLoop {
 /// the trimmed pitch, degrees, at every whole wingbeat `0..=wingbeats`.
 pub fn fly_pitch(setup: &LoopSetup, pitch_deg: f64, wingbeats: u64) -> anyhow::Result<Vec<f64>> {
     let settings = SimSettings::from_table(&setup.table, &setup.base_dir)?;
-    let n = settings.schedule.exchanges_per_wingbeat as u64;
     let mut flight = setup.flight.clone();
     let s = flight.state();
     let pitch = euler_rad(s.attitude)[0] + pitch_deg.to_radians();
@@ -381,18 +373,15 @@ pub fn fly_pitch(setup: &LoopSetup, pitch_deg: f64, wingbeats: u64) -> anyhow::R
         omega_body_rad_s: s.omega_body_rad_s,
     });
     let reference = flight.reference_pitch_rad();
-    let mut st = FlyState {
-        sim: SimStage::headless(flight, settings, RUN_ID),
-        sensors: ScheduledSensors::from_table(&setup.table, &setup.base_dir, RUN_ID, 2)?,
-        circuit: FramedCircuit::from_table(&setup.table, &setup.base_dir, RUN_ID, 3)?,
-    };
+    let sim = SimStage::headless(flight, settings, RUN_ID);
+    let mut st = Twin::from_table(sim, &setup.table, &setup.base_dir, RUN_ID)?;
     // As a run's timeseries.csv and sim.json have them: degrees first, then the difference.
-    let error = |st: &FlyState| {
+    let error = |st: &Twin| {
         euler_rad(st.sim.flight().state().attitude)[0].to_degrees() - reference.to_degrees()
     };
     let mut out = vec![error(&st)];
     for _ in 0..wingbeats {
-        run_intervals(&mut st, n)?;
+        run_wingbeats(&mut st, 1)?;
         out.push(error(&st));
     }
     Ok(out)
@@ -456,25 +445,43 @@ pub fn pitch_modulus(a: &ClosedLoopAnalysis) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The mean body pitch over the next `n` exchange intervals of `st`, rad: every integration
-/// step the sim publishes, each interval's samples as the sensors receive them.
-fn mean_pitch_rad(st: &mut FlyState, n: u64) -> anyhow::Result<f64> {
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
-    let (mut sum, mut count) = (0.0, 0usize);
-    for _ in 0..n {
-        exchange(st, &mut rec, &mut meas, &mut cmds)?;
-        for s in rec.samples() {
-            let q = s.quaternion_wxyz;
-            sum += euler_rad(DQuat::from_xyzw(q[1], q[2], q[3], q[0]))[0];
-            count += 1;
+/// The mean body pitch over the next `wingbeats` wingbeats of `st`, rad: every integration
+/// step of each regular interval, both ends included, as the sensors receive them when no
+/// boundary is added (a boundary the schedule adds inside an interval does not count its
+/// sample twice, and an exchange of no step counts nothing, so the mean does not depend on
+/// the delay's exchanges).
+fn mean_pitch_rad(st: &mut Twin, wingbeats: u64) -> anyhow::Result<f64> {
+    /// Sums the pitch of every sample the sim publishes.
+    struct MeanPitch {
+        sum: f64,
+        count: usize,
+        regular: u64,
+    }
+    impl Observer for MeanPitch {
+        fn interval_end(&mut self, twin: &Twin) -> anyhow::Result<()> {
+            let samples = twin.record().samples();
+            if samples.len() < 2 {
+                return Ok(());
+            }
+            let skip = !samples[0].step.is_multiple_of(self.regular);
+            for s in samples.iter().skip(skip as usize) {
+                let q = s.quaternion_wxyz;
+                self.sum += euler_rad(DQuat::from_xyzw(q[1], q[2], q[3], q[0]))[0];
+                self.count += 1;
+            }
+            Ok(())
         }
     }
-    if count == 0 {
-        bail!("no body samples over {n} exchange intervals");
+    let mut m = MeanPitch {
+        sum: 0.0,
+        count: 0,
+        regular: u64::from(st.sim.schedule().steps_per_interval),
+    };
+    st.wingbeats(wingbeats, &mut m)?;
+    if m.count == 0 {
+        bail!("no body samples over {wingbeats} wingbeats");
     }
-    Ok(sum / count as f64)
+    Ok(m.sum / m.count as f64)
 }
 
 /// The mean body pitch of the uncontrolled hover orbit (the trimmed flight on its hover start,
@@ -497,11 +504,11 @@ fn hover_mean_pitch_rad(setup: &LoopSetup, wingbeats: u64) -> f64 {
 pub fn steady_pitch_offset_deg(
     setup: &LoopSetup,
     lp: &FlyLoop,
-    base: &FlyState,
+    base: &Twin,
     a: &ClosedLoopAnalysis,
 ) -> anyhow::Result<f64> {
     let mut st = lp.decode(base, &a.orbit.x)?;
-    let orbit = mean_pitch_rad(&mut st, lp.intervals_per_period)?;
+    let orbit = mean_pitch_rad(&mut st, lp.period_wb)?;
     Ok((orbit - hover_mean_pitch_rad(setup, lp.period_wb)).to_degrees())
 }
 
@@ -629,7 +636,7 @@ fn modulus_at(setup: &LoopSetup, td: f64, args: &ClosedLoopArgs) -> anyhow::Resu
     let s = setup.with(&[("schedule.delay_wingbeats", format!("{td}"))])?;
     match analyze(&s, args.max_period_wingbeats, args.fd_eps) {
         Ok((_, a)) => Ok(a.max_modulus),
-        Err(e) if e.to_string().contains("closed-loop periodic orbit") => Ok(f64::INFINITY),
+        Err(e) if e.downcast_ref::<NoOrbit>().is_some() => Ok(f64::INFINITY),
         Err(e) => Err(e),
     }
 }
@@ -684,10 +691,24 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
         None
     };
     let residual = a.orbit.residual.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+    let applied = applied_delay(&sched, lp.measurements_per_period());
+    if applied.raised > 0 {
+        bail!(
+            "schedule.delay_wingbeats = {}: {} of the period's {} commands would act later than \
+             asked ({} to {} wingbeats after sensing); the analysis refuses a delay it cannot fly",
+            sched.delay_wb,
+            applied.raised,
+            lp.measurements_per_period(),
+            applied.min_wb,
+            applied.max_wb
+        );
+    }
     if args.json {
         let mut v = serde_json::json!({
             "sensing_interval_wingbeats": sched.sensing_interval_wb,
             "delay_wingbeats": sched.delay_wb,
+            "applied_delay_wingbeats_min": applied.min_wb,
+            "applied_delay_wingbeats_max": applied.max_wb,
             "period_wingbeats": lp.period_wingbeats(),
             "measurements_per_period": lp.measurements_per_period(),
             "state": a.names,
@@ -713,11 +734,12 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
     }
     println!(
         "closed loop: Ts = {} wingbeat(s), Td = {} wingbeat(s): periodic over {} wingbeat(s), \
-         {} measurement(s)",
+         {} measurement(s); every command acts {} after its sensing time",
         sched.sensing_interval_wb,
         sched.delay_wb,
         lp.period_wingbeats(),
-        lp.measurements_per_period()
+        lp.measurements_per_period(),
+        applied.describe()
     );
     println!(
         "orbit: Newton shooting, {} iteration(s), residual {residual:.1e}{}",

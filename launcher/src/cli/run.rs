@@ -89,12 +89,20 @@ pub struct ValidateArgs {
 
 fn print_outcome(o: &run::Outcome) {
     let s = &o.summary;
+    // What the summary warns of (how the flight started) is said here too, not only in a log.
+    if let Ok(v) = protocol::rundir::read_json(&o.run_dir.join(protocol::rundir::SUMMARY)) {
+        for w in v["warnings"].as_array().into_iter().flatten() {
+            if let Some(w) = w.as_str() {
+                eprintln!("flyloop: warning: {w}");
+            }
+        }
+    }
     eprintln!(
         "flyloop: run written to {} in {:.2} s: final pitch error {:.2} deg, RMS {:.2} deg, recovered {}{}",
         o.run_dir.display(),
         o.wall_s,
-        s.final_pitch_error_deg,
-        s.rms_pitch_error_deg,
+        s.pitch.final_deg,
+        s.pitch.rms_deg,
         s.recovered,
         s.recovery_wingbeats.map(|w| format!(" at wingbeat {w:.1}")).unwrap_or_default()
     );
@@ -127,7 +135,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| scenario::default_run_dir(&resolved.scenario.run.name));
-    // Once per run, before it flies: a delay shorter than the schedule allows is raised.
+    // Once per run, before it flies: whether the schedule lets any command act later than
+    // asked (it serves every delay in lockstep, so this says nothing unless that changes).
     if let Ok(sched) = protocol::schedule::Schedule::new(&resolved.scenario.schedule) {
         let raised = flight::summary::raised_by_schedule(&sched, resolved.scenario.run.wingbeats);
         if let Some(w) = raised.warning() {
@@ -148,7 +157,30 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         },
     )?;
     print_outcome(&o);
+    if resolved.scenario.clock.mode == protocol::scenario::ClockMode::Wall {
+        say_late_commands(&o.run_dir);
+    }
     Ok(())
+}
+
+/// Wall clock mode: how many commands arrived later than they asked to act (they acted when
+/// they arrived), from the run's summary.
+fn say_late_commands(run_dir: &Path) {
+    let Ok(v) = protocol::rundir::read_json(&run_dir.join(protocol::rundir::SUMMARY)) else {
+        return;
+    };
+    let r = &v["delay_raised"];
+    let (Some(late), Some(of)) = (r["measurements"].as_u64(), r["of"].as_u64()) else {
+        return;
+    };
+    eprintln!(
+        "flyloop: wall clock: {late} of {of} commands arrived later than asked (Td = {} wingbeats) \
+         and acted on arrival, at {} to {} wingbeats after sensing (summary.json delay_raised; \
+         measured latencies in exchanges.csv latency_wall_s)",
+        r["requested_delay_wingbeats"],
+        r["every_applied_delay_wingbeats_min"],
+        r["every_applied_delay_wingbeats_max"]
+    );
 }
 
 pub fn fly(a: &FlyArgs) -> anyhow::Result<()> {
@@ -180,6 +212,10 @@ pub fn swap(a: &SwapArgs) -> anyhow::Result<()> {
     let v = asked.wait(a.timeout_s)?;
     println!("{v}");
     if v["ok"] == true {
+        // What the hand-over did (and whether --inherit-state restored anything).
+        if let Some(d) = v["detail"].as_str() {
+            eprintln!("flyloop swap: {d}");
+        }
         return Ok(());
     }
     bail!("the swap failed: {}", v["detail"]);
@@ -192,7 +228,16 @@ fn looks_like_circuit(path: &Path) -> anyhow::Result<bool> {
     let Ok(t) = toml::from_str::<toml::Table>(&text) else {
         return Ok(false);
     };
-    Ok(t.contains_key("node")
+    // A circuit file's [circuit] header (name, description, no_outputs) is no scenario's
+    // [circuit] section (file, params): a circuit file with no nodes is still one.
+    let header = t
+        .get("circuit")
+        .and_then(|c| c.as_table())
+        .is_some_and(|c| {
+            c.contains_key("name") || c.contains_key("description") || c.contains_key("no_outputs")
+        });
+    Ok(header
+        || t.contains_key("node")
         || t.contains_key("nodes")
         || t.contains_key("edge")
         || t.contains_key("edges"))
@@ -226,10 +271,7 @@ pub fn validate(a: &ValidateArgs) -> anyhow::Result<()> {
 fn validate_sweep(a: &ValidateArgs) -> anyhow::Result<()> {
     let (mut sweep, problems) = studies::sweep::Sweep::load_with_problems(&a.file)?;
     scenario::refuse_repeated_sets(a.sets.iter().map(String::as_str))?;
-    for s in &a.sets {
-        scenario::parse_set(s)?;
-        sweep.base_sets.push(s.clone());
-    }
+    sweep.add_sets(&a.sets)?;
     let mut failed = Vec::new();
     // A point is resolved only when the paths and types are right (else every point would
     // repeat the same problem).

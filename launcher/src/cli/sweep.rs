@@ -144,10 +144,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         .ok_or_else(|| anyhow!("flyloop sweep: give a sweep file"))?;
     let mut sweep = Sweep::load(file)?;
     flight::scenario::refuse_repeated_sets(a.sets.iter().map(String::as_str))?;
-    for s in &a.sets {
-        flight::scenario::parse_set(s)?;
-        sweep.base_sets.push(s.clone());
-    }
+    sweep.add_sets(&a.sets)?;
     let shard = match &a.shard {
         Some(s) => Some(Shard::parse(s)?),
         None => Shard::from_slurm_env()?,
@@ -191,7 +188,7 @@ pub fn run_sweep(a: &SweepRunArgs) -> anyhow::Result<()> {
         &out,
         ExecOptions {
             jobs,
-            mode,
+            execution: mode,
             shard,
             plots: !a.no_plots,
             progress: true,

@@ -9,6 +9,7 @@ use protocol::scenario::{section, FallbackConfig, FallbackPolicy};
 use protocol::sensors_to_circuit::MeasurementBatch;
 use protocol::services::{wait_once, Inbox, Ipc, Outbox, RunNamespace, Topic, RECHECK_EVERY};
 use protocol::sim_to_sensors::IntervalRecord;
+use protocol::stage::Take;
 use protocol::worker::{report, Next, PointInbox};
 use protocol::Header;
 use std::cell::Cell;
@@ -34,8 +35,7 @@ pub struct ServeArgs {
 
 /// Parses a hexadecimal run id.
 pub fn parse_run_id(s: &str) -> anyhow::Result<u64> {
-    u64::from_str_radix(s.trim_start_matches("0x"), 16)
-        .with_context(|| format!("--run-id {s:?} is not a hexadecimal number"))
+    protocol::RunId::parse(s).with_context(|| format!("--run-id {s:?}"))
 }
 
 /// Waits, polling, until `ok()` holds (used only at start-up, before the first message).
@@ -257,7 +257,9 @@ fn fly(
                     stage.next_interval()
                 );
             }
-            run_interval(ports, &mut stage)?;
+            let fallback = (watch.lost.is_some() && watch.policy != FallbackPolicy::Wait)
+                .then_some(watch.policy);
+            run_interval(ports, &mut stage, fallback)?;
         }
         // Log the last interval's exchanges that arrive in time; nothing waits on them.
         ports.take_measurements(&mut stage)?;
@@ -329,7 +331,7 @@ impl Ports {
                 return Ok(());
             }
             n += 1;
-            stage.accept_measurements(b)
+            stage.take(b)
         })?;
         Ok(n)
     }
@@ -342,7 +344,7 @@ impl Ports {
                 return Ok(());
             }
             n += 1;
-            stage.accept_commands(b)
+            stage.take(b)
         })?;
         Ok(n)
     }
@@ -356,12 +358,21 @@ impl Ports {
 }
 
 /// Runs the next interval, taking the exchanges that arrive meanwhile, and publishes its record.
-fn run_interval(ports: &Ports, stage: &mut SimStage) -> anyhow::Result<()> {
+/// `fallback`: the circuit is lost (wall clock): its commands come from this policy as their
+/// steps come.
+fn run_interval(
+    ports: &Ports,
+    stage: &mut SimStage,
+    fallback: Option<FallbackPolicy>,
+) -> anyhow::Result<()> {
     let mut err = None;
     ports.records.send_reused(|rec| {
         let mut take = |st: &mut SimStage| -> anyhow::Result<()> {
             ports.take_measurements(st)?;
             ports.take_commands(st)?;
+            if let Some(policy) = fallback {
+                st.fill_from_fallback_by_now(policy)?;
+            }
             Ok(())
         };
         if let Err(e) = stage.run_interval_with(rec, &mut take) {

@@ -197,8 +197,10 @@ pub struct Sweep {
     /// The folder relative paths are taken against.
     pub base_dir: PathBuf,
     pub scenario: Option<PathBuf>,
-    /// `[base]` as `path=value` overrides.
+    /// `[base]` as `path=value` overrides, then any `--set` added by [`Sweep::add_sets`].
     pub base_sets: Vec<String>,
+    /// How many of `base_sets` the sweep file's `[base]` wrote (the rest are `--set`s).
+    pub file_sets: usize,
     pub axes: Vec<Axis>,
     pub points: Vec<Point>,
     pub plot: PlotSpec,
@@ -453,7 +455,7 @@ fn check_axis_names(axes: &[Axis], origin: &str) -> anyhow::Result<()> {
         // The name heads the axis's column of results.csv.
         let reserved = ["point", "label", "status", "error"]
             .into_iter()
-            .chain(metrics::METRICS.iter().map(|(m, _)| *m))
+            .chain(metrics::METRICS.iter().map(|m| m.name))
             .any(|r| r == a.name);
         if reserved || a.name.is_empty() || a.name.contains([',', '"', '\n', '\r']) {
             bail!(
@@ -596,6 +598,7 @@ impl Sweep {
             origin: origin.to_string(),
             base_dir: base_dir.to_path_buf(),
             scenario,
+            file_sets: base_sets.len(),
             base_sets,
             axes,
             points,
@@ -724,15 +727,45 @@ impl Sweep {
         let lines = flight::settings::line_map(&self.text, "");
         self.base_sets
             .iter()
-            .map(|s| {
+            .enumerate()
+            .map(|(i, s)| {
                 let k = s.split_once('=').map(|(k, _)| k.trim()).unwrap_or(s);
-                let label = match lines.get(&format!("base.{k}")) {
+                let line = lines
+                    .get(&format!("base.{k}"))
+                    .filter(|_| i < self.file_sets);
+                let label = match line {
                     Some(l) => format!("sweep file {}:{l}: [base] {k}", self.origin),
                     None => format!("--set {s}"),
                 };
                 (k.to_string(), label)
             })
             .collect()
+    }
+
+    /// Adds `--set` overrides after `[base]` (for every point). One that makes a point fail is
+    /// refused here, naming the `--set`, before anything is flown or written: a rerun with a
+    /// bad `--set` would otherwise rewrite a finished sweep's results with every point failed.
+    pub fn add_sets(&mut self, sets: &[String]) -> anyhow::Result<()> {
+        for s in sets {
+            flight::scenario::parse_set(s)?;
+            self.base_sets.push(s.clone());
+        }
+        if sets.is_empty() {
+            return Ok(());
+        }
+        for p in &self.points {
+            if let Err(e) = self.resolve(p) {
+                let msg = format!("{e:#}");
+                if sets.iter().any(|s| msg.contains(&format!("--set {s}"))) {
+                    bail!(
+                        "sweep file {}: point {}: {msg}\nthe --set is refused for the whole sweep: nothing was flown or written",
+                        self.origin,
+                        p.label
+                    );
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Every problem of the figures `[plot]` asks for: what drawing them after the flights
@@ -742,14 +775,8 @@ impl Sweep {
     fn check_plot(&self) -> Vec<String> {
         let mut found = Vec::new();
         let origin = &self.origin;
-        let metric_names = || {
-            metrics::METRICS
-                .iter()
-                .map(|(m, _)| *m)
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let known = |m: &str| metrics::METRICS.iter().any(|(n, _)| *n == m);
+        let metric_names = metrics::names;
+        let known = |m: &str| metrics::find(m).is_some();
         let numeric = |what: &str, i: usize, found: &mut Vec<String>| {
             let a = &self.axes[i];
             if a.values.iter().any(|v| value_f64(v).is_none()) {

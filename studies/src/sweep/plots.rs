@@ -10,7 +10,8 @@
 //! Where a figure has fewer dimensions than the sweep (repeats, other axes), the points that
 //! share a cell are averaged (a yes/no metric becomes the fraction of yes).
 
-use super::results::{path_unit, SweepRecord, Table, METRICS};
+use super::metrics;
+use super::results::{path_unit, SweepRecord, Table};
 use super::{axis_index, value_f64, HeatmapSpec};
 use anyhow::{anyhow, bail};
 use flight::plot::{Line, Panel};
@@ -34,11 +35,7 @@ fn mean(v: &[f64]) -> Option<f64> {
 }
 
 fn metric_label(m: &str) -> String {
-    METRICS
-        .iter()
-        .find(|(k, _)| *k == m)
-        .map(|(_, d)| d.to_string())
-        .unwrap_or_else(|| m.to_string())
+    metrics::find(m).map_or_else(|| m.to_string(), |k| k.meaning.to_string())
 }
 
 /// Draws every figure the sweep in `out` asks for (or its defaults). `search` lists the folders
@@ -121,6 +118,9 @@ pub struct Grid {
     pub ys: Vec<f64>,
     pub value: Vec<Vec<Option<f64>>>,
     pub stable: Vec<Vec<Option<bool>>>,
+    /// Cells with a point whose commands acted later than its delay asks
+    /// (`delay_raised_measurements` above 0): marked with a cross.
+    pub raised: Vec<Vec<bool>>,
 }
 
 /// Averages the table into the cells of two axes.
@@ -155,9 +155,12 @@ fn grid_where(
         Some(b) => Some(t.col(b)?),
         None => None,
     };
+    // Tables written before the column existed have none: nothing to mark.
+    let craised = t.col("delay_raised_measurements").ok();
     let xs = sorted_unique(rec.axes[ax].values.iter().filter_map(value_f64));
     let ys = sorted_unique(rec.axes[ay].values.iter().filter_map(value_f64));
     let mut acc: BTreeMap<(usize, usize), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    let mut raised = vec![vec![false; ys.len()]; xs.len()];
     for r in &t.rows {
         if only.is_some_and(|(c, v)| r.get(c).map(String::as_str) != Some(v)) {
             continue;
@@ -171,6 +174,9 @@ fn grid_where(
         ) else {
             continue;
         };
+        if craised.and_then(|c| num(&r[c])).is_some_and(|n| n > 0.0) {
+            raised[i][j] = true;
+        }
         let e = acc.entry((i, j)).or_default();
         if let Some(m) = num(&r[cm]) {
             e.0.push(m);
@@ -190,6 +196,7 @@ fn grid_where(
         ys,
         value,
         stable,
+        raised,
     })
 }
 
@@ -404,6 +411,30 @@ where
     }
     chart.draw_series(cells).map_err(e)?;
     let mut legend = false;
+    // A cell flown at another delay than its label says so: a cross over it.
+    let mut crosses = Vec::new();
+    for i in 0..g.xs.len() {
+        for j in 0..g.ys.len() {
+            if g.raised[i][j] {
+                let (a, b) = ((ex[i], ey[j]), (ex[i + 1], ey[j + 1]));
+                crosses.push(vec![a, b]);
+                crosses.push(vec![(a.0, b.1), (b.0, a.1)]);
+            }
+        }
+    }
+    if !crosses.is_empty() {
+        let series = chart
+            .draw_series(
+                crosses
+                    .into_iter()
+                    .map(|c| PathElement::new(c, BLACK.stroke_width(2))),
+            )
+            .map_err(e)?;
+        legend = first;
+        series
+            .label("crossed: commands acted later than the cell's delay")
+            .legend(|(x, y)| PathElement::new(vec![(x, y - 5), (x + 20, y + 5)], BLACK));
+    }
     let segs = boundary_segments(g);
     if !segs.is_empty() {
         let white = WHITE.stroke_width(5);
@@ -632,11 +663,14 @@ pub fn heatmap_facets(
             grids.len()
         );
     }
-    let rms = h.metric == "rms_pitch_error_deg";
+    let (lo, hi) = match metrics::find(&h.metric).map(|m| m.scale) {
+        Some(metrics::ColourScale::Fixed { min, max }) => (Some(min), Some(max)),
+        _ => (None, None),
+    };
     let sc = Scale::shared(
         &grids.iter().collect::<Vec<_>>(),
-        h.vmin.or(rms.then_some(0.0)),
-        h.vmax.or(rms.then_some(45.0)),
+        h.vmin.or(lo),
+        h.vmax.or(hi),
     );
     let mut name = format!(
         "heatmap-{}-{}-{}",
@@ -646,6 +680,11 @@ pub fn heatmap_facets(
     );
     if let Some(f) = facet {
         name.push_str(&format!("-by-{}", file_part(f)));
+    }
+    // An overlay is a figure of its own (`flyloop plot --critical-delay`): under the sweep
+    // figure's name, a resumed sweep redrawing its figures would replace it without a word.
+    if !overlays.is_empty() {
+        name.push_str("-with-critical-delay");
     }
     let stem = dir.join(name);
     let title = format!(
@@ -658,11 +697,7 @@ pub fn heatmap_facets(
     let xl = format!("{} ({})", ax.name, ax.path);
     let yl = format!("{} ({})", ay.name, ay.path);
     let ml = metric_label(&h.metric);
-    let missing = if h.metric == "recovery_wingbeats" {
-        "not recovered"
-    } else {
-        "no value (failed)"
-    };
+    let missing = metrics::find(&h.metric).map_or("no value (failed)", |m| m.empty_cell);
     let labels = Labels {
         title: &title,
         x: &xl,
@@ -767,12 +802,6 @@ fn line_panels(rec: &SweepRecord, t: &Table, axis: &str) -> anyhow::Result<(Vec<
     let combos: usize = others.iter().map(|&k| rec.axes[k].values.len()).product();
     let split = !others.is_empty() && combos <= 8;
     let upright = t.col("stayed_upright").ok();
-    let metrics = [
-        "rms_pitch_error_deg",
-        "max_abs_pitch_error_deg",
-        "recovery_wingbeats",
-        "altitude_lost_m",
-    ];
     let averaged = others
         .iter()
         .map(|&k| rec.axes[k].name.clone())
@@ -780,7 +809,7 @@ fn line_panels(rec: &SweepRecord, t: &Table, axis: &str) -> anyhow::Result<(Vec<
         .join(", ");
     let mut any_tumbled = false;
     let mut panels = Vec::new();
-    for m in metrics {
+    for m in metrics::LINE_FIGURES {
         let cm = t.col(m)?;
         let mut acc: BTreeMap<String, Curve> = BTreeMap::new();
         for r in &t.rows {
@@ -986,6 +1015,7 @@ mod tests {
             ys: vec![0.0, 1.0],
             value: vec![vec![Some(1.0); 2]; 2],
             stable: vec![vec![Some(true), Some(false)], vec![Some(true), Some(true)]],
+            raised: vec![vec![false; 2]; 2],
         };
         let s = boundary_segments(&g);
         // Cell (0,1) is unstable: it borders (0,0) below and (1,1) to the right.
@@ -1000,6 +1030,7 @@ mod tests {
             ys: vec![0.0],
             value: values.iter().map(|v| vec![*v]).collect(),
             stable: vec![vec![None]; values.len()],
+            raised: vec![vec![false]; values.len()],
         }
     }
 
