@@ -150,14 +150,17 @@ fn bench_cosim_json_reports_the_floor_beside_each_delay() {
     assert_eq!(delays, [0.0, 1.0, 2.0]);
     assert_eq!(runs[0]["verdict"], "no target");
     assert!(runs[0]["target_ratio"].is_null());
-    // One interval of delay is sequential by the schedule (the default scenario senses at
-    // every interval's start), two leave one interval to spare.
+    // The default scenario senses on the regular boundaries, and a sample there is published
+    // with the interval that ends on it (design §2): one interval of delay leaves the sim one
+    // interval to integrate while the answer travels, two leave two. (Before every delay was
+    // honoured such a sample went with the interval that starts there, and one interval of
+    // delay was sequential.)
     let ahead: Vec<u64> = runs
         .iter()
         .map(|r| r["ahead_intervals"].as_u64().unwrap())
         .collect();
-    assert_eq!(ahead, [0, 0, 1], "{b}");
-    for (r, start) in runs[1..].iter().zip(["sequential", "pipelined"]) {
+    assert_eq!(ahead, [0, 1, 2], "{b}");
+    for (r, start) in runs[1..].iter().zip(["pipelined", "pipelined"]) {
         let ratio = num(r, "ratio_multi_over_in");
         let verdict = if ratio <= 1.1 { "met" } else { "NOT met" };
         assert_eq!(r["verdict"], verdict, "{r}");

@@ -140,8 +140,10 @@ fn a_swap_to_another_circuit_changes_the_flight_from_the_boundary_on_and_not_bef
         "pd-time-delayed",
     ]);
     ok(&args(&sw, &b), None);
-    // The first command of the new circuit answers the first measurement of wingbeat 30 and
-    // acts half a wingbeat later (the default delay): step 3050.
+    // The new circuit answers every exchange from the first of wingbeat 30 on. The measurement
+    // sampled at wingbeat 30 lies on the boundary and so goes with the exchange that ends
+    // there, the old circuit's (design §2): the new circuit's first command answers the
+    // measurement of wingbeat 31 and acts half a wingbeat later (the default delay): step 3150.
     let sources = column(&b.join("exchanges.csv"), "source");
     let steps = column(&b.join("exchanges.csv"), "applied_step");
     let first_new = sources
@@ -149,7 +151,7 @@ fn a_swap_to_another_circuit_changes_the_flight_from_the_boundary_on_and_not_bef
         .position(|s| s != "circuit-3")
         .expect("the new circuit answered");
     let boundary: u64 = steps[first_new].parse().unwrap();
-    assert_eq!(boundary, 3050);
+    assert_eq!(boundary, 3150);
     let (ta, tb) = (
         without(&a.join("timeseries.csv"), &["segment"]),
         without(&b.join("timeseries.csv"), &["segment"]),
@@ -369,14 +371,16 @@ fn a_hung_circuit_is_found_and_replaced_by_the_fallback() {
     );
     let ev = events(&d);
     let sources = column(&d.join("exchanges.csv"), "source");
-    // Found where it happened: the first command the hung circuit owed (measurement 30, at
-    // wingbeat 30) is the first held one, after about the silence limit of 0.5 s wall time,
-    // not at the end of the run.
+    // Found where it happened: the first command the hung circuit owed is the first held one,
+    // after about the silence limit of 0.5 s wall time, not at the end of the run. It hangs at
+    // exchange 60 (the first of wingbeat 30), which holds no measurement: the sample of
+    // wingbeat 30 went with exchange 59, which ends on it (design §2), so the first it owed is
+    // measurement 31.
     let first_hold = sources
         .iter()
         .position(|s| s == "fallback-hold")
         .expect("the hold took over");
-    assert_eq!(first_hold, 30);
+    assert_eq!(first_hold, 31);
     let silent = ev
         .iter()
         .find(|e| e["event"] == "peer_silent" || e["event"] == "process_hung")
@@ -388,7 +392,9 @@ fn a_hung_circuit_is_found_and_replaced_by_the_fallback() {
 #[test]
 fn a_command_that_is_not_finite_is_rejected_and_logged() {
     let d = scratch("nan").join("run");
-    ok(&args(&[], &d), Some("circuit-3:nan-at:60"));
+    // Exchange 61 ends at wingbeat 31 and carries its measurement (exchange 60, the first of
+    // wingbeat 30, carries none: the sample of wingbeat 30 goes with the exchange ending on it).
+    ok(&args(&[], &d), Some("circuit-3:nan-at:61"));
     let ev = events(&d);
     assert!(has_event(&ev, "command_rejected"), "{ev:?}");
     let sources = column(&d.join("exchanges.csv"), "source");

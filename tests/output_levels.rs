@@ -1,6 +1,6 @@
 //! Output levels through the real executables: `summary.json` is the same bytes at every
 //! `output.level`, multi-process and in-process, for the default scenario, the halteres and a
-//! gusty flight with a raised delay; each level writes its files and no others; a single run
+//! gusty flight with a delay shorter than an exchange interval; each level writes its files and no others; a single run
 //! without a level writes today's whole run directory; and in a sweep the points resolve to
 //! `summary` unless the sweep file or `--keep-runs` says otherwise, resume at any level, and
 //! give the same `results.csv` bytes whatever the levels.
@@ -95,7 +95,8 @@ fn every_level_gives_the_same_summary_bytes_multi_process_and_in_process() {
                 "gusts.rate_per_wingbeat=0.5",
                 "gusts.torque_sd_body_nm=[1e-9, 2e-9, 1e-9]",
                 "gusts.force_sd_body_n=[1e-6, 0.0, 1e-6]",
-                // Shorter than the wait for the next exchange: raised delays in the summary.
+                // Shorter than the wait for the next exchange: exchanges added by the schedule,
+                // and the applied delays (read from the exchange log) in the summary.
                 "schedule.delay_wingbeats=0.1",
             ],
         ),
@@ -127,11 +128,11 @@ fn every_level_gives_the_same_summary_bytes_multi_process_and_in_process() {
         let sum: serde_json::Value = serde_json::from_slice(&reference.unwrap()).unwrap();
         assert_eq!(sum["complete"], true, "{name}: {sum}");
         if name == "gusty" {
-            // The summary compared has raised delays in it (and so read the exchange log).
-            assert!(
-                sum["delay_raised"]["measurements"].as_u64().unwrap() > 0,
-                "{sum}"
-            );
+            // The summary compared read the exchange log: the applied delays are the 0.1
+            // wingbeat asked for (10 steps), none raised.
+            let applied = sum["applied_delay_wingbeats_max"].as_f64().unwrap();
+            assert!((applied - 0.1).abs() < 1e-9, "{sum}");
+            assert_eq!(sum["delay_raised_measurements"].as_u64(), Some(0), "{sum}");
         }
     }
     std::fs::remove_dir_all(&d).unwrap();

@@ -68,62 +68,51 @@ fn timeseries_has_the_summarys_unwrapped_pitch_from_trim() {
     );
 }
 
-/// A delay shorter than the wait for the next exchange boundary is raised: `flyloop run`
-/// says so once on stderr, and `summary.json` counts the measurements as `exchanges.csv`
-/// marks them; a delay the schedule keeps gets no note.
+/// A delay shorter than the wait for the next exchange boundary is flown as asked (design
+/// §2: the schedule adds an exchange where a command is due before the next boundary). Before
+/// every delay was honoured, Td = 0.25 at the default half-wingbeat rhythm was raised to 0.5
+/// and this run said so on stderr; now no command is marked raised, nothing is said, and the
+/// summary's applied delays are the requested one to the step.
 #[test]
-fn a_raised_delay_is_said_once_and_counted_in_the_summary() {
-    let d = scratch("outputs-raised");
-    let fly = |delay: &str, dir: &Path| {
-        let out = flyloop()
-            .args(["run", "--set", "run.wingbeats=20", "--set"])
-            .arg(format!("schedule.delay_wingbeats={delay}"))
-            .args(["--out", s(dir)])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stderr).into_owned()
-    };
-    let raised = d.join("raised");
-    let err = fly("0.25", &raised);
-    assert_eq!(
-        err.matches("is raised for").count(),
-        1,
-        "one note per run: {err}"
+fn a_delay_shorter_than_an_interval_is_flown_as_asked_and_the_summary_says_so() {
+    let d = scratch("outputs-short-delay");
+    let dir = d.join("short");
+    let out = flyloop()
+        .args([
+            "run",
+            "--set",
+            "run.wingbeats=20",
+            "--set",
+            "schedule.delay_wingbeats=0.25",
+        ])
+        .args(["--out", s(&dir)])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{err}");
+    assert!(
+        !err.contains("is raised for") && !err.contains("later than asked"),
+        "{err}"
     );
-    let (h, rows) = read_csv(&raised.join("exchanges.csv"));
+    let (h, rows) = read_csv(&dir.join("exchanges.csv"));
+    assert!(!rows.is_empty());
     let marked = column(&h, &rows, "raised")
         .iter()
-        .filter(|r| **r == 1.0)
-        .count() as u64;
-    assert!(marked > 0);
-    assert!(
-        err.contains(&format!(
-            "raised for {marked} of {} measurements",
-            rows.len()
-        )),
-        "{err}"
-    );
-    assert!(
-        err.contains("they act 0.5 wingbeats after sensing"),
-        "{err}"
-    );
-    let r = &summary(&raised)["delay_raised"];
-    assert_eq!(r["measurements"].as_u64(), Some(marked), "{r}");
-    assert_eq!(r["of"].as_u64(), Some(rows.len() as u64), "{r}");
-    assert_eq!(r["applied_delay_wingbeats_max"].as_f64(), Some(0.5), "{r}");
-
-    let kept = d.join("kept");
-    let err = fly("0.5", &kept);
-    assert!(!err.contains("is raised for"), "{err}");
+        .filter(|r| **r != 0.0)
+        .count();
+    assert_eq!(marked, 0, "no command acts later than asked in lockstep");
+    let sum = summary(&dir);
     assert_eq!(
-        summary(&kept)["delay_raised"]["measurements"].as_u64(),
-        Some(0)
+        sum["delay_raised"]["measurements"].as_u64(),
+        Some(0),
+        "{sum}"
     );
+    assert_eq!(sum["delay_raised_measurements"].as_u64(), Some(0), "{sum}");
+    for k in ["applied_delay_wingbeats_min", "applied_delay_wingbeats_max"] {
+        let v = sum[k].as_f64().unwrap_or(f64::NAN);
+        // 0.25 wingbeat is 25 steps of the default 100 per wingbeat.
+        assert!((v - 0.25).abs() < 1e-9, "{k} = {v}: {sum}");
+    }
 }
 
 /// `results.csv` heads its axis columns with the axis names that `flyloop plot --heatmap`

@@ -424,9 +424,12 @@ fn a_hot_swap_from_the_rust_to_the_python_circuit_keeps_the_flight() {
         .iter()
         .position(|r| r[src] == "circuit-4")
         .expect("the Python circuit took over");
+    // The successor answers the exchanges from the first of wingbeat 40 on; the sample of
+    // wingbeat 40 lies on that boundary and goes with the exchange ending there, the old
+    // circuit's (design §2), so the Python circuit's first measurement is wingbeat 41's.
     assert_eq!(
-        first_py, 40,
-        "the Python circuit answers from wingbeat 40 on"
+        first_py, 41,
+        "the Python circuit answers the exchanges after the boundary of wingbeat 40"
     );
     for name in ["cmd_stroke_offset", "pitch_rad"] {
         let a = column(&h, &rows_sw, name);

@@ -903,8 +903,14 @@ impl SimStage {
         let s = self.flight.sample();
         let e = self.flight.euler_deg();
         let spw = self.settings.schedule.steps_per_wingbeat() as f64;
+        // A command that starts acting at step `from` shapes the flight after that step: the
+        // row at `from` itself is the state it starts from, and keeps the old segment. This
+        // also makes the row's segment independent of when the command arrived: a command due
+        // at an exchange's last step may arrive after the sim wrote that step's row (it is
+        // needed only before the next exchange), as in a pipelined multi-process run, while the
+        // in-process twin always holds it earlier.
         while let Some(&(from, seg)) = self.state.segment_changes.front() {
-            if s.step < from {
+            if s.step <= from {
                 break;
             }
             self.state.row_segment = seg;

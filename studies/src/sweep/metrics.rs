@@ -256,6 +256,8 @@ mod tests {
             "altitude_lost_m": 0.003, "final_horizontal_drift_m": 0.5,
             "final_horizontal_speed_m_s": 0.1, "growth_efold_wingbeats": null,
             "pitch_error_crossed_30deg_at_wingbeat": null, "pitch_turns": 0,
+            "applied_delay_wingbeats_min": 0.25, "applied_delay_wingbeats_max": 0.5,
+            "delay_raised_measurements": 3,
             "complete": true
         })
     }
