@@ -26,41 +26,31 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-/// Arguments of `flyloop-circuit serve` (the launcher passes them).
-#[derive(Debug, Clone, clap::Args)]
-pub struct ServeArgs {
+/// Options of `flyloop-circuit serve` (the launcher passes them; its `main` parses them).
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
     /// The resolved scenario (the run directory's `scenario.toml`).
-    #[arg(long)]
     pub scenario: PathBuf,
     /// The run id, hexadecimal.
-    #[arg(long)]
     pub run_id: String,
     /// This process instance's id.
-    #[arg(long, default_value_t = 3)]
     pub instance: u64,
     /// Use this circuit (a shipped name or a file) instead of the scenario's `circuit.file`;
     /// the scenario's `circuit.params` then do not apply.
-    #[arg(long)]
     pub circuit_file: Option<String>,
     /// Start as the successor of a hot swap: wait for the old circuit to hand over.
-    #[arg(long)]
     pub standby: bool,
     /// With `--standby`: take over the old circuit's state (by node name).
-    #[arg(long)]
     pub inherit_state: bool,
     /// Restore this snapshot (JSON) before the first update (a restarted circuit).
-    #[arg(long)]
     pub inherit_file: Option<PathBuf>,
     /// Hand over to a standby successor at this interval (a scripted swap).
-    #[arg(long)]
     pub hand_over_at: Option<u64>,
     /// Stamp messages with this protocol version instead of ours (for testing that peers of
     /// another version are refused).
-    #[arg(long, hide = true)]
     pub pretend_protocol_version: Option<u32>,
     /// Misbehave, for fault tests: `crash-at:N`, `hang-at:N`, `late-ms:M`, `nan-at:N`,
     /// `huge-at:N` (N an interval), or `ignore-sigterm`.
-    #[arg(long, hide = true)]
     pub fault: Option<String>,
 }
 
@@ -82,7 +72,7 @@ fn iox<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Erro
 }
 
 /// Runs the circuit process to the end of the run (or of its part in it).
-pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+pub fn serve(args: &ServeOptions) -> anyhow::Result<()> {
     let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
     let run_id = protocol::RunId::parse(&args.run_id)
         .with_context(|| format!("--run-id {:?}", args.run_id))?;
@@ -119,20 +109,18 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     p.run()
 }
 
-/// Arguments of `flyloop-circuit worker` (a trio's launcher passes them).
-#[derive(Debug, Clone, clap::Args)]
-pub struct WorkerArgs {
+/// Options of `flyloop-circuit worker` (a trio's launcher passes them; its `main` parses them).
+#[derive(Debug, Clone)]
+pub struct WorkerOptions {
     /// The trio's id, hexadecimal (the namespace of its iceoryx2 services).
-    #[arg(long)]
     pub trio: String,
     /// This process instance's id.
-    #[arg(long, default_value_t = 3)]
     pub instance: u64,
 }
 
 /// Runs the circuit worker of a trio: opens the trio's services once, then serves point after
 /// point (each with a circuit built afresh from the point's scenario), until told to stop.
-pub fn worker(args: &WorkerArgs) -> anyhow::Result<()> {
+pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
     let trio = protocol::worker::parse_hex(&args.trio).map_err(|e| anyhow!("--trio {e}"))?;
     let ns = RunNamespace::new(trio);
     let ports = Ports::open(&ns, args.instance, true)?;

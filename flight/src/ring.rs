@@ -6,7 +6,6 @@
 //! sender's own cost of one send for a pipelined loop that never waits.
 
 use anyhow::{anyhow, Context};
-use clap::Args;
 use iceoryx2::prelude::*;
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::sensors_to_circuit::MeasurementBatch;
@@ -16,15 +15,12 @@ use protocol::Header;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Arguments of the hidden `flyloop bench ring-relay` (a ring member).
-#[derive(Debug, Clone, Args)]
-pub struct RingRelayArgs {
-    #[arg(long)]
+/// What a member of the bare ring is told (the hidden `flyloop bench ring-relay` parses it).
+#[derive(Debug, Clone)]
+pub struct RingRelayOptions {
     pub run_id: String,
     /// 1 or 2: which hop this member answers.
-    #[arg(long)]
     pub hop: u8,
-    #[arg(long)]
     pub rounds: u64,
 }
 
@@ -34,7 +30,7 @@ struct Never;
 
 /// A ring member: receives on hop `n - 1`, answers on hop `n` (1: a record with a measurement
 /// batch, as the sensors do; 2: a measurement batch with a command batch, as the circuit does).
-pub fn relay(a: &RingRelayArgs) -> anyhow::Result<()> {
+pub fn relay(a: &RingRelayOptions) -> anyhow::Result<()> {
     let run_id = protocol::RunId::parse(&a.run_id)?;
     let s = RelaySettings {
         node_name: if a.hop == 1 { "ring1" } else { "ring2" },

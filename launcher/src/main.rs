@@ -69,7 +69,7 @@ enum BenchCommand {
     Circuit(circuit::BenchCircuitArgs),
     /// A member of the bare iceoryx2 ring that `bench cosim` measures (started by it).
     #[command(hide = true)]
-    RingRelay(flight::ring::RingRelayArgs),
+    RingRelay(bench::RingRelayArgs),
     /// Aggregate closed-loop wingbeats per second of a sweep through processes and in-process,
     /// as a fraction of the physics per core used, against the targets.
     Sweep(bench::BenchSweepArgs),
@@ -103,7 +103,7 @@ fn main() -> ExitCode {
         Command::Bench(BenchCommand::Physics(a)) => physics::run_bench_physics(a),
         Command::Bench(BenchCommand::Cosim(a)) => bench::cosim(a),
         Command::Bench(BenchCommand::Circuit(a)) => circuit::run_bench_circuit(a),
-        Command::Bench(BenchCommand::RingRelay(a)) => flight::ring::relay(a),
+        Command::Bench(BenchCommand::RingRelay(a)) => flight::ring::relay(&a.options()),
         Command::Circuit(CircuitCommand::Draw(a)) => circuit::run_draw(a),
         Command::View(a) => view::run(a),
         Command::Sweep(a) => match &a.sub {

@@ -18,10 +18,10 @@ enum Command {
     /// Turn a body at a constant rate and report the haltere forces and the decoded rates.
     Probe(ProbeArgs),
     /// Run as the sensor process of a flight.
-    Serve(sensors::process::ServeArgs),
+    Serve(ServeArgs),
     /// Run as the sensor worker of a trio: serve point after point (a sweep's long-lived
     /// process; the launcher starts it).
-    Worker(sensors::process::WorkerArgs),
+    Worker(WorkerArgs),
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -156,12 +156,62 @@ fn run_probe(a: &ProbeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Arguments of `flyloop-sensors serve` (the launcher passes them).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// The resolved scenario (the run directory's `scenario.toml`).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// The run id, hexadecimal (the run namespace of the iceoryx2 services).
+    #[arg(long = "run-id", value_parser = parse_hex_u64)]
+    pub run_id: u64,
+    /// This process instance's id.
+    #[arg(long, default_value_t = 2)]
+    pub instance: u64,
+}
+
+impl ServeArgs {
+    /// The library's options (the same fields).
+    fn options(&self) -> sensors::process::ServeOptions {
+        sensors::process::ServeOptions {
+            scenario: self.scenario.clone(),
+            run_id: self.run_id,
+            instance: self.instance,
+        }
+    }
+}
+
+/// Arguments of `flyloop-sensors worker` (a trio's launcher passes them).
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    /// The trio's id, hexadecimal (the namespace of its iceoryx2 services).
+    #[arg(long, value_parser = parse_hex_u64)]
+    pub trio: u64,
+    /// This process instance's id.
+    #[arg(long, default_value_t = 2)]
+    pub instance: u64,
+}
+
+impl WorkerArgs {
+    /// The library's options (the same fields).
+    fn options(&self) -> sensors::process::WorkerOptions {
+        sensors::process::WorkerOptions {
+            trio: self.trio,
+            instance: self.instance,
+        }
+    }
+}
+
+fn parse_hex_u64(s: &str) -> Result<u64, String> {
+    protocol::RunId::parse(s).map_err(|e| e.to_string())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Probe(a) => run_probe(a),
-        Command::Serve(a) => sensors::process::serve(a),
-        Command::Worker(a) => sensors::process::worker(a),
+        Command::Serve(a) => sensors::process::serve(&a.options()),
+        Command::Worker(a) => sensors::process::worker(&a.options()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -15,33 +15,24 @@ use protocol::worker::{report, Next, PointInbox};
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Arguments of `flyloop-sensors serve` (the launcher passes them).
-#[derive(Debug, Clone, clap::Args)]
-pub struct ServeArgs {
+/// Options of `flyloop-sensors serve` (the launcher passes them; its `main` parses them).
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
     /// The resolved scenario (the run directory's `scenario.toml`).
-    #[arg(long)]
     pub scenario: PathBuf,
     /// The run id, hexadecimal (the run namespace of the iceoryx2 services).
-    #[arg(long = "run-id", value_parser = parse_hex_u64)]
     pub run_id: u64,
     /// This process instance's id.
-    #[arg(long, default_value_t = 2)]
     pub instance: u64,
 }
 
-/// Arguments of `flyloop-sensors worker` (a trio's launcher passes them).
-#[derive(Debug, Clone, clap::Args)]
-pub struct WorkerArgs {
+/// Options of `flyloop-sensors worker` (a trio's launcher passes them; its `main` parses them).
+#[derive(Debug, Clone)]
+pub struct WorkerOptions {
     /// The trio's id, hexadecimal (the namespace of its iceoryx2 services).
-    #[arg(long, value_parser = parse_hex_u64)]
     pub trio: u64,
     /// This process instance's id.
-    #[arg(long, default_value_t = 2)]
     pub instance: u64,
-}
-
-fn parse_hex_u64(s: &str) -> Result<u64, String> {
-    protocol::RunId::parse(s).map_err(|e| e.to_string())
 }
 
 /// The relay settings of a run of `table`.
@@ -63,7 +54,7 @@ fn relay_settings(
 }
 
 /// Runs the sensor process to the end of the run.
-pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+pub fn serve(args: &ServeOptions) -> anyhow::Result<()> {
     let (table, base) = protocol::scenario::read_scenario_file(&args.scenario)?;
     let run_id = args.run_id;
     let mut sensors = ScheduledSensors::from_table(&table, &base, run_id, args.instance)?;
@@ -83,7 +74,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
 
 /// Runs the sensor worker of a trio: opens the trio's services once, then serves point after
 /// point (each with a sensor stage built afresh from the point's scenario), until told to stop.
-pub fn worker(args: &WorkerArgs) -> anyhow::Result<()> {
+pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
     let ns = RunNamespace::new(args.trio);
     let node = ns.node("sensors")?;
     let inbox = Inbox::<IntervalRecord>::open(&node, &ns, Topic::Records)?;

@@ -25,7 +25,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 pub mod serve;
-pub use serve::{serve, ServeArgs};
+pub use serve::{serve, ServeOptions};
 
 /// The resolved settings the sim stage needs.
 #[derive(Debug, Clone)]

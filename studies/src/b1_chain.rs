@@ -8,51 +8,42 @@
 //! `PHI_TONIC_*` parameters hold).
 
 use anyhow::Context;
-use clap::Args;
 use flight::scenario;
 use flight::twin::{Observer, Twin};
 use protocol::modes::Mode;
 use protocol::sim_to_sensors::IntervalRecord;
 use sim::process::{SimSettings, SimStage};
+use std::io::Write;
 use std::path::PathBuf;
 
-#[derive(Debug, Args)]
-pub struct B1ChainArgs {
+/// Options of `flyloop b1-chain` (the launcher parses them; see its `B1ChainArgs`).
+#[derive(Debug, Clone)]
+pub struct B1ChainOptions {
     /// Scenario file (default: the embedded default).
     pub scenario: Option<PathBuf>,
     /// Overrides, as for `flyloop run`.
-    #[arg(long = "set")]
     pub sets: Vec<String>,
     /// Print every wingbeat's row (default: every 10th).
-    #[arg(long)]
     pub every: Option<u64>,
     /// Average the MNb1 spike phases over the wingbeats from this one on and print them.
-    #[arg(long)]
     pub calibrate_from: Option<u64>,
     /// Where the twin writes its run directory (default: a folder under the system's temp dir).
-    #[arg(long)]
     pub out: Option<PathBuf>,
     /// Measure the chain as linear transformations: each stage's gain from its own small input,
     /// their product, and the loop gain end to end (from steady hover; see `b1_gains`).
-    #[arg(long)]
     pub stage_gains: bool,
     /// With `--stage-gains`: the nose-up body rate the chain is probed with, rad/s (the
     /// other stages' inputs follow from it; every gain is also measured at half of it).
-    #[arg(long, default_value_t = DEFAULT_PROBE_RATE_RAD_S)]
     pub rate_rad_s: f64,
     /// With `--stage-gains`: print JSON.
-    #[arg(long)]
     pub json: bool,
     /// The output folder of the MNb1 silencing sweep (`flyloop sweep
     /// scenarios/mnb1-silencing.toml`): print its per-group table (nothing is flown).
-    #[arg(long)]
     pub study: Option<PathBuf>,
     /// With `--study`: write its figures (PNG and SVG) into this folder.
-    #[arg(long, requires = "study")]
     pub figures: Option<PathBuf>,
     /// With `--study`: the open-loop e-folding time to print beside it, wingbeats (`flyloop
     /// analyze averaged` reports it).
-    #[arg(long, requires = "study")]
     pub e_fold_wingbeats: Option<f64>,
 }
 
@@ -188,9 +179,9 @@ fn sim_steps_per_wingbeat(rec: &IntervalRecord) -> f64 {
     1.0 / (rec.wingbeat_frequency_hz * rec.dt_s)
 }
 
-pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
+pub fn run(a: &B1ChainOptions, w: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(out) = &a.study {
-        return crate::b1_study::run(out, a.figures.as_deref(), a.e_fold_wingbeats);
+        return crate::b1_study::run(out, a.figures.as_deref(), a.e_fold_wingbeats, w);
     }
     let r = scenario::load(a.scenario.as_deref(), &a.sets)?;
     if a.stage_gains {
@@ -212,7 +203,7 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
         // The probing flights' folders go, whether or not the measurement worked.
         std::fs::remove_dir_all(&scratch).ok();
         let g = g?;
-        return crate::b1_gains::print(&g, a.json);
+        return crate::b1_gains::print(&g, a.json, w);
     }
     let dir = a.out.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("flyloop-b1-chain-{}", std::process::id()))
@@ -220,7 +211,7 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let rows = trace(&r.table, &dir)?;
     let every = a.every.unwrap_or(10).max(1);
-    println!("wingbeat,peak_L_nn,peak_R_nn,spikes_L,spikes_R,mnb1_L,mnb1_R,offset_L_rad,offset_R_rad,pitch_deg,roll_deg");
+    writeln!(w, "wingbeat,peak_L_nn,peak_R_nn,spikes_L,spikes_R,mnb1_L,mnb1_R,offset_L_rad,offset_R_rad,pitch_deg,roll_deg")?;
     // A field whose window held no sample in the wingbeat has no peak: "-".
     let fmt_peaks = |v: &[f64]| {
         v.iter()
@@ -236,7 +227,8 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
     };
     let fmt_phase = |p: Option<f64>| p.map_or("-".to_string(), |p| format!("{p:.4}"));
     for row in rows.iter().filter(|r| r.wingbeat % every == 0) {
-        println!(
+        writeln!(
+            w,
             "{},{},{},{},{},{},{},{:.6},{:.6},{:.3},{:.3}",
             row.wingbeat,
             fmt_peaks(&row.field_peak_nn[0]),
@@ -249,7 +241,7 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
             row.stroke_offset[1],
             row.pitch_deg,
             row.roll_deg
-        );
+        )?;
     }
     if let Some(from) = a.calibrate_from {
         for (i, side) in ["left", "right"].iter().enumerate() {
@@ -259,10 +251,11 @@ pub fn run(a: &B1ChainArgs) -> anyhow::Result<()> {
                 .filter_map(|r| r.mnb1_phase[i])
                 .collect();
             let mean = ph.iter().sum::<f64>() / ph.len().max(1) as f64;
-            println!(
+            writeln!(
+                w,
                 "tonic phase of the {side} MNb1 over {} wingbeats: {mean:.6} cycles",
                 ph.len()
-            );
+            )?;
         }
     }
     if a.out.is_none() {

@@ -42,6 +42,7 @@ use protocol::modes::Mode;
 use serde::Serialize;
 use sim::process::{SimSettings, SimStage};
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The sensilla field the b1 circuits hear (their `FIELD` parameter).
@@ -662,23 +663,27 @@ fn rate(t: &toml::Table, q: f64) -> anyhow::Result<toml::Table> {
     )
 }
 
-/// Prints the gains (a table, or JSON).
-pub fn print(g: &StageGains, json: bool) -> anyhow::Result<()> {
+/// Prints the gains to `out` (a table, or JSON).
+pub fn print(g: &StageGains, json: bool, out: &mut dyn Write) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(g)?);
+        writeln!(out, "{}", serde_json::to_string_pretty(g)?)?;
         return Ok(());
     }
-    println!(
+    writeln!(out,
         "the b1 chain as linear transformations, at a nose-up body rate of {} rad/s (and half of it):",
         g.rate_rad_s
-    );
-    println!(
+    )?;
+    writeln!(out,
         "  the first MNb1 spike follows window pass {} of the field; command {} answers it from step {}; the body rate is read over the wingbeat up to step {}",
         g.window_pass, g.command, g.acts_from_step, g.read_at_step
-    );
-    println!("stage,input,input_unit,gain,gain_at_half_input,unit,sign_expected");
+    )?;
+    writeln!(
+        out,
+        "stage,input,input_unit,gain,gain_at_half_input,unit,sign_expected"
+    )?;
     for s in &g.stages {
-        println!(
+        writeln!(
+            out,
             "{},{:.6},{},{:.6e},{:.6e},{},{}",
             s.stage,
             s.input,
@@ -687,9 +692,9 @@ pub fn print(g: &StageGains, json: bool) -> anyhow::Result<()> {
             s.gain_at_half,
             s.unit,
             if s.expected_sign > 0.0 { "+" } else { "-" }
-        );
+        )?;
     }
-    println!(
+    writeln!(out,
         "product of the stage gains {:.6} (at half input {:.6}); end to end {:.6} (at half input {:.6}); mismatch {:.2} % ({:.2} %)",
         g.product,
         g.product_at_half,
@@ -697,7 +702,7 @@ pub fn print(g: &StageGains, json: bool) -> anyhow::Result<()> {
         g.end_to_end_at_half,
         100.0 * g.mismatch,
         100.0 * g.mismatch_at_half
-    );
+    )?;
     Ok(())
 }
 

@@ -12,6 +12,7 @@
 use anyhow::{anyhow, Context};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The pitch error at which a fly has lost control, deg.
@@ -413,11 +414,16 @@ fn figure(
     Ok(())
 }
 
-/// Reads the study, prints its table, writes its figures into `figures` (if given).
-pub fn run(sweep_out: &Path, figures: Option<&Path>, e_fold_wb: Option<f64>) -> anyhow::Result<()> {
+/// Reads the study, prints its table to `out`, writes its figures into `figures` (if given).
+pub fn run(
+    sweep_out: &Path,
+    figures: Option<&Path>,
+    e_fold_wb: Option<f64>,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     let flies = read_flies(sweep_out)?;
     let gs = groups(&flies);
-    print!("{}", table(&gs, e_fold_wb));
+    write!(out, "{}", table(&gs, e_fold_wb))?;
     if let Some(dir) = figures {
         std::fs::create_dir_all(dir)?;
         let names: Vec<String> = gs.iter().map(|g| g.group.clone()).collect();
@@ -446,6 +452,6 @@ pub fn run(sweep_out: &Path, figures: Option<&Path>, e_fold_wb: Option<f64>) -> 
         }
         eprintln!("figures written to {}", dir.display());
     }
-    println!("\n{}", serde_json::to_string_pretty(&gs)?);
+    writeln!(out, "\n{}", serde_json::to_string_pretty(&gs)?)?;
     Ok(())
 }

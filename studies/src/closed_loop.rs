@@ -20,7 +20,6 @@
 //! direction of the gyro loop: an offset of the sensed pitch moves the whole controlled flight
 //! to another steady state, a multiplier of exactly 1 that says nothing about stability.
 
-use crate::bounds::{above, number, whole};
 use anyhow::{bail, Context};
 use flight::scenario::set_dotted;
 use flight::twin::{Observer, Twin, Unobserved};
@@ -32,6 +31,7 @@ use sim::analysis::closed_loop::{
 use sim::analysis::floquet::ShootingOptions;
 use sim::process::{SimSettings, SimStage};
 use sim::{euler_rad, BodyState, FlightSim};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The run id of the analysis' stages (they check it in every header).
@@ -539,69 +539,52 @@ pub fn analyze(
 // ---------------------------------------------------------------------------------------------
 // `flyloop analyze closed-loop`
 
-/// Arguments of `flyloop analyze closed-loop`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct ClosedLoopArgs {
+/// Options of `flyloop analyze closed-loop` (the launcher parses them; see its `ClosedLoopArgs`).
+#[derive(Debug, Clone)]
+pub struct ClosedLoopOptions {
     /// Scenario file; default: the embedded default scenario (its perturbation is ignored).
     pub scenario: Option<PathBuf>,
     /// Override a scenario field by its dotted path, e.g.
     /// `--set schedule.delay_wingbeats=0.25`.
-    #[arg(long = "set", value_name = "PATH=VALUE")]
     pub sets: Vec<String>,
     /// Print JSON instead of text.
-    #[arg(long)]
     pub json: bool,
     /// Refuse a Ts whose period with the wingbeat (the least common multiple: p wingbeats for
     /// Ts = p/q) is longer than this, wingbeats.
-    #[arg(long, default_value_t = 64, value_parser = whole(1, 100_000).parser::<u64>())]
     pub max_period_wingbeats: u64,
     /// Also find the largest stable delay Td for the scenario's Ts (scan, then bisection on
     /// the largest multiplier's modulus).
-    #[arg(long)]
     pub critical_delay: bool,
     /// The critical delay against Ts over FROM:TO:STEP wingbeats (CSV and PNG/SVG in --out).
-    #[arg(long, value_name = "FROM:TO:STEP")]
     pub sweep_ts: Option<String>,
     /// Largest delay searched, wingbeats.
-    #[arg(long, default_value_t = 4.0, value_parser = above(0.0, flight::settings::MAX_DELAY_WINGBEATS).parser::<f64>())]
     pub max_delay_wingbeats: f64,
     /// Step of the delay scan before bisection, wingbeats.
-    #[arg(long, default_value_t = 0.125, value_parser = number(1e-4, flight::settings::MAX_DELAY_WINGBEATS).parser::<f64>())]
     pub delay_scan_step: f64,
     /// Bisection stops when the bracket is this narrow, wingbeats.
-    #[arg(long, default_value_t = 1.0 / 256.0, value_parser = number(1e-9, 1.0).parser::<f64>())]
     pub delay_tolerance: f64,
     /// Choose the gains: the (K_THETA, K_OMEGA) of the grid (--k-theta, --k-omega) whose pitch
     /// modes (every multiplier but the heave mode's) have the smallest largest modulus at the
     /// scenario's Ts and Td among those whose controlled orbit's steady pitch offset is at most
     /// --max-offset-deg, refined on a grid ten times finer around the best.
-    #[arg(long)]
     pub tune_gains: bool,
     /// The gain rule's bound on the controlled orbit's steady pitch offset (its mean pitch
     /// minus the uncontrolled hover orbit's), degrees.
-    #[arg(long, default_value_t = 0.5, value_parser = above(0.0, 90.0).parser::<f64>())]
     pub max_offset_deg: f64,
     /// Grid of K_THETA for --tune-gains, FROM:TO:STEP (rad per rad).
-    #[arg(long, default_value = "-1.0:-0.05:0.05", allow_hyphen_values = true)]
     pub k_theta: String,
     /// Grid of K_OMEGA for --tune-gains, FROM:TO:STEP (rad per rad/s).
-    #[arg(long, default_value = "-0.008:0.0:0.0005", allow_hyphen_values = true)]
     pub k_omega: String,
     /// Where the sweep's CSV and figures go.
-    #[arg(long, default_value = "runs/analysis/closed-loop")]
     pub out: PathBuf,
     /// Threads (default: every core); results do not depend on it.
-    #[arg(long, value_parser = whole(1, 1024).parser::<usize>())]
     pub jobs: Option<usize>,
     /// Relative finite-difference step of the monodromy matrix.
-    #[arg(long, default_value_t = 1e-5, value_parser = above(0.0, 0.1).parser::<f64>())]
     pub fd_eps: f64,
     /// With --sweep-ts: at every Ts and every delay of FROM:TO:STEP, compare the linear
     /// verdict with a nonlinear flight from a 5-degree pitch-up start (agreement.csv).
-    #[arg(long, value_name = "FROM:TO:STEP")]
     pub agreement_delays: Option<String>,
     /// Length of those flights, wingbeats.
-    #[arg(long, default_value_t = 240, value_parser = whole(1, 100_000).parser::<u64>())]
     pub flight_wingbeats: u64,
 }
 
@@ -624,7 +607,7 @@ pub fn grid(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
         .collect())
 }
 
-fn sets_of(args: &ClosedLoopArgs) -> anyhow::Result<LoopSetup> {
+fn sets_of(args: &ClosedLoopOptions) -> anyhow::Result<LoopSetup> {
     let r = flight::scenario::load(args.scenario.as_deref(), &args.sets)?;
     let base = std::env::current_dir()?;
     LoopSetup::new(&r.table, &base)
@@ -632,7 +615,7 @@ fn sets_of(args: &ClosedLoopArgs) -> anyhow::Result<LoopSetup> {
 
 /// The largest multiplier's modulus at delay `td` (infinite when no orbit is found: the loop
 /// is not steady there).
-fn modulus_at(setup: &LoopSetup, td: f64, args: &ClosedLoopArgs) -> anyhow::Result<f64> {
+fn modulus_at(setup: &LoopSetup, td: f64, args: &ClosedLoopOptions) -> anyhow::Result<f64> {
     let s = setup.with(&[("schedule.delay_wingbeats", format!("{td}"))])?;
     match analyze(&s, args.max_period_wingbeats, args.fd_eps) {
         Ok((_, a)) => Ok(a.max_modulus),
@@ -645,7 +628,7 @@ fn modulus_at(setup: &LoopSetup, td: f64, args: &ClosedLoopArgs) -> anyhow::Resu
 type Search = (Option<f64>, Vec<(f64, f64)>);
 
 /// The critical delay for the setup's Ts: `None` when unstable at Td = 0.
-fn critical_delay(setup: &LoopSetup, args: &ClosedLoopArgs) -> anyhow::Result<Search> {
+fn critical_delay(setup: &LoopSetup, args: &ClosedLoopOptions) -> anyhow::Result<Search> {
     let mut trace = Vec::new();
     let c = sim::analysis::closed_loop::critical_value(
         0.0,
@@ -674,13 +657,13 @@ fn multipliers_json(a: &ClosedLoopAnalysis) -> Vec<serde_json::Value> {
 }
 
 /// Runs `flyloop analyze closed-loop`.
-pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
+pub fn run_closed_loop(args: &ClosedLoopOptions, out: &mut dyn Write) -> anyhow::Result<()> {
     let setup = sets_of(args)?;
     if let Some(s) = &args.sweep_ts {
-        return sweep_ts(&setup, s, args);
+        return sweep_ts(&setup, s, args, out);
     }
     if args.tune_gains {
-        return tune_gains(&setup, args);
+        return tune_gains(&setup, args, out);
     }
     let t0 = std::time::Instant::now();
     let (lp, a, offset) = analyze_with_offset(&setup, args.max_period_wingbeats, args.fd_eps)?;
@@ -729,10 +712,11 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
             v["critical_delay_wingbeats"] = serde_json::json!(c);
             v["critical_delay_search"] = serde_json::json!(trace);
         }
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(());
     }
-    println!(
+    writeln!(
+        out,
         "closed loop: Ts = {} wingbeat(s), Td = {} wingbeat(s): periodic over {} wingbeat(s), \
          {} measurement(s); every command acts {} after its sensing time",
         sched.sensing_interval_wb,
@@ -740,8 +724,9 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
         lp.period_wingbeats(),
         lp.measurements_per_period(),
         applied.describe()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "orbit: Newton shooting, {} iteration(s), residual {residual:.1e}{}",
         a.orbit.iterations,
         if a.orbit.converged {
@@ -749,23 +734,28 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
         } else {
             " (stalled above the target: a multiplier is near +1)"
         }
-    );
+    )?;
     for (n, x) in a.names.iter().zip(&a.orbit.x) {
-        println!("  {n:<40} {x:+.6e}");
+        writeln!(out, "  {n:<40} {x:+.6e}")?;
     }
-    println!("multipliers over the period (modulus, argument in degrees, per wingbeat):");
+    writeln!(
+        out,
+        "multipliers over the period (modulus, argument in degrees, per wingbeat):"
+    )?;
     for m in &a.modes {
-        println!(
+        writeln!(
+            out,
             "  {:+.6} {:+.6}i   |mu| = {:.6}   arg = {:+8.2}   {:.6}/wingbeat",
             m.value.re,
             m.value.im,
             m.modulus(),
             m.value.arg().to_degrees(),
             m.modulus().powf(1.0 / a.period)
-        );
+        )?;
     }
     let e = a.e_folding();
-    println!(
+    writeln!(
+        out,
         "largest modulus {:.6}: {} by {:.6} per wingbeat ({} in {:.1} wingbeats)",
         a.max_modulus,
         if a.stable() { "decays" } else { "grows" },
@@ -776,24 +766,27 @@ pub fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<()> {
             "e-folds"
         },
         e.abs()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "largest modulus of the pitch modes (all but the heave mode): {:.6}",
         pitch_modulus(&a)
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "steady pitch offset (the orbit's mean pitch minus the uncontrolled hover orbit's): \
          {offset:+.3} degrees"
-    );
-    println!("stable: {}", a.stable());
+    )?;
+    writeln!(out, "stable: {}", a.stable())?;
     if let Some((c, _)) = crit {
         match c {
-            Some(c) if c >= args.max_delay_wingbeats => println!(
+            Some(c) if c >= args.max_delay_wingbeats => writeln!(
+                out,
                 "critical delay: stable at every delay up to {} wingbeats",
                 args.max_delay_wingbeats
-            ),
-            Some(c) => println!("critical delay: {c:.4} wingbeats"),
-            None => println!("critical delay: none (unstable at Td = 0)"),
+            )?,
+            Some(c) => writeln!(out, "critical delay: {c:.4} wingbeats")?,
+            None => writeln!(out, "critical delay: none (unstable at Td = 0)")?,
         }
     }
     Ok(())
@@ -824,7 +817,7 @@ fn parallel<T: Sync, R: Send>(items: &[T], jobs: usize, f: &(dyn Fn(&T) -> R + S
         .collect()
 }
 
-fn jobs(args: &ClosedLoopArgs) -> usize {
+fn jobs(args: &ClosedLoopOptions) -> usize {
     args.jobs.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -850,7 +843,7 @@ fn sweep_row(
     setup: &LoopSetup,
     ts: f64,
     agreement: Option<&[f64]>,
-    args: &ClosedLoopArgs,
+    args: &ClosedLoopOptions,
 ) -> SweepRow {
     let t = std::time::Instant::now();
     let run = || -> anyhow::Result<(u64, Search)> {
@@ -903,7 +896,7 @@ fn sweep_row(
 
 /// `agreement.csv`: at each (Ts, Td) checked, the linear verdict against a flight's, and the
 /// share that agree away from the critical delay.
-fn write_agreement(rows: &[SweepRow], args: &ClosedLoopArgs) -> anyhow::Result<()> {
+fn write_agreement(rows: &[SweepRow], args: &ClosedLoopOptions) -> anyhow::Result<()> {
     use std::fmt::Write as _;
     let mut a = String::from(
         "Ts_wingbeats,Td_wingbeats,max_modulus,linear_stable,flight_settles,distance_to_critical_delay,away,agree\n",
@@ -946,7 +939,12 @@ fn write_agreement(rows: &[SweepRow], args: &ClosedLoopArgs) -> anyhow::Result<(
     Ok(())
 }
 
-fn sweep_ts(setup: &LoopSetup, spec: &str, args: &ClosedLoopArgs) -> anyhow::Result<()> {
+fn sweep_ts(
+    setup: &LoopSetup,
+    spec: &str,
+    args: &ClosedLoopOptions,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     let values = grid(spec, "--sweep-ts")?;
     let agreement = match &args.agreement_delays {
         Some(d) => Some(grid(d, "--agreement-delays")?),
@@ -1024,7 +1022,8 @@ fn sweep_ts(setup: &LoopSetup, spec: &str, args: &ClosedLoopArgs) -> anyhow::Res
         stem.display()
     );
     if args.json {
-        println!(
+        writeln!(
+            out,
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "wall_s": wall,
@@ -1037,9 +1036,9 @@ fn sweep_ts(setup: &LoopSetup, spec: &str, args: &ClosedLoopArgs) -> anyhow::Res
                     "error": r.critical.as_ref().err(),
                 })).collect::<Vec<_>>(),
             }))?
-        );
+        )?;
     } else {
-        print!("{csv}");
+        write!(out, "{csv}")?;
     }
     Ok(())
 }
@@ -1099,7 +1098,11 @@ pub fn best_gain_point(points: &[GainPoint], max_offset_deg: f64) -> Option<Gain
         })
 }
 
-fn tune_gains(setup: &LoopSetup, args: &ClosedLoopArgs) -> anyhow::Result<()> {
+fn tune_gains(
+    setup: &LoopSetup,
+    args: &ClosedLoopOptions,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     let kt = grid(&args.k_theta, "--k-theta")?;
     let kw = grid(&args.k_omega, "--k-omega")?;
     let bound = args.max_offset_deg;
@@ -1149,7 +1152,8 @@ fn tune_gains(setup: &LoopSetup, args: &ClosedLoopArgs) -> anyhow::Result<()> {
         let pt = |p: &GainPoint| {
             serde_json::json!([p.k_theta, p.k_omega, p.pitch_modulus, p.offset_deg])
         };
-        println!(
+        writeln!(
+            out,
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "rule": format!("minimise the largest modulus of the pitch modes' closed-loop multipliers (every mode but the heave mode, whose eigenvector is largest in the vertical velocity) among the gains whose controlled orbit's steady pitch offset is at most {bound} degrees in size, over the coarse grid, then over a grid ten times finer within one coarse step of the best"),
@@ -1164,21 +1168,21 @@ fn tune_gains(setup: &LoopSetup, args: &ClosedLoopArgs) -> anyhow::Result<()> {
                 "grid": cp.iter().map(pt).collect::<Vec<_>>(),
                 "fine_grid": fp.iter().map(pt).collect::<Vec<_>>(),
             }))?
-        );
+        )?;
     } else {
-        println!(
+        writeln!(out,
             "gains minimising the largest pitch-mode multiplier (all but the heave mode) at Ts = {}, Td = {}, with the steady pitch offset at most {bound} degrees (grid K_THETA {}, K_OMEGA {}, {} points, then 441 points ten times finer around the best):",
             sched.sensing_interval_wb, sched.delay_wb, args.k_theta, args.k_omega, coarse.len()
-        );
+        )?;
         for (what, b) in [("coarse", b0), ("fine", b1)] {
-            println!(
+            writeln!(out,
                 "  {what:<7} K_THETA = {:?}, K_OMEGA = {:?}: max |mu| = {:.6} ({:.6} per wingbeat), steady pitch offset {:+.3} degrees",
                 b.k_theta,
                 b.k_omega,
                 b.pitch_modulus,
                 per_wb(b.pitch_modulus),
                 b.offset_deg
-            );
+            )?;
         }
     }
     Ok(())

@@ -35,7 +35,6 @@
 pub mod chromium;
 
 use anyhow::{anyhow, bail, Context};
-use clap::Args;
 use glam::{DMat3, DQuat};
 use protocol::rundir::{self, timeseries as ts, Csv, Schema};
 use serde_json::{json, Value};
@@ -58,32 +57,27 @@ pub const MIN_SAMPLES_PER_WINGBEAT: usize = 8;
 /// Tile size of the frame strip, pixels.
 const STRIP_TILE: (u32, u32) = (320, 270);
 
-/// Arguments of `flyloop view`.
-#[derive(Debug, Clone, Args)]
-pub struct ViewArgs {
+/// Options of `flyloop view` (the launcher parses them; see its `ViewArgs`).
+#[derive(Debug, Clone)]
+pub struct ViewOptions {
     /// A run directory written by `flyloop run`.
     pub run_dir: PathBuf,
     /// The HTML file to write; default: RUN_DIR/view.html.
-    #[arg(long, value_name = "FILE.html")]
     pub out: Option<PathBuf>,
     /// Most frames to embed: longer runs keep fewer samples per wingbeat (not under 8), then
     /// every k-th wingbeat.
-    #[arg(long, default_value_t = 6000)]
     pub max_frames: usize,
     /// Also render a strip of key moments to DIR/strip.png with the same page in headless
     /// Chromium.
-    #[arg(long, value_name = "DIR")]
     pub frames: Option<PathBuf>,
     /// Wingbeats shown in the strip, comma-separated; default: picked from the attitude error.
-    #[arg(long, value_delimiter = ',', value_name = "WINGBEATS")]
     pub at: Vec<f64>,
     /// The Chromium executable for --frames.
-    #[arg(long, default_value = "chromium")]
     pub chromium: PathBuf,
 }
 
-/// `flyloop view`.
-pub fn run_view(a: &ViewArgs) -> anyhow::Result<()> {
+/// `flyloop view`: writes the page (and the strip), and says so on `log`.
+pub fn run_view(a: &ViewOptions, log: &mut dyn std::io::Write) -> anyhow::Result<()> {
     let run = RunData::load(&a.run_dir)?;
     let html = render_html(&run, a.max_frames)?;
     let out = a
@@ -91,13 +85,14 @@ pub fn run_view(a: &ViewArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| a.run_dir.join(rundir::VIEW));
     std::fs::write(&out, &html).with_context(|| format!("cannot write {}", out.display()))?;
-    eprintln!(
+    writeln!(
+        log,
         "flyloop: viewer written to {} ({:.2} MB, {} frames of {} rows)",
         out.display(),
         html.len() as f64 / 1e6,
         run.decimate(a.max_frames).len(),
         run.rows.len()
-    );
+    )?;
     if let Some(dir) = &a.frames {
         let at = if a.at.is_empty() {
             run.key_moments()
@@ -105,14 +100,15 @@ pub fn run_view(a: &ViewArgs) -> anyhow::Result<()> {
             a.at.clone()
         };
         let png = render_strip(&a.chromium, &out, dir, &at)?;
-        eprintln!(
+        writeln!(
+            log,
             "flyloop: frame strip of wingbeats {} written to {}",
             at.iter()
                 .map(|w| format!("{w}"))
                 .collect::<Vec<_>>()
                 .join(", "),
             png.display()
-        );
+        )?;
     }
     Ok(())
 }

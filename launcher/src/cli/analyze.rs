@@ -9,6 +9,7 @@ use studies::bounds::{above, number, whole};
 /// The fastest vertical flight the analyses take, m/s (an assumption: well past what a fruit
 /// fly flies, so that only nonsense is refused).
 const MAX_SPEED: f64 = 10.0;
+use studies::closed_loop::ClosedLoopOptions;
 use studies::stability;
 
 /// The analyses.
@@ -22,7 +23,7 @@ pub enum AnalyzeCommand {
     Floquet(FloquetArgs),
     /// Floquet multipliers of the controlled loop (sim, sensors, circuit; sampled every Ts,
     /// acting Td later) over its period; the critical delay; its sweep over Ts; gains by rule.
-    ClosedLoop(studies::closed_loop::ClosedLoopArgs),
+    ClosedLoop(ClosedLoopArgs),
 }
 
 /// Options shared by both analyses.
@@ -93,6 +94,98 @@ pub struct FloquetArgs {
     pub plot: PathBuf,
 }
 
+/// Arguments of `flyloop analyze closed-loop`.
+#[derive(Debug, Clone, Args)]
+pub struct ClosedLoopArgs {
+    /// Scenario file; default: the embedded default scenario (its perturbation is ignored).
+    pub scenario: Option<PathBuf>,
+    /// Override a scenario field by its dotted path, e.g.
+    /// `--set schedule.delay_wingbeats=0.25`.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub sets: Vec<String>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Refuse a Ts whose period with the wingbeat (the least common multiple: p wingbeats for
+    /// Ts = p/q) is longer than this, wingbeats.
+    #[arg(long, default_value_t = 64, value_parser = whole(1, 100_000).parser::<u64>())]
+    pub max_period_wingbeats: u64,
+    /// Also find the largest stable delay Td for the scenario's Ts (scan, then bisection on
+    /// the largest multiplier's modulus).
+    #[arg(long)]
+    pub critical_delay: bool,
+    /// The critical delay against Ts over FROM:TO:STEP wingbeats (CSV and PNG/SVG in --out).
+    #[arg(long, value_name = "FROM:TO:STEP")]
+    pub sweep_ts: Option<String>,
+    /// Largest delay searched, wingbeats.
+    #[arg(long, default_value_t = 4.0, value_parser = above(0.0, flight::settings::MAX_DELAY_WINGBEATS).parser::<f64>())]
+    pub max_delay_wingbeats: f64,
+    /// Step of the delay scan before bisection, wingbeats.
+    #[arg(long, default_value_t = 0.125, value_parser = number(1e-4, flight::settings::MAX_DELAY_WINGBEATS).parser::<f64>())]
+    pub delay_scan_step: f64,
+    /// Bisection stops when the bracket is this narrow, wingbeats.
+    #[arg(long, default_value_t = 1.0 / 256.0, value_parser = number(1e-9, 1.0).parser::<f64>())]
+    pub delay_tolerance: f64,
+    /// Choose the gains: the (K_THETA, K_OMEGA) of the grid (--k-theta, --k-omega) whose pitch
+    /// modes (every multiplier but the heave mode's) have the smallest largest modulus at the
+    /// scenario's Ts and Td among those whose controlled orbit's steady pitch offset is at most
+    /// --max-offset-deg, refined on a grid ten times finer around the best.
+    #[arg(long)]
+    pub tune_gains: bool,
+    /// The gain rule's bound on the controlled orbit's steady pitch offset (its mean pitch
+    /// minus the uncontrolled hover orbit's), degrees.
+    #[arg(long, default_value_t = 0.5, value_parser = above(0.0, 90.0).parser::<f64>())]
+    pub max_offset_deg: f64,
+    /// Grid of K_THETA for --tune-gains, FROM:TO:STEP (rad per rad).
+    #[arg(long, default_value = "-1.0:-0.05:0.05", allow_hyphen_values = true)]
+    pub k_theta: String,
+    /// Grid of K_OMEGA for --tune-gains, FROM:TO:STEP (rad per rad/s).
+    #[arg(long, default_value = "-0.008:0.0:0.0005", allow_hyphen_values = true)]
+    pub k_omega: String,
+    /// Where the sweep's CSV and figures go.
+    #[arg(long, default_value = "runs/analysis/closed-loop")]
+    pub out: PathBuf,
+    /// Threads (default: every core); results do not depend on it.
+    #[arg(long, value_parser = whole(1, 1024).parser::<usize>())]
+    pub jobs: Option<usize>,
+    /// Relative finite-difference step of the monodromy matrix.
+    #[arg(long, default_value_t = 1e-5, value_parser = above(0.0, 0.1).parser::<f64>())]
+    pub fd_eps: f64,
+    /// With --sweep-ts: at every Ts and every delay of FROM:TO:STEP, compare the linear
+    /// verdict with a nonlinear flight from a 5-degree pitch-up start (agreement.csv).
+    #[arg(long, value_name = "FROM:TO:STEP")]
+    pub agreement_delays: Option<String>,
+    /// Length of those flights, wingbeats.
+    #[arg(long, default_value_t = 240, value_parser = whole(1, 100_000).parser::<u64>())]
+    pub flight_wingbeats: u64,
+}
+
+impl ClosedLoopArgs {
+    /// The library's options (the same fields, parsed and range-checked).
+    pub fn options(&self) -> ClosedLoopOptions {
+        ClosedLoopOptions {
+            scenario: self.scenario.clone(),
+            sets: self.sets.clone(),
+            json: self.json,
+            max_period_wingbeats: self.max_period_wingbeats,
+            critical_delay: self.critical_delay,
+            sweep_ts: self.sweep_ts.clone(),
+            max_delay_wingbeats: self.max_delay_wingbeats,
+            delay_scan_step: self.delay_scan_step,
+            delay_tolerance: self.delay_tolerance,
+            tune_gains: self.tune_gains,
+            max_offset_deg: self.max_offset_deg,
+            k_theta: self.k_theta.clone(),
+            k_omega: self.k_omega.clone(),
+            out: self.out.clone(),
+            jobs: self.jobs,
+            fd_eps: self.fd_eps,
+            agreement_delays: self.agreement_delays.clone(),
+            flight_wingbeats: self.flight_wingbeats,
+        }
+    }
+}
+
 pub fn run(cmd: &AnalyzeCommand) -> anyhow::Result<()> {
     let out = &mut std::io::stdout().lock();
     match cmd {
@@ -121,7 +214,7 @@ pub fn run(cmd: &AnalyzeCommand) -> anyhow::Result<()> {
             },
             out,
         ),
-        AnalyzeCommand::ClosedLoop(a) => studies::closed_loop::run_closed_loop(a),
+        AnalyzeCommand::ClosedLoop(a) => studies::closed_loop::run_closed_loop(&a.options(), out),
     }
 }
 

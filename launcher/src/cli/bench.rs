@@ -144,3 +144,26 @@ pub fn cosim(a: &BenchCosimArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of the hidden `flyloop bench ring-relay` (a ring member).
+#[derive(Debug, Clone, Args)]
+pub struct RingRelayArgs {
+    #[arg(long)]
+    pub run_id: String,
+    /// 1 or 2: which hop this member answers.
+    #[arg(long)]
+    pub hop: u8,
+    #[arg(long)]
+    pub rounds: u64,
+}
+
+impl RingRelayArgs {
+    /// The library's options (the same fields).
+    pub fn options(&self) -> flight::ring::RingRelayOptions {
+        flight::ring::RingRelayOptions {
+            run_id: self.run_id.clone(),
+            hop: self.hop,
+            rounds: self.rounds,
+        }
+    }
+}

@@ -16,20 +16,16 @@ use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Arguments of `flyloop-sim serve` (the launcher passes them).
-#[derive(Debug, Clone, clap::Args)]
-pub struct ServeArgs {
+/// Options of `flyloop-sim serve` (the launcher passes them; its `main` parses them).
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
     /// The resolved scenario (the run directory's `scenario.toml`).
-    #[arg(long)]
     pub scenario: PathBuf,
     /// The run directory to write into.
-    #[arg(long)]
     pub run_dir: PathBuf,
     /// The run id, hexadecimal.
-    #[arg(long)]
     pub run_id: String,
     /// This process instance's id.
-    #[arg(long, default_value_t = 1)]
     pub instance: u64,
 }
 
@@ -64,7 +60,7 @@ pub const WAIT_IN_WALL_MODE: &str =
 wall clock, which does not stop; use `hold` or `open-loop` in wall mode, or `wait` in lockstep";
 
 /// Runs the sim process to the end of the run.
-pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+pub fn serve(args: &ServeOptions) -> anyhow::Result<()> {
     let (settings, fallback) = read_settings(&args.scenario)?;
     let run_id = parse_run_id(&args.run_id)?;
     let fault = protocol::fault::from_env("sim", args.instance)
@@ -93,14 +89,12 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     fly(&node, &ports, &waitset, stage, point)
 }
 
-/// Arguments of `flyloop-sim worker` (a trio's launcher passes them).
-#[derive(Debug, Clone, clap::Args)]
-pub struct WorkerArgs {
+/// Options of `flyloop-sim worker` (a trio's launcher passes them; its `main` parses them).
+#[derive(Debug, Clone)]
+pub struct WorkerOptions {
     /// The trio's id, hexadecimal (the namespace of its iceoryx2 services).
-    #[arg(long)]
     pub trio: String,
     /// This process instance's id.
-    #[arg(long, default_value_t = 1)]
     pub instance: u64,
 }
 
@@ -110,7 +104,7 @@ const TRIO_PEERS: [u64; 2] = [2, 3];
 /// Runs the sim worker of a trio: opens the trio's services once, then flies point after point
 /// (each with a stage built afresh from the point's scenario, writing into the point's run
 /// directory what `serve` writes), until told to stop.
-pub fn worker(args: &WorkerArgs) -> anyhow::Result<()> {
+pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
     let trio = parse_run_id(&args.trio)?;
     let ns = RunNamespace::new(trio);
     let node = ns.node("sim")?;
