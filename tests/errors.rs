@@ -52,8 +52,8 @@ fn a_peer_of_another_protocol_version_is_refused() {
     let run_dir = d.join("run");
     std::fs::create_dir_all(&run_dir).unwrap();
     let id = format!(
-        "{:016x}",
-        0x5eed_0000_0000_0000u64 | std::process::id() as u64
+        "{}",
+        protocol::RunId(0x5eed_0000_0000_0000u64 | std::process::id() as u64)
     );
     let start = |exe: &str, extra: &[&str]| {
         let mut c = Command::new(bin_dir().join(exe));

@@ -135,7 +135,11 @@ fn assert_trios_cleaned(events: &[serde_json::Value]) {
     for e in events.iter().filter(|e| e["event"] == "trio_started") {
         let id = u64::from_str_radix(e["trio"].as_str().unwrap(), 16).unwrap();
         let left = protocol::services::RunNamespace::new(id).leftover_files();
-        assert!(left.is_empty(), "trio {id:016x} left {left:?}");
+        assert!(
+            left.is_empty(),
+            "trio {id} left {left:?}",
+            id = protocol::RunId(id)
+        );
     }
 }
 

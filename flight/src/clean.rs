@@ -108,7 +108,7 @@ fn holder_text(run_dir: &Path, run_id: Option<u64>) -> String {
     json!({
         "pid": std::process::id(),
         "run_dir": dir,
-        "run_id": run_id.map(|i| format!("{i:016x}")),
+        "run_id": run_id.map(|i| protocol::RunId(i).to_string()),
         "started_unix_s": started,
     })
     .to_string()
@@ -161,7 +161,7 @@ fn iox_dir() -> PathBuf {
 }
 
 fn namespace_lock_path(run_id: u64) -> PathBuf {
-    iox_dir().join(format!("{run_id:016x}.lock"))
+    iox_dir().join(format!("{run_id}.lock", run_id = protocol::RunId(run_id)))
 }
 
 /// The namespace lock of a run: held by its launcher while the run can have shared memory.
@@ -181,12 +181,16 @@ pub fn lock_namespace(run_id: u64, run_dir: &Path) -> anyhow::Result<FileLock> {
             Err(other) if other.is_empty() => {
                 std::thread::sleep(Duration::from_millis(10));
             }
-            Err(other) => bail!("run id {run_id:016x} is in use ({other})"),
+            Err(other) => bail!(
+                "run id {run_id} is in use ({other})",
+                run_id = protocol::RunId(run_id)
+            ),
         }
     }
     bail!(
-        "run id {run_id:016x}: its lock file {} stayed held by a process that names no run",
-        path.display()
+        "run id {run_id}: its lock file {} stayed held by a process that names no run",
+        path.display(),
+        run_id = protocol::RunId(run_id)
     )
 }
 
@@ -410,7 +414,7 @@ fn finish_abandoned(run_dir: &Path, run_id: u64) -> bool {
     let Ok(mut m) = serde_json::from_str::<serde_json::Value>(&text) else {
         return false;
     };
-    if m["finished"] != json!(false) || m["run_id"] != json!(format!("{run_id:016x}")) {
+    if m["finished"] != json!(false) || m["run_id"] != json!(protocol::RunId(run_id).to_string()) {
         return false;
     }
     let why = "the launcher died during the run (found dead by a later flyloop)";
@@ -486,7 +490,9 @@ pub fn clean_dead_runs() -> CleanReport {
                 Ok(Found::Gone) => {
                     // Another cleaner removed the run while this one waited, or the run ended.
                     if ns.leftover_files().is_empty() {
-                        report.cleaned_by_another.push(format!("{id:016x}"));
+                        report
+                            .cleaned_by_another
+                            .push(protocol::RunId(id).to_string());
                         continue;
                     }
                     // Files without a lock: judged as a lockless run's.
@@ -497,9 +503,10 @@ pub fn clean_dead_runs() -> CleanReport {
                 }
                 Ok(Found::Held { launcher_pid }) => {
                     report.left.push(format!(
-                        "run {id:016x}: its lock {} is still held, {} s on, by a process other than its launcher (process {launcher_pid}, gone): another flyloop cleaning it; run `flyloop clean` again when it is done",
+                        "run {id}: its lock {} is still held, {} s on, by a process other than its launcher (process {launcher_pid}, gone): another flyloop cleaning it; run `flyloop clean` again when it is done",
                         lock_path.display(),
-                        CLEANER_WAIT.as_secs()
+                        CLEANER_WAIT.as_secs(),
+                        id = protocol::RunId(id)
                     ));
                     continue;
                 }
@@ -514,7 +521,7 @@ pub fn clean_dead_runs() -> CleanReport {
             continue;
         }
         report.files += ns.remove_files();
-        report.runs.push(format!("{id:016x}"));
+        report.runs.push(protocol::RunId(id).to_string());
         if let Some(d) = run_dir {
             if finish_abandoned(&d, id) {
                 report.finished_dirs.push(d);
@@ -560,7 +567,8 @@ mod tests {
     use super::*;
 
     fn scratch_dir(id: u64) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("flyloop-lock-test-{id:016x}"));
+        let d =
+            std::env::temp_dir().join(format!("flyloop-lock-test-{id}", id = protocol::RunId(id)));
         std::fs::create_dir_all(&d).unwrap();
         d
     }
@@ -592,7 +600,7 @@ mod tests {
         let abandon = |events_text: &str| {
             let id = crate::procs::new_run_id();
             let d = scratch_dir(id);
-            let manifest = json!({"finished": false, "run_id": format!("{id:016x}")});
+            let manifest = json!({"finished": false, "run_id": protocol::RunId(id).to_string()});
             std::fs::write(d.join(protocol::rundir::MANIFEST), manifest.to_string()).unwrap();
             let events = d.join(protocol::rundir::EVENTS);
             std::fs::write(&events, events_text).unwrap();
@@ -660,7 +668,7 @@ mod tests {
             .duration_since(SystemTime::UNIX_EPOCH)
             .unwrap()
             .as_secs();
-        let holder = json!({"pid": pid, "run_dir": d, "run_id": format!("{id:016x}"), "started_unix_s": started});
+        let holder = json!({"pid": pid, "run_dir": d, "run_id": protocol::RunId(id).to_string(), "started_unix_s": started});
         let path = namespace_lock_path(id);
         std::fs::write(&path, holder.to_string()).unwrap();
         let shm = PathBuf::from(format!("/dev/shm/{}test", RunNamespace::new(id).prefix()));
@@ -683,7 +691,7 @@ mod tests {
             !lock_left && !shm_left,
             "clean_dead_runs returned with the dead run's files there (lock {lock_left}, shared memory {shm_left}): {r:?}"
         );
-        let name = format!("{id:016x}");
+        let name = protocol::RunId(id).to_string();
         assert!(
             r.cleaned_by_another.contains(&name) || r.runs.contains(&name),
             "{r:?}"

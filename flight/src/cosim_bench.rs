@@ -241,7 +241,8 @@ pub fn measure(wingbeats: u64, repeats: u32) -> anyhow::Result<serde_json::Value
         bail!("--repeats must be at least 1");
     }
     let load_before = load_average();
-    let root = std::env::temp_dir().join(format!("flyloop-bench-{:016x}", new_run_id()));
+    let root =
+        std::env::temp_dir().join(format!("flyloop-bench-{}", protocol::RunId(new_run_id())));
     let result = measure_in(&root, wingbeats, repeats, load_before);
     let _ = std::fs::remove_dir_all(&root);
     result

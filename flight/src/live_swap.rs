@@ -93,8 +93,10 @@ mod tests {
     use super::*;
 
     fn scratch(name: &str) -> PathBuf {
-        let d =
-            std::env::temp_dir().join(format!("flyloop-live-swap-{name}-{:016x}", new_run_id()));
+        let d = std::env::temp_dir().join(format!(
+            "flyloop-live-swap-{name}-{}",
+            protocol::RunId(new_run_id())
+        ));
         std::fs::create_dir_all(&d).unwrap();
         d
     }

@@ -90,7 +90,7 @@ pub fn floor(rounds: u64, pin: bool) -> anyhow::Result<RingFloor> {
             "bench",
             "ring-relay",
             "--run-id",
-            &format!("{run_id:016x}"),
+            &protocol::RunId(run_id).to_string(),
             "--hop",
             &hop.to_string(),
             "--rounds",

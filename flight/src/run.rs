@@ -350,7 +350,10 @@ mod tests {
     #[test]
     fn wall_clock_runs_are_refused_in_process_before_anything_is_written() {
         let r = scenario::load(None, &["clock.mode=\"wall\"".to_string()]).unwrap();
-        let dir = std::env::temp_dir().join(format!("flyloop-run-wall-{:016x}", new_run_id()));
+        let dir = std::env::temp_dir().join(format!(
+            "flyloop-run-wall-{}",
+            protocol::RunId(new_run_id())
+        ));
         let e = run(&r, &dir, Execution::InProcess).unwrap_err().to_string();
         assert!(e.contains("runs only multi-process"), "{e}");
         assert!(!dir.exists());

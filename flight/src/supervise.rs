@@ -361,7 +361,7 @@ impl Supervisor<'_> {
                 "--scenario",
                 &self.scenario_path,
                 "--run-id",
-                &format!("{:016x}", self.run_id),
+                &protocol::RunId(self.run_id).to_string(),
                 "--instance",
                 &instance.to_string(),
             ])
@@ -1171,7 +1171,10 @@ mod tests {
 
     #[test]
     fn a_swap_result_that_cannot_be_written_is_an_event() {
-        let d = std::env::temp_dir().join(format!("flyloop-swap-result-{:016x}", new_run_id()));
+        let d = std::env::temp_dir().join(format!(
+            "flyloop-swap-result-{}",
+            protocol::RunId(new_run_id())
+        ));
         std::fs::create_dir_all(&d).unwrap();
         let mut events = EventLog::create(&d).unwrap();
         let ok = d.join("a.result");
@@ -1189,7 +1192,10 @@ mod tests {
 
     #[test]
     fn the_log_tail_is_the_last_three_lines_that_say_something() {
-        let d = std::env::temp_dir().join(format!("flyloop-log-tail-{:016x}", new_run_id()));
+        let d = std::env::temp_dir().join(format!(
+            "flyloop-log-tail-{}",
+            protocol::RunId(new_run_id())
+        ));
         std::fs::create_dir_all(d.join("logs")).unwrap();
         std::fs::write(d.join("logs/flyloop-sim.log"), "a\nb\n\nc\nd\n\n").unwrap();
         assert_eq!(log_tail(&d, "flyloop-sim"), "b | c | d");

@@ -258,7 +258,7 @@ impl Trio {
             .collect();
         trio.events.log(
             "trio_started",
-            json!({"trio": format!("{id:016x}"), "workers": pids, "cpu": pin}),
+            json!({"trio": protocol::RunId(id).to_string(), "workers": pids, "cpu": pin}),
         );
         trio.await_status(StatusKind::Ready, id, Duration::from_secs(30))
             .context("starting the trio")?;
@@ -281,7 +281,7 @@ impl Trio {
         cmd.args([
             "worker",
             "--trio",
-            &format!("{:016x}", self.id),
+            &protocol::RunId(self.id).to_string(),
             "--instance",
             &instance.to_string(),
         ])
@@ -415,7 +415,7 @@ impl Trio {
         }
         let sequence = self.sequence;
         self.sequence += 1;
-        let extra = json!({"trio": format!("{:016x}", self.id), "trio_point": sequence});
+        let extra = json!({"trio": protocol::RunId(self.id).to_string(), "trio_point": sequence});
         let fly = |scenario: &Path, run_id: u64, events: &mut EventLog| {
             self.fly(scenario, run_dir, run_id, sequence, limit, events)
         };
@@ -444,7 +444,7 @@ impl Trio {
             .collect();
         events.log(
             "trio_point",
-            json!({"trio": format!("{:016x}", self.id), "sequence": sequence, "workers": pids}),
+            json!({"trio": protocol::RunId(self.id).to_string(), "sequence": sequence, "workers": pids}),
         );
         let scenario = std::fs::canonicalize(scenario).unwrap_or_else(|_| scenario.into());
         let dir = std::fs::canonicalize(run_dir).unwrap_or_else(|_| run_dir.into());
@@ -470,7 +470,7 @@ impl Trio {
             events.log("trio_point_failed", json!({"error": format!("{e:#}")}));
             self.events.log(
                 "trio_point_failed",
-                json!({"trio": format!("{:016x}", self.id), "sequence": sequence, "run_dir": run_dir.display().to_string(), "error": format!("{e:#}")}),
+                json!({"trio": protocol::RunId(self.id).to_string(), "sequence": sequence, "run_dir": run_dir.display().to_string(), "error": format!("{e:#}")}),
             );
             self.kill();
         }
@@ -511,7 +511,7 @@ impl Trio {
         self.kill();
         self.events.log(
             "trio_stopped",
-            json!({"trio": format!("{:016x}", self.id), "points": self.sequence}),
+            json!({"trio": protocol::RunId(self.id).to_string(), "points": self.sequence}),
         );
     }
 }

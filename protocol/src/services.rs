@@ -146,19 +146,19 @@ impl RunNamespace {
 
     /// File prefix of every shared-memory file of this run (in `/dev/shm`).
     pub fn prefix(&self) -> String {
-        format!("flyloop_{:016x}_", self.run_id)
+        format!("flyloop_{}_", crate::RunId(self.run_id))
     }
 
     /// Root directory of this run's iceoryx2 files.
     pub fn root_path(&self) -> PathBuf {
         std::env::temp_dir()
             .join("flyloop-iox2")
-            .join(format!("{:016x}", self.run_id))
+            .join(crate::RunId(self.run_id).to_string())
     }
 
     /// The service name of `topic`: `flyloop/<run-id>/<topic>`.
     pub fn service_name(&self, topic: &str) -> String {
-        format!("flyloop/{:016x}/{topic}", self.run_id)
+        format!("flyloop/{}/{topic}", crate::RunId(self.run_id))
     }
 
     /// The iceoryx2 configuration of this run.

@@ -305,8 +305,8 @@ pub fn sweep_bench(o: &SweepBenchOptions) -> anyhow::Result<SweepBench> {
     let cores = flight::cosim_bench::cores();
     let cores_used = o.jobs.min(cores).min(points.max(1));
     let root = std::env::temp_dir().join(format!(
-        "flyloop-bench-sweep-{:016x}",
-        flight::procs::new_run_id()
+        "flyloop-bench-sweep-{}",
+        protocol::RunId(flight::procs::new_run_id())
     ));
     let r = fly_rounds(o, &sweep, &root, cores_used, wingbeats_per_flight);
     let _ = std::fs::remove_dir_all(&root);
