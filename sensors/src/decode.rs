@@ -105,6 +105,9 @@ struct Entry {
     signal: [f64; 2],
     /// Reference waveforms `u_e`, `u_z`, through the same filter as the signal.
     reference: [f64; 2],
+    /// The body's true rate at the sample, body frame, rad/s: never read by the decoder, only
+    /// by [`HalteresSense::mean_body_rate`] (the stage's steady-flight reading).
+    omega_true: [f64; 3],
 }
 
 /// Both halteres: sensilla signals and the decoder.
@@ -247,8 +250,27 @@ impl HalteresSense {
             t_s: s.t_s,
             signal: [out[0], out[1]],
             reference: [out[2], out[3]],
+            omega_true: s.omega_body_rad_s,
         };
         self.len = (self.len + 1).min(cap);
+    }
+
+    /// The body's true rate (body frame, rad/s) averaged over the window of [`HalteresSense::decode`]
+    /// (trapezoid weights), or `None` before a whole cycle has been sensed: the rotation the
+    /// body really made while that reading was taken. Not a sense: the stage uses it once, to
+    /// take the rotation of a perturbed start out of its steady-flight reading
+    /// ([`crate::stage`]).
+    pub fn mean_body_rate(&self) -> Option<glam::DVec3> {
+        let n = self.window_steps;
+        if n == 0 || self.len < n + 1 {
+            return None;
+        }
+        let mut m = glam::DVec3::ZERO;
+        for (j, e) in self.window(0, n).enumerate() {
+            let w = if j == 0 || j == n { 0.5 } else { 1.0 };
+            m += glam::DVec3::from_array(e.omega_true) * w;
+        }
+        Some(m / n as f64)
     }
 
     /// The rates over the last whole haltere cycle, or `None` before one has been sensed.

@@ -37,8 +37,18 @@
 //!    (1950), which a nervous system takes off what it senses. Real halteres cannot tell it
 //!    from rotation (body vibrations synchronous with the haltere beat elicit the reactions
 //!    to real rotations, Nalbach & Hengstenberg 1994). The stage takes the steady-flight
-//!    reading (the rates decoded over the first whole wingbeat of the run, which starts in
-//!    trimmed hover) and subtracts it from every later reading. By default the reading is
+//!    reading and subtracts it from every later reading. The rule: the steady-flight reading
+//!    is what the fly's own wingbeat gives in trimmed hover, which it would have sensed before
+//!    the perturbation; the run starts already perturbed, so the stage takes the rates
+//!    decoded over the first whole wingbeat less the rotation the body really made over that
+//!    same window (its true rate, averaged with the decoder's weights:
+//!    [`crate::decode::HalteresSense::mean_body_rate`]; the one use of the true rates after
+//!    the start, as the integrated attitude starts from the true attitude). On the hover orbit
+//!    that rotation averages to nothing and the reading is the first wingbeat's; after a rate
+//!    start (issue 32 item 19) it no longer holds the start's own rotation, which used to give
+//!    the decoded rate the wrong sign (`omega_body_deg_s = [0, -300, 0]`: -0.43 rad/s against
+//!    +4.8, settling 15 degrees off trim; now 4.76 against 4.76, settling 0.3 degree off).
+//!    By default the reading is
 //!    held: haltere-mediated reactions to a steady rotation do not fade (a steady roll
 //!    elicits a steady compensatory head roll for 8 minutes, Hengstenberg 1988, J Comp
 //!    Physiol A 163:151), so the afferent path is not a high-pass on the scale of a
@@ -72,17 +82,19 @@
 //!
 //! | kind                            | RMS pitch error | recovered | recovery       |
 //! |---------------------------------|-----------------|-----------|----------------|
-//! | `gyro`                          | 0.80 deg        | yes       | 51.1 wingbeats |
-//! | `halteres`                      | 0.90 deg        | yes       | 38.4 wingbeats |
+//! | `gyro`                          | 0.82 deg        | yes       | 60.0 wingbeats |
+//! | `halteres`                      | 0.59 deg        | yes       | 11.8 wingbeats |
 //! | `halteres`, the decoder alone   | diverges        | no        | -              |
 //!
+//! (In-process, measured after the steady-flight reading's rule above; with the reading of the
+//! first wingbeat as it was, the halteres gave 0.70 deg and 32.5 wingbeats.)
+//!
 //! The leak's time constant was chosen in that loop: 4 wingbeats gave 1.06 deg, 6 gave 0.90,
-//! 8 gave 0.90, 10 gave 0.93, 20 gave 1.12, none 2.35 (with the other two steps on). Weak
-//! points: the steady-flight reading is taken over the first wingbeat, so a rotation already
-//! under way then is cancelled as if it were the fly's own (a 30 deg nose-down start
-//! rotates the fly at 1.7 rad/s over that wingbeat, and its RMS pitch error is 2.2 deg
-//! against the gyro's 0.83; from 0 and 15 deg nose-up, 0.30 and 0.55 deg against 0.79); and
-//! the leak gives up the absolute pitch the gyro integrates.
+//! 8 gave 0.90, 10 gave 0.93, 20 gave 1.12, none 2.35 (with the other two steps on, and the
+//! steady-flight reading of the first wingbeat as it then was). A 30 deg nose-down start,
+//! whose rotation over the first wingbeat the old reading cancelled as if it were the fly's
+//! own (RMS 1.40 deg), now gives 0.44 deg. Weak point: the leak gives up the absolute pitch
+//! the gyro integrates.
 //! The leak suits the PD, not the circuits with an integral term: `pid-pitch` on halteres
 //! does not recover with the default leak (RMS 12.6 deg), and does with a leak of 20
 //! wingbeats (0.98 deg, the gyro 0.28 deg); `pid-3axis` on halteres recovers with none of
@@ -158,8 +170,8 @@ pub struct SensorsConfig {
     /// Not available for `attitude`. Default: none.
     pub lowpass_hz: Option<f64>,
     /// Reafference cancellation (kind `halteres` only): subtract from the decoded rates the
-    /// reading of steady flight, taken over the first whole wingbeat of the run. Not given:
-    /// on.
+    /// reading of steady flight, taken over the first whole wingbeat of the run less the
+    /// rotation the body made over it (the module docs, step 1). Not given: on.
     pub cancel_reafference: Option<bool>,
     /// Adaptation of that steady-flight reading (kind `halteres` only): it follows the decoded
     /// rates with this time constant, wingbeats (1 to 1000000), a first-order high-pass on the
@@ -618,7 +630,8 @@ impl SensorStage {
                                         d.roll_rad_s,
                                         d.yaw_rad_s,
                                     );
-                                    self.adapt(raw, s.t_s, f_hz)
+                                    let moved = h.mean_body_rate().unwrap_or(DVec3::ZERO);
+                                    self.adapt(raw, moved, s.t_s, f_hz)
                                 }
                                 None => self.omega_own,
                             }
@@ -661,13 +674,14 @@ impl SensorStage {
     }
 
     /// The decoded rate `raw` at `t_s` with the steady-flight reading taken off: the first
-    /// rate read, held, or followed by a first-order low-pass when adaptation is on.
-    fn adapt(&mut self, raw: DVec3, t_s: f64, f_hz: f64) -> DVec3 {
+    /// rate read less `moved`, the rotation the body made over that reading's window (see the
+    /// module docs, step 1), held, or followed by a first-order low-pass when adaptation is on.
+    fn adapt(&mut self, raw: DVec3, moved: DVec3, t_s: f64, f_hz: f64) -> DVec3 {
         if !self.cancel {
             return raw;
         }
         let b = match self.baseline {
-            None => raw,
+            None => raw - moved,
             Some((b, t0)) if self.adapt_wb > 0.0 => {
                 let k = 1.0 - (-(t_s - t0) * f_hz / self.adapt_wb).exp();
                 b + (raw - b) * k
