@@ -19,6 +19,10 @@ pub const SHIPPED: &[(&str, &str)] = &[
         include_str!("../../circuits/pd-time-delayed.toml"),
     ),
     ("pid-3axis", include_str!("../../circuits/pid-3axis.toml")),
+    (
+        "pd-time-delayed-3axis",
+        include_str!("../../circuits/pd-time-delayed-3axis.toml"),
+    ),
     ("b1-reflex", include_str!("../../circuits/b1-reflex.toml")),
     (
         "b1-reflex-silenced",
