@@ -439,8 +439,8 @@ fn run_title(run_dir: &Path) -> String {
     }
 }
 
-/// The plot of one run (`plot.png`, `plot.svg`): pitch from trim (unwrapped) and roll (the
-/// wing axis's tilt) in one panel, the forward and vertical velocity in the other, each a
+/// The plot of one run (`plot.png`, `plot.svg`): pitch from trim (unwrapped), roll and yaw in
+/// one panel, the forward and vertical velocity in the other, each a
 /// wingbeat mean over its light raw trace.
 pub fn run_figure(
     run_dir: &Path,
@@ -456,17 +456,20 @@ pub fn run_figure(
             reference_pitch_deg,
         ))
         .collect();
-    // Roll as the tilt of the wings' axis (body y) above the horizontal, right wing down
-    // positive: it stays put when the nose passes vertical, where the Euler roll of
-    // timeseries.csv jumps by 180 degrees.
-    let roll: Vec<(f64, f64)> = wb
-        .iter()
-        .zip(&series.q)
-        .map(|(w, [qw, qx, qy, qz])| {
-            let left_z = 2.0 * (qy * qz + qw * qx);
-            (*w, left_z.clamp(-1.0, 1.0).asin().to_degrees())
-        })
-        .collect();
+    // Roll and yaw by flyloop's one definition of them (`summary::attitude_series`: the
+    // attitude afferents' Euler angles, kept through nose-vertical, yaw continuous).
+    type Points = Vec<(f64, f64)>;
+    let (roll, yaw): (Points, Points) = if series.q.len() == wb.len() {
+        wb.iter()
+            .zip(crate::summary::attitude_series(&series.q))
+            .map(|(w, (r, y))| ((*w, r), (*w, y)))
+            .unzip()
+    } else {
+        wb.iter()
+            .zip(series.roll_deg.iter().zip(&series.yaw_deg))
+            .map(|(w, (r, y))| ((*w, *r), (*w, *y)))
+            .unzip()
+    };
     let pair =
         |v: &[f64]| -> Vec<(f64, f64)> { wb.iter().copied().zip(v.iter().copied()).collect() };
     let (fwd, up) = (pair(&series.vx_m_s), pair(&series.vz_m_s));
@@ -483,8 +486,12 @@ pub fn run_figure(
                         points: pitch,
                     },
                     Line {
-                        label: "roll: wing axis tilt (deg)".into(),
+                        label: "roll (deg)".into(),
                         points: roll,
+                    },
+                    Line {
+                        label: "yaw (deg, continuous)".into(),
+                        points: yaw,
                     },
                 ],
                 ..Panel::default()

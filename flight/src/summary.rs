@@ -213,6 +213,142 @@ pub struct Summary {
     pub pitch_error_crossed_30deg_at_wingbeat: Option<f64>,
     /// Net whole turns the body pitched through by the end (0: it came back the way it left).
     pub pitch_turns: i64,
+    /// The lateral axes and the tilt ([`LateralAxes`]): roll and yaw as the attitude
+    /// afferents read them, the tilt of the body's vertical axis, and every axis's recovery.
+    #[serde(flatten)]
+    pub lateral: LateralAxes,
+}
+
+/// Roll, yaw and tilt in the summary. Roll and yaw are the one definition flyloop uses for
+/// them everywhere ([`attitude_series`]): the z-y-x Euler angles of the attitude,
+/// `R = Rz(yaw) Ry(-pitch) Rx(roll)`, roll positive right wing down, yaw positive nose left,
+/// on the branch kept through nose-vertical with hysteresis (as the sensors' attitude
+/// afferents report them; [`sensors::attitude::AttitudeBranch`]), yaw continuous (unwrapped
+/// through full turns). The roll error is the roll (the hover has none); the yaw error is the
+/// yaw, the heading of the hover before any perturbation being zero. The tilt from upright
+/// is the angle between the body's vertical axis and where it points in the trimmed hover,
+/// heading aside: the angle between the world's vertical seen from the body,
+/// `R^T (0, 0, 1)`, and its trimmed value `(sin p0, 0, cos p0)` (`p0` the trim pitch). It is
+/// the pitch error for a pure pitch; a fly rolled upside down about its long axis is
+/// `180 - 2 p0` from upright (85 degrees at the default fly's trim), far past the 45 of
+/// `stayed_upright`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LateralAxes {
+    /// RMS roll error over the second half of the run, deg.
+    pub rms_roll_error_deg: f64,
+    /// RMS yaw error over the second half of the run, deg.
+    pub rms_yaw_error_deg: f64,
+    /// RMS tilt from upright over the second half of the run, deg.
+    pub rms_tilt_from_upright_deg: f64,
+    /// The largest roll error over the run, deg.
+    pub max_abs_roll_error_deg: f64,
+    /// The largest yaw error over the run, deg.
+    pub max_abs_yaw_error_deg: f64,
+    /// The largest tilt from upright over the run, deg.
+    pub max_tilt_from_upright_deg: f64,
+    /// The tilt from upright at the end, deg.
+    pub final_tilt_from_upright_deg: f64,
+    /// Roll within 5 degrees from some wingbeat to the end (as `recovered` for pitch).
+    pub roll_recovered: bool,
+    pub roll_recovery_wingbeats: Option<f64>,
+    /// Yaw within 5 degrees of the hover heading from some wingbeat to the end.
+    pub yaw_recovered: bool,
+    pub yaw_recovery_wingbeats: Option<f64>,
+    /// Pitch (from trim), roll and yaw all within 5 degrees from some wingbeat to the end.
+    pub recovered_all_axes: bool,
+    /// The first wingbeat from which all three stay within 5 degrees.
+    pub recovery_all_axes_wingbeats: Option<f64>,
+    /// Heading at the end minus heading at the start (continuous), deg.
+    pub heading_change_deg: f64,
+}
+
+/// `(roll, yaw)` of every attitude `[w, x, y, z]`, deg, by the one definition of
+/// [`LateralAxes`]: z-y-x Euler angles on the branch kept through nose-vertical (the sensors'
+/// [`sensors::attitude::AttitudeBranch`]), yaw continuous.
+pub fn attitude_series(q: &[[f64; 4]]) -> Vec<(f64, f64)> {
+    sensors::attitude::roll_yaw_series_deg(q)
+}
+
+/// The tilt from upright ([`LateralAxes`]) of every attitude `[w, x, y, z]`, deg.
+pub fn tilt_series(q: &[[f64; 4]], reference_pitch_deg: f64) -> Vec<f64> {
+    let (sp, cp) = reference_pitch_deg.to_radians().sin_cos();
+    let trim = glam::DVec3::new(sp, 0.0, cp);
+    q.iter()
+        .map(|&[w, x, y, z]| {
+            let q = glam::DQuat::from_xyzw(x, y, z, w).normalize();
+            let up_in_body = q.conjugate().mul_vec3(glam::DVec3::Z);
+            up_in_body.dot(trim).clamp(-1.0, 1.0).acos().to_degrees()
+        })
+        .collect()
+}
+
+/// `(recovered, recovery wingbeat)` of an error series: within `band` from some sample to the
+/// end, for at least 5 wingbeats before the end (the rule of `recovered`).
+fn recovery_of(wb: &[f64], err: impl Fn(usize) -> f64, band: f64) -> (bool, Option<f64>) {
+    let n = wb.len();
+    let outside = (0..n).rev().find(|&i| err(i).abs() >= band);
+    match outside {
+        None => (true, Some(0.0)),
+        Some(i) if i + 1 < n && wb[n - 1] - wb[i + 1] >= 5.0 => (true, Some(wb[i + 1])),
+        _ => (false, None),
+    }
+}
+
+fn rms_from(v: &[f64], from: usize) -> f64 {
+    let tail = &v[from.min(v.len())..];
+    if tail.is_empty() {
+        0.0
+    } else {
+        (tail.iter().map(|e| e * e).sum::<f64>() / tail.len() as f64).sqrt()
+    }
+}
+
+impl LateralAxes {
+    fn of(s: &Series, pitch_err: &[f64], half: usize, reference_pitch_deg: f64) -> LateralAxes {
+        let n = s.wingbeat.len();
+        let (roll, yaw): (Vec<f64>, Vec<f64>) = if s.q.len() == n {
+            attitude_series(&s.q).into_iter().unzip()
+        } else {
+            // A series without quaternions: its Euler columns as written.
+            (s.roll_deg.clone(), s.yaw_deg.clone())
+        };
+        let tilt = if s.q.len() == n {
+            tilt_series(&s.q, reference_pitch_deg)
+        } else {
+            pitch_err
+                .iter()
+                .zip(&roll)
+                .map(|(p, r)| p.abs().max(r.abs()))
+                .collect()
+        };
+        let max_abs = |v: &[f64]| v.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+        let (roll_recovered, roll_recovery) = recovery_of(&s.wingbeat, |i| roll[i], 5.0);
+        let (yaw_recovered, yaw_recovery) = recovery_of(&s.wingbeat, |i| yaw[i], 5.0);
+        let (all, all_at) = recovery_of(
+            &s.wingbeat,
+            |i| pitch_err[i].abs().max(roll[i].abs()).max(yaw[i].abs()),
+            5.0,
+        );
+        LateralAxes {
+            rms_roll_error_deg: rms_from(&roll, half),
+            rms_yaw_error_deg: rms_from(&yaw, half),
+            rms_tilt_from_upright_deg: rms_from(&tilt, half),
+            max_abs_roll_error_deg: max_abs(&roll),
+            max_abs_yaw_error_deg: max_abs(&yaw),
+            max_tilt_from_upright_deg: max_abs(&tilt),
+            final_tilt_from_upright_deg: tilt.last().copied().unwrap_or(0.0),
+            roll_recovered,
+            roll_recovery_wingbeats: roll_recovery,
+            yaw_recovered,
+            yaw_recovery_wingbeats: yaw_recovery,
+            recovered_all_axes: all,
+            recovery_all_axes_wingbeats: all_at,
+            heading_change_deg: match (yaw.first(), yaw.last()) {
+                (Some(a), Some(b)) => b - a,
+                _ => 0.0,
+            },
+        }
+    }
 }
 
 /// Pitch error from trim through the whole flight, unwrapped through full turns (see
@@ -270,7 +406,17 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     } else {
         (second.iter().map(|e| e * e).sum::<f64>() / second.len() as f64).sqrt()
     };
-    let upright = (half..n).all(|i| err[i].abs() < 45.0 && s.roll_deg[i].abs() < 45.0);
+    let lateral = LateralAxes::of(s, &err, half, reference_pitch_deg);
+    // Upright: the body's vertical axis within 45 degrees of its trimmed direction over the
+    // whole second half (a fly rolled upside down is not upright whatever its pitch).
+    let tilt = if s.q.len() == n {
+        tilt_series(&s.q, reference_pitch_deg)
+    } else {
+        (0..n)
+            .map(|i| err[i].abs().max(s.roll_deg[i].abs()))
+            .collect()
+    };
+    let upright = (half..n).all(|i| tilt[i] < 45.0);
     // Recovery: the last sample outside the band, then the next one starts the recovered stretch.
     let outside = (0..n).rev().find(|&i| err[i].abs() >= 5.0);
     let (recovered, recovery) = match outside {
@@ -310,6 +456,7 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
             .unwrap_or(0),
         pitch_error_crossed_30deg_at_wingbeat: first_crossing(&err, 30.0, 5.0)
             .map(|i| s.wingbeat[i]),
+        lateral,
     }
 }
 
@@ -587,6 +734,69 @@ mod tests {
         assert_eq!(sum.recovery_wingbeats, Some(5.5));
         assert!(sum.stayed_upright);
         assert_eq!(wrap_deg(190.0), -170.0);
+    }
+
+    /// A body rolled about its long axis at the trim pitch, the roll decaying from 60 degrees,
+    /// and then turned upside down: the roll, tilt and recovery fields against their analytic
+    /// values; a fly rolled upside down has not stayed upright although its pitch is trim.
+    #[test]
+    fn lateral_fields_of_a_pure_roll_and_a_pure_turn() {
+        use sensors::attitude::from_euler_angles;
+        let p0 = 47.5f64;
+        let series = |roll: &dyn Fn(f64) -> f64, yaw: &dyn Fn(f64) -> f64| {
+            let wb: Vec<f64> = (0..400).map(|i| i as f64 * 0.5).collect();
+            let q: Vec<[f64; 4]> = wb
+                .iter()
+                .map(|&w| {
+                    let q = from_euler_angles(
+                        p0.to_radians(),
+                        roll(w).to_radians(),
+                        yaw(w).to_radians(),
+                    );
+                    [q.w, q.x, q.y, q.z]
+                })
+                .collect();
+            let n = wb.len();
+            Series {
+                wingbeat: wb,
+                pitch_deg: vec![p0; n],
+                roll_deg: vec![0.0; n],
+                yaw_deg: vec![0.0; n],
+                x_m: vec![0.0; n],
+                y_m: vec![0.0; n],
+                z_m: vec![0.0; n],
+                vx_m_s: vec![0.0; n],
+                vy_m_s: vec![0.0; n],
+                vz_m_s: vec![0.0; n],
+                q,
+                pitch_from_trim_deg: vec![0.0; n],
+            }
+        };
+        let s = series(&|w| 60.0 * (-w / 4.0).exp(), &|_| 0.0);
+        let sum = summarize(&s, p0);
+        let l = &sum.lateral;
+        assert!((l.max_abs_roll_error_deg - 60.0).abs() < 1e-9);
+        // Tilt of a roll phi about the long axis pitched p0: acos(1 - cos^2 p0 (1 - cos phi)).
+        let tilt = |phi: f64| {
+            (1.0 - p0.to_radians().cos().powi(2) * (1.0 - phi.to_radians().cos()))
+                .acos()
+                .to_degrees()
+        };
+        assert!((l.max_tilt_from_upright_deg - tilt(60.0)).abs() < 1e-9);
+        // 60 exp(-w/4) = 5 at w = 4 ln 12 = 9.94: recovered from the sample at 10.
+        assert!(l.roll_recovered && l.roll_recovery_wingbeats == Some(10.0));
+        assert!(l.yaw_recovered && l.heading_change_deg.abs() < 1e-9);
+        assert!(l.recovered_all_axes && l.recovery_all_axes_wingbeats == Some(10.0));
+        assert!(sum.stayed_upright && sum.recovered);
+
+        // Upside down in roll from the start, pitch at trim; and a steady turn of 2 turns.
+        let s = series(&|_| 179.0, &|w| 3.6 * w);
+        let sum = summarize(&s, p0);
+        assert!(!sum.stayed_upright, "upside down is not upright");
+        assert!(sum.recovered, "the pitch alone is at trim");
+        assert!((sum.lateral.max_tilt_from_upright_deg - tilt(179.0)).abs() < 1e-9);
+        assert!(tilt(180.0) > 84.99 && tilt(180.0) < 85.01, "180 - 2 p0");
+        assert!((sum.lateral.heading_change_deg - 3.6 * 199.5).abs() < 1e-6);
     }
 
     #[test]

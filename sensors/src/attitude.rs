@@ -149,6 +149,23 @@ pub fn rates_from_omega(omega_body_rad_s: DVec3) -> (f64, f64, f64) {
     (-omega_body_rad_s.y, omega_body_rad_s.x, omega_body_rad_s.z)
 }
 
+/// `(roll, yaw)`, deg, of a series of body-to-world attitudes `[w, x, y, z]`: flyloop's one
+/// definition of roll and yaw for every output (summary, plots, viewer), the one the attitude
+/// afferents report: the Euler angles of [`AttitudeBranch::angles`] (kept through
+/// nose-vertical, the branch changing at a roll of 120 deg), yaw continuous through full turns.
+pub fn roll_yaw_series_deg(q_wxyz: &[[f64; 4]]) -> Vec<(f64, f64)> {
+    let mut branch = AttitudeBranch::default();
+    let mut yaw = ContinuousYaw::default();
+    q_wxyz
+        .iter()
+        .map(|&[w, x, y, z]| {
+            let q = DQuat::from_xyzw(x, y, z, w).normalize();
+            let (_, r, raw_yaw) = branch.angles(q);
+            (r.to_degrees(), yaw.update(raw_yaw).to_degrees())
+        })
+        .collect()
+}
+
 /// A heading that stays continuous across +-pi, updated every step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ContinuousYaw {

@@ -125,6 +125,8 @@ pub struct Row {
     pub pos_m: [f64; 3],
     /// Body -> world, `[w, x, y, z]`.
     pub q_wxyz: [f64; 4],
+    /// Euler pitch as `timeseries.csv` writes it, then roll and yaw by flyloop's one definition
+    /// ([`sensors::attitude::roll_yaw_series_deg`]).
     pub euler_deg: [f64; 3],
     /// Pitch from trim, unwrapped: `timeseries.csv`'s `pitch_from_trim_deg`, computed by the
     /// same code from the quaternions (so runs written before that column show it too).
@@ -354,6 +356,14 @@ impl RunData {
             &TS_COLUMNS,
         )?;
         let mut from_trim = sim::pitch::PitchFromTrim::new(reference_pitch_deg);
+        // Roll and yaw by flyloop's one definition (the attitude afferents' Euler angles, kept
+        // through nose-vertical, yaw continuous), not the timeseries' Euler columns, which fold
+        // at nose-vertical.
+        let roll_yaw = sensors::attitude::roll_yaw_series_deg(
+            &(0..c[0].len())
+                .map(|i| [c[5][i], c[6][i], c[7][i], c[8][i]])
+                .collect::<Vec<_>>(),
+        );
         let rows: Vec<Row> = (0..c[0].len())
             .map(|i| {
                 let q_wxyz = [c[5][i], c[6][i], c[7][i], c[8][i]];
@@ -362,7 +372,7 @@ impl RunData {
                     segment: c[1][i],
                     pos_m: [c[2][i], c[3][i], c[4][i]],
                     q_wxyz,
-                    euler_deg: [c[9][i], c[10][i], c[11][i]],
+                    euler_deg: [c[9][i], roll_yaw[i].0, roll_yaw[i].1],
                     pitch_from_trim_deg: from_trim.next(q_wxyz),
                     angles_rad: std::array::from_fn(|k| c[12 + k][i]),
                 }

@@ -16,4 +16,30 @@ pub const METRICS: &[(&str, &str)] = &[
     ("final_pitch_error_deg", "final pitch error (deg)"),
     ("final_horizontal_drift_m", "horizontal drift (m)"),
     ("wingbeats_simulated", "wingbeats simulated"),
+    (
+        "rms_roll_error_deg",
+        "RMS roll error after the transient (deg)",
+    ),
+    (
+        "rms_yaw_error_deg",
+        "RMS yaw error after the transient (deg)",
+    ),
+    (
+        "rms_tilt_from_upright_deg",
+        "RMS tilt from upright after the transient (deg)",
+    ),
+    ("max_abs_roll_error_deg", "largest roll error (deg)"),
+    ("max_abs_yaw_error_deg", "largest yaw error (deg)"),
+    (
+        "max_tilt_from_upright_deg",
+        "largest tilt from upright (deg)",
+    ),
+    ("roll_recovered", "roll recovered"),
+    ("yaw_recovered", "yaw recovered"),
+    ("recovered_all_axes", "pitch, roll and yaw recovered"),
+    (
+        "recovery_all_axes_wingbeats",
+        "time to recover on every axis (wingbeats)",
+    ),
+    ("heading_change_deg", "heading change (deg)"),
 ];

@@ -409,7 +409,8 @@ document.getElementById('about').innerHTML = [
 
 // Plots: a cached picture of each series, with the cursor drawn over it.
 // Pitch as timeseries.csv's pitch_from_trim_deg (unwrapped: it does not fold at
-// nose-vertical as the Euler pitch does), 0 at trim; roll and yaw as Euler angles.
+// nose-vertical as the Euler pitch does), 0 at trim; roll and yaw by flyloop's one definition
+// (the attitude afferents' Euler angles, kept through nose-vertical, yaw continuous).
 const PLOTS = [
   { id: 'plot-pitch', series: (n) => F.pitch_from_trim_deg[n], ref: 0 },
   { id: 'plot-roll', series: (n) => F.euler_deg[3 * n + 1] },
