@@ -185,7 +185,7 @@ pub fn read_input(run_dir: &Path) -> anyhow::Result<Input> {
 }
 
 /// How one body angle departed from its trimmed value through a flight, degrees: one entry of
-/// the summary per axis (pitch today; the three-dimensional fly adds roll and yaw).
+/// the summary per axis (pitch, roll, yaw; [`Summary`] says what each axis's error is).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisError {
     /// At the first sample, unwrapped.
@@ -203,6 +203,49 @@ pub struct AxisError {
     /// Net whole turns the body turned through about the axis by the end (0: it came back the
     /// way it left).
     pub turns: i64,
+    /// Within 5 degrees from some sample to the end of the run, for at least 5 wingbeats (or
+    /// the whole run within 5 degrees).
+    pub recovered: bool,
+    /// The first wingbeat from which the error stays within 5 degrees (`None`: not recovered).
+    pub recovery_wingbeats: Option<f64>,
+}
+
+impl AxisError {
+    /// The entry of an axis from its error through the flight: `unwrapped` (through whole
+    /// turns) for the start, the extreme and the turns, `err` (as the axis judges it: wrapped
+    /// for pitch) for the end, the RMS over the second half (from row `half`), the 30-degree
+    /// crossing and the recovery.
+    fn of(wb: &[f64], unwrapped: &[f64], err: &[f64], half: usize) -> AxisError {
+        let (recovered, recovery_wingbeats) = recovery_of(wb, |i| err[i], 5.0);
+        AxisError {
+            initial_deg: unwrapped.first().copied().unwrap_or(0.0),
+            final_deg: err.last().copied().unwrap_or(0.0),
+            max_abs_deg: unwrapped.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
+            rms_deg: rms_from(err, half),
+            crossed_30deg_at_wingbeat: first_crossing(err, 30.0, 5.0).map(|i| wb[i]),
+            turns: unwrapped
+                .last()
+                .map(|e| (e / 360.0).round() as i64)
+                .unwrap_or(0),
+            recovered,
+            recovery_wingbeats,
+        }
+    }
+}
+
+/// The tilt from upright through a flight, degrees: the angle between the body's vertical axis
+/// and where it points in the trimmed hover, heading aside (the angle between the world's
+/// vertical seen from the body, `R^T (0, 0, 1)`, and its trimmed value `(sin p0, 0, cos p0)`,
+/// `p0` the trim pitch). It is the pitch error for a pure pitch; a fly rolled upside down
+/// about its long axis is `180 - 2 p0` from upright (85 degrees at the default fly's trim).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tilt {
+    /// RMS over the second half of the run.
+    pub rms_deg: f64,
+    /// The largest over the run.
+    pub max_deg: f64,
+    /// At the last sample.
+    pub final_deg: f64,
 }
 
 /// What `summary.json` reports (written through [`SummaryFile`], its keys unchanged).
@@ -211,14 +254,28 @@ pub struct AxisError {
 pub struct Summary {
     pub wingbeats_simulated: f64,
     pub reference_pitch_deg: f64,
-    /// The pitch error from trim.
+    /// The pitch error from trim (`pitch_from_trim_deg`, wrapped into [-180, 180) where the
+    /// axis judges it); its recovery is the run's `recovered`.
     pub pitch: AxisError,
-    /// Pitch error within 45 degrees and roll within 45 degrees over the whole second half.
+    /// The roll error: the roll (the hover has none), by flyloop's one definition of roll and
+    /// yaw ([`attitude_series`]).
+    pub roll: AxisError,
+    /// The yaw error: the yaw, continuous through whole turns and not wrapped (the hover's
+    /// heading before any perturbation is zero; a fly that spun round has not held its
+    /// heading).
+    pub yaw: AxisError,
+    /// The tilt of the body's vertical axis from its trimmed direction.
+    pub tilt: Tilt,
+    /// The tilt from upright within 45 degrees over the whole second half (a fly rolled upside
+    /// down is not upright whatever its pitch).
     pub stayed_upright: bool,
-    /// Pitch within 5 degrees of trim from some wingbeat to the end of the run.
-    pub recovered: bool,
-    /// The first wingbeat from which pitch stays within 5 degrees of trim.
-    pub recovery_wingbeats: Option<f64>,
+    /// Pitch (wrapped), roll and yaw all within 5 degrees from some wingbeat to the end, for
+    /// at least 5 wingbeats.
+    pub recovered_all_axes: bool,
+    /// The first wingbeat from which all three stay within 5 degrees.
+    pub recovery_all_axes_wingbeats: Option<f64>,
+    /// Yaw at the end minus yaw at the start (continuous), deg.
+    pub heading_change_deg: f64,
     /// Start height minus the lowest height reached, m.
     pub altitude_lost_m: f64,
     pub final_horizontal_drift_m: f64,
@@ -259,6 +316,40 @@ pub struct SummaryFile {
     pub growth_efold_wingbeats: Option<f64>,
     pub pitch_error_crossed_30deg_at_wingbeat: Option<f64>,
     pub pitch_turns: i64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub initial_roll_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_roll_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub max_abs_roll_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rms_roll_error_deg: f64,
+    pub roll_error_crossed_30deg_at_wingbeat: Option<f64>,
+    pub roll_turns: i64,
+    pub roll_recovered: bool,
+    pub roll_recovery_wingbeats: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub initial_yaw_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_yaw_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub max_abs_yaw_error_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rms_yaw_error_deg: f64,
+    pub yaw_error_crossed_30deg_at_wingbeat: Option<f64>,
+    pub yaw_turns: i64,
+    pub yaw_recovered: bool,
+    pub yaw_recovery_wingbeats: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rms_tilt_from_upright_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub max_tilt_from_upright_deg: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_tilt_from_upright_deg: f64,
+    pub recovered_all_axes: bool,
+    pub recovery_all_axes_wingbeats: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub heading_change_deg: f64,
 }
 
 /// A number of `summary.json`; `null` (how JSON writes a number that is not finite) is NaN.
@@ -276,14 +367,36 @@ impl From<Summary> for SummaryFile {
             max_abs_pitch_error_deg: s.pitch.max_abs_deg,
             rms_pitch_error_deg: s.pitch.rms_deg,
             stayed_upright: s.stayed_upright,
-            recovered: s.recovered,
-            recovery_wingbeats: s.recovery_wingbeats,
+            recovered: s.pitch.recovered,
+            recovery_wingbeats: s.pitch.recovery_wingbeats,
             altitude_lost_m: s.altitude_lost_m,
             final_horizontal_drift_m: s.final_horizontal_drift_m,
             final_horizontal_speed_m_s: s.final_horizontal_speed_m_s,
             growth_efold_wingbeats: s.growth_efold_wingbeats,
             pitch_error_crossed_30deg_at_wingbeat: s.pitch.crossed_30deg_at_wingbeat,
             pitch_turns: s.pitch.turns,
+            initial_roll_error_deg: s.roll.initial_deg,
+            final_roll_error_deg: s.roll.final_deg,
+            max_abs_roll_error_deg: s.roll.max_abs_deg,
+            rms_roll_error_deg: s.roll.rms_deg,
+            roll_error_crossed_30deg_at_wingbeat: s.roll.crossed_30deg_at_wingbeat,
+            roll_turns: s.roll.turns,
+            roll_recovered: s.roll.recovered,
+            roll_recovery_wingbeats: s.roll.recovery_wingbeats,
+            initial_yaw_error_deg: s.yaw.initial_deg,
+            final_yaw_error_deg: s.yaw.final_deg,
+            max_abs_yaw_error_deg: s.yaw.max_abs_deg,
+            rms_yaw_error_deg: s.yaw.rms_deg,
+            yaw_error_crossed_30deg_at_wingbeat: s.yaw.crossed_30deg_at_wingbeat,
+            yaw_turns: s.yaw.turns,
+            yaw_recovered: s.yaw.recovered,
+            yaw_recovery_wingbeats: s.yaw.recovery_wingbeats,
+            rms_tilt_from_upright_deg: s.tilt.rms_deg,
+            max_tilt_from_upright_deg: s.tilt.max_deg,
+            final_tilt_from_upright_deg: s.tilt.final_deg,
+            recovered_all_axes: s.recovered_all_axes,
+            recovery_all_axes_wingbeats: s.recovery_all_axes_wingbeats,
+            heading_change_deg: s.heading_change_deg,
         }
     }
 }
@@ -300,10 +413,38 @@ impl From<SummaryFile> for Summary {
                 rms_deg: f.rms_pitch_error_deg,
                 crossed_30deg_at_wingbeat: f.pitch_error_crossed_30deg_at_wingbeat,
                 turns: f.pitch_turns,
+                recovered: f.recovered,
+                recovery_wingbeats: f.recovery_wingbeats,
+            },
+            roll: AxisError {
+                initial_deg: f.initial_roll_error_deg,
+                final_deg: f.final_roll_error_deg,
+                max_abs_deg: f.max_abs_roll_error_deg,
+                rms_deg: f.rms_roll_error_deg,
+                crossed_30deg_at_wingbeat: f.roll_error_crossed_30deg_at_wingbeat,
+                turns: f.roll_turns,
+                recovered: f.roll_recovered,
+                recovery_wingbeats: f.roll_recovery_wingbeats,
+            },
+            yaw: AxisError {
+                initial_deg: f.initial_yaw_error_deg,
+                final_deg: f.final_yaw_error_deg,
+                max_abs_deg: f.max_abs_yaw_error_deg,
+                rms_deg: f.rms_yaw_error_deg,
+                crossed_30deg_at_wingbeat: f.yaw_error_crossed_30deg_at_wingbeat,
+                turns: f.yaw_turns,
+                recovered: f.yaw_recovered,
+                recovery_wingbeats: f.yaw_recovery_wingbeats,
+            },
+            tilt: Tilt {
+                rms_deg: f.rms_tilt_from_upright_deg,
+                max_deg: f.max_tilt_from_upright_deg,
+                final_deg: f.final_tilt_from_upright_deg,
             },
             stayed_upright: f.stayed_upright,
-            recovered: f.recovered,
-            recovery_wingbeats: f.recovery_wingbeats,
+            recovered_all_axes: f.recovered_all_axes,
+            recovery_all_axes_wingbeats: f.recovery_all_axes_wingbeats,
+            heading_change_deg: f.heading_change_deg,
             altitude_lost_m: f.altitude_lost_m,
             final_horizontal_drift_m: f.final_horizontal_drift_m,
             final_horizontal_speed_m_s: f.final_horizontal_speed_m_s,
@@ -357,6 +498,52 @@ fn first_crossing(err: &[f64], limit: f64, margin: f64) -> Option<usize> {
     None
 }
 
+/// `(roll, yaw)` of every attitude `[w, x, y, z]`, deg, by flyloop's one definition of them
+/// (the summary's, the plots' and the viewer's): the z-y-x Euler angles of the attitude,
+/// `R = Rz(yaw) Ry(-pitch) Rx(roll)`, roll positive right wing down, yaw positive nose left,
+/// on the branch kept through nose-vertical with hysteresis (as the sensors' attitude
+/// afferents report them; [`sensors::attitude::AttitudeBranch`]), yaw continuous (unwrapped
+/// through full turns).
+pub fn attitude_series(q: &[[f64; 4]]) -> Vec<(f64, f64)> {
+    sensors::attitude::roll_yaw_series_deg(q)
+}
+
+/// The tilt from upright ([`Tilt`]) of every attitude `[w, x, y, z]`, deg.
+pub fn tilt_series(q: &[[f64; 4]], reference_pitch_deg: f64) -> Vec<f64> {
+    let (sp, cp) = reference_pitch_deg.to_radians().sin_cos();
+    let trim = glam::DVec3::new(sp, 0.0, cp);
+    q.iter()
+        .map(|&[w, x, y, z]| {
+            let q = glam::DQuat::from_xyzw(x, y, z, w).normalize();
+            let up_in_body = q.conjugate().mul_vec3(glam::DVec3::Z);
+            up_in_body.dot(trim).clamp(-1.0, 1.0).acos().to_degrees()
+        })
+        .collect()
+}
+
+/// `(recovered, recovery wingbeat)` of an error series: within `band` from some sample to the
+/// end, for at least 5 wingbeats before the end (the rule of `recovered`): the last sample
+/// outside the band, then the next one starts the recovered stretch.
+fn recovery_of(wb: &[f64], err: impl Fn(usize) -> f64, band: f64) -> (bool, Option<f64>) {
+    let n = wb.len();
+    let outside = (0..n).rev().find(|&i| err(i).abs() >= band);
+    match outside {
+        None => (true, Some(0.0)),
+        Some(i) if i + 1 < n && wb[n - 1] - wb[i + 1] >= 5.0 => (true, Some(wb[i + 1])),
+        _ => (false, None),
+    }
+}
+
+/// RMS of `v` from row `from` to the end (0 for no rows).
+fn rms_from(v: &[f64], from: usize) -> f64 {
+    let tail = &v[from.min(v.len())..];
+    if tail.is_empty() {
+        0.0
+    } else {
+        (tail.iter().map(|e| e * e).sum::<f64>() / tail.len() as f64).sqrt()
+    }
+}
+
 /// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`.
 pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     let n = s.wingbeat.len();
@@ -369,22 +556,27 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
         .iter()
         .position(|w| *w >= last_wb / 2.0)
         .unwrap_or(0);
-    let second: Vec<f64> = err[half..].to_vec();
-    let rms = if second.is_empty() {
-        0.0
+    let with_q = s.q.len() == n;
+    let (roll, yaw): (Vec<f64>, Vec<f64>) = if with_q {
+        attitude_series(&s.q).into_iter().unzip()
     } else {
-        (second.iter().map(|e| e * e).sum::<f64>() / second.len() as f64).sqrt()
+        // A series without quaternions: its Euler columns as written.
+        (s.roll_deg.clone(), s.yaw_deg.clone())
     };
-    let upright = (half..n).all(|i| err[i].abs() < 45.0 && s.roll_deg[i].abs() < 45.0);
-    // Recovery: the last sample outside the band, then the next one starts the recovered stretch.
-    let outside = (0..n).rev().find(|&i| err[i].abs() >= 5.0);
-    let (recovered, recovery) = match outside {
-        None => (true, Some(0.0)),
-        Some(i) if i + 1 < n && s.wingbeat[n - 1] - s.wingbeat[i + 1] >= 5.0 => {
-            (true, Some(s.wingbeat[i + 1]))
-        }
-        _ => (false, None),
+    let tilt = if with_q {
+        tilt_series(&s.q, reference_pitch_deg)
+    } else {
+        (0..n).map(|i| err[i].abs().max(roll[i].abs())).collect()
     };
+    let max_tilt = tilt.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    // Upright: the body's vertical axis within 45 degrees of its trimmed direction over the
+    // whole second half.
+    let upright = (half..n).all(|i| tilt[i] < 45.0);
+    let (all, all_at) = recovery_of(
+        &s.wingbeat,
+        |i| err[i].abs().max(roll[i].abs()).max(yaw[i].abs()),
+        5.0,
+    );
     let z0 = s.z_m.first().copied().unwrap_or(0.0);
     let zmin = s.z_m.iter().copied().fold(f64::INFINITY, f64::min);
     let drift = match (s.x_m.first(), s.y_m.first(), s.x_m.last(), s.y_m.last()) {
@@ -398,20 +590,21 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     Summary {
         wingbeats_simulated: last_wb,
         reference_pitch_deg,
-        pitch: AxisError {
-            initial_deg: unwrapped.first().copied().unwrap_or(0.0),
-            final_deg: err.last().copied().unwrap_or(0.0),
-            max_abs_deg: unwrapped.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
-            rms_deg: rms,
-            crossed_30deg_at_wingbeat: first_crossing(&err, 30.0, 5.0).map(|i| s.wingbeat[i]),
-            turns: unwrapped
-                .last()
-                .map(|e| (e / 360.0).round() as i64)
-                .unwrap_or(0),
+        pitch: AxisError::of(&s.wingbeat, &unwrapped, &err, half),
+        roll: AxisError::of(&s.wingbeat, &roll, &roll, half),
+        yaw: AxisError::of(&s.wingbeat, &yaw, &yaw, half),
+        tilt: Tilt {
+            rms_deg: rms_from(&tilt, half),
+            max_deg: max_tilt,
+            final_deg: tilt.last().copied().unwrap_or(0.0),
         },
         stayed_upright: upright,
-        recovered,
-        recovery_wingbeats: recovery,
+        recovered_all_axes: all,
+        recovery_all_axes_wingbeats: all_at,
+        heading_change_deg: match (yaw.first(), yaw.last()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        },
         altitude_lost_m: if zmin.is_finite() { z0 - zmin } else { 0.0 },
         final_horizontal_drift_m: drift,
         final_horizontal_speed_m_s: speed,
@@ -688,11 +881,116 @@ mod tests {
             pitch_from_trim_deg: vec![],
         };
         let sum = summarize(&s, 45.0);
-        assert!(sum.recovered);
+        assert!(sum.pitch.recovered);
         // 30 exp(-w/3) = 5 at w = 3 ln 6 = 5.375: the first sample after that is 5.5.
-        assert_eq!(sum.recovery_wingbeats, Some(5.5));
+        assert_eq!(sum.pitch.recovery_wingbeats, Some(5.5));
         assert!(sum.stayed_upright);
         assert_eq!(wrap_deg(190.0), -170.0);
+    }
+
+    /// A body rolled about its long axis at the trim pitch, the roll decaying from 60 degrees,
+    /// and then turned upside down: the roll, tilt and recovery fields against their analytic
+    /// values; a fly rolled upside down has not stayed upright although its pitch is trim.
+    #[test]
+    fn lateral_fields_of_a_pure_roll_and_a_pure_turn() {
+        use sensors::attitude::from_euler_angles;
+        let p0 = 47.5f64;
+        let series = |roll: &dyn Fn(f64) -> f64, yaw: &dyn Fn(f64) -> f64| {
+            let wb: Vec<f64> = (0..400).map(|i| i as f64 * 0.5).collect();
+            let q: Vec<[f64; 4]> = wb
+                .iter()
+                .map(|&w| {
+                    let q = from_euler_angles(
+                        p0.to_radians(),
+                        roll(w).to_radians(),
+                        yaw(w).to_radians(),
+                    );
+                    [q.w, q.x, q.y, q.z]
+                })
+                .collect();
+            let n = wb.len();
+            Series {
+                wingbeat: wb,
+                pitch_deg: vec![p0; n],
+                roll_deg: vec![0.0; n],
+                yaw_deg: vec![0.0; n],
+                x_m: vec![0.0; n],
+                y_m: vec![0.0; n],
+                z_m: vec![0.0; n],
+                vx_m_s: vec![0.0; n],
+                vy_m_s: vec![0.0; n],
+                vz_m_s: vec![0.0; n],
+                q,
+                pitch_from_trim_deg: vec![0.0; n],
+            }
+        };
+        let s = series(&|w| 60.0 * (-w / 4.0).exp(), &|_| 0.0);
+        let sum = summarize(&s, p0);
+        assert!((sum.roll.max_abs_deg - 60.0).abs() < 1e-9);
+        // Tilt of a roll phi about the long axis pitched p0: acos(1 - cos^2 p0 (1 - cos phi)).
+        let tilt = |phi: f64| {
+            (1.0 - p0.to_radians().cos().powi(2) * (1.0 - phi.to_radians().cos()))
+                .acos()
+                .to_degrees()
+        };
+        assert!((sum.tilt.max_deg - tilt(60.0)).abs() < 1e-9);
+        // 60 exp(-w/4) = 5 at w = 4 ln 12 = 9.94: recovered from the sample at 10.
+        assert!(sum.roll.recovered && sum.roll.recovery_wingbeats == Some(10.0));
+        assert!(sum.yaw.recovered && sum.heading_change_deg.abs() < 1e-9);
+        assert!(sum.recovered_all_axes && sum.recovery_all_axes_wingbeats == Some(10.0));
+        assert!(sum.stayed_upright && sum.pitch.recovered);
+
+        // Upside down in roll from the start, pitch at trim; and a steady turn of 2 turns.
+        let s = series(&|_| 179.0, &|w| 3.6 * w);
+        let sum = summarize(&s, p0);
+        assert!(!sum.stayed_upright, "upside down is not upright");
+        assert!(sum.pitch.recovered, "the pitch alone is at trim");
+        assert!((sum.tilt.max_deg - tilt(179.0)).abs() < 1e-9);
+        assert!(tilt(180.0) > 84.99 && tilt(180.0) < 85.01, "180 - 2 p0");
+        assert!((sum.heading_change_deg - 3.6 * 199.5).abs() < 1e-6);
+    }
+
+    /// A `pid-3axis` flight on halteres (yaw start 90) was summarised `stayed_upright` beside
+    /// an RMS pitch error of 97 degrees. The tilt rule does see a pitch that large: a body held
+    /// 97 degrees nose-up from trim at its hover heading is 97 degrees from upright and has
+    /// not stayed upright. What that flight did was turn its heading round: the pitch from trim
+    /// (`sim::pitch`, the nose's angle in the world's vertical x-z plane, a pitch-only
+    /// definition) reads `180 - 2 p0` for a fly at its trim pitch facing the other way, while
+    /// its vertical axis is where the hover has it.
+    #[test]
+    fn the_tilt_sees_a_97_degree_pitch_and_not_a_heading_reversal() {
+        use sensors::attitude::from_euler_angles;
+        let p0 = 47.5f64;
+        let series = |pitch: f64, yaw: f64| {
+            let wb: Vec<f64> = (0..100).map(|i| i as f64 * 0.5).collect();
+            let q = from_euler_angles((p0 + pitch).to_radians(), 0.0, yaw.to_radians());
+            let n = wb.len();
+            Series {
+                wingbeat: wb,
+                pitch_deg: vec![0.0; n],
+                roll_deg: vec![0.0; n],
+                yaw_deg: vec![0.0; n],
+                x_m: vec![0.0; n],
+                y_m: vec![0.0; n],
+                z_m: vec![0.0; n],
+                vx_m_s: vec![0.0; n],
+                vy_m_s: vec![0.0; n],
+                vz_m_s: vec![0.0; n],
+                q: vec![[q.w, q.x, q.y, q.z]; n],
+                pitch_from_trim_deg: vec![],
+            }
+        };
+        let pitched = summarize(&series(97.0, 0.0), p0);
+        assert!((pitched.pitch.rms_deg - 97.0).abs() < 1e-6, "{pitched:?}");
+        assert!((pitched.tilt.rms_deg - 97.0).abs() < 1e-6, "{pitched:?}");
+        assert!(!pitched.stayed_upright);
+        let turned = summarize(&series(0.0, 180.0), p0);
+        assert!(turned.tilt.max_deg < 1e-6, "{turned:?}");
+        assert!(turned.stayed_upright);
+        assert!(
+            (turned.pitch.rms_deg - (180.0 - 2.0 * p0)).abs() < 1e-6,
+            "{turned:?}"
+        );
     }
 
     #[test]

@@ -78,8 +78,10 @@ pub const METRICS: &[Metric] = &[
         name: "stayed_upright",
         meaning: "stayed upright",
         rule: "true when at every time-series row of the second half of the run (as for \
-               rms_pitch_error_deg) the wrapped pitch error from trim and the roll angle are \
-               both smaller than 45 degrees in size",
+               rms_pitch_error_deg) the tilt from upright (as for rms_tilt_from_upright_deg: \
+               the angle of the body's vertical axis from its trimmed direction, heading \
+               aside) is smaller than 45 degrees (a fly rolled upside down is not upright \
+               whatever its pitch)",
         unit: "",
         scale: ColourScale::Data,
         empty_cell: FAILED,
@@ -94,7 +96,7 @@ pub const METRICS: &[Metric] = &[
         unit: "",
         scale: ColourScale::Data,
         empty_cell: FAILED,
-        read: |s| MetricValue::YesNo(s.recovered),
+        read: |s| MetricValue::YesNo(s.pitch.recovered),
     },
     Metric {
         name: "recovery_wingbeats",
@@ -104,7 +106,7 @@ pub const METRICS: &[Metric] = &[
         unit: "wingbeats",
         scale: ColourScale::Data,
         empty_cell: "not recovered",
-        read: |s| match s.recovery_wingbeats {
+        read: |s| match s.pitch.recovery_wingbeats {
             Some(w) => MetricValue::Number(w),
             None => MetricValue::Nothing,
         },
@@ -157,6 +159,140 @@ pub const METRICS: &[Metric] = &[
         scale: ColourScale::Data,
         empty_cell: FAILED,
         read: |s| MetricValue::Number(s.wingbeats_simulated),
+    },
+    Metric {
+        name: "rms_roll_error_deg",
+        meaning: "RMS roll error after the transient (deg)",
+        rule: "root mean square of the body's roll (the hover has none) over the second half \
+               of the run (as for rms_pitch_error_deg); roll is the z-y-x Euler roll of the \
+               attitude, R = Rz(yaw) Ry(-pitch) Rx(roll), positive right wing down, on the \
+               branch kept through nose-vertical (as the attitude afferents report it; the \
+               plots and the viewer draw the same)",
+        unit: "deg",
+        scale: ColourScale::Fixed {
+            min: 0.0,
+            max: 45.0,
+        },
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.roll.rms_deg),
+    },
+    Metric {
+        name: "rms_yaw_error_deg",
+        meaning: "RMS yaw error after the transient (deg)",
+        rule: "root mean square of the body's yaw over the second half of the run (as for \
+               rms_pitch_error_deg); yaw is the z-y-x Euler yaw (as for rms_roll_error_deg), \
+               positive nose left, zero at the hover's heading before any perturbation, \
+               continuous through whole turns and not wrapped (a fly that spun round has not \
+               held its heading)",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.yaw.rms_deg),
+    },
+    Metric {
+        name: "rms_tilt_from_upright_deg",
+        meaning: "RMS tilt from upright after the transient (deg)",
+        rule: "root mean square over the second half of the run (as for rms_pitch_error_deg) \
+               of the tilt from upright: the angle between the world's vertical seen from the \
+               body and its direction in the trimmed hover, (sin p0, 0, cos p0) with p0 the \
+               trim pitch, heading aside (the pitch error for a pure pitch; 180 - 2 p0 for a \
+               fly rolled upside down about its long axis)",
+        unit: "deg",
+        scale: ColourScale::Fixed {
+            min: 0.0,
+            max: 45.0,
+        },
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.tilt.rms_deg),
+    },
+    Metric {
+        name: "max_abs_roll_error_deg",
+        meaning: "largest roll error (deg)",
+        rule: "the largest size of the roll (as for rms_roll_error_deg) over every row of the \
+               run",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.roll.max_abs_deg),
+    },
+    Metric {
+        name: "max_abs_yaw_error_deg",
+        meaning: "largest yaw error (deg)",
+        rule: "the largest size of the yaw (as for rms_yaw_error_deg, continuous through whole \
+               turns) over every row of the run",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.yaw.max_abs_deg),
+    },
+    Metric {
+        name: "max_tilt_from_upright_deg",
+        meaning: "largest tilt from upright (deg)",
+        rule: "the largest tilt from upright (as for rms_tilt_from_upright_deg) over every row \
+               of the run",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.tilt.max_deg),
+    },
+    Metric {
+        name: "roll_recovered",
+        meaning: "roll recovered",
+        rule: "true when the roll (as for rms_roll_error_deg) is smaller than 5 degrees in size \
+               at every row from some row to the end of the run and that stretch lasts at \
+               least 5 wingbeats (or the whole run stays within 5 degrees), as `recovered` for \
+               pitch",
+        unit: "",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::YesNo(s.roll.recovered),
+    },
+    Metric {
+        name: "yaw_recovered",
+        meaning: "yaw recovered",
+        rule: "true when the yaw (as for rms_yaw_error_deg, continuous) is within 5 degrees of \
+               the hover's heading at every row from some row to the end of the run and that \
+               stretch lasts at least 5 wingbeats (or the whole run stays within 5 degrees)",
+        unit: "",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::YesNo(s.yaw.recovered),
+    },
+    Metric {
+        name: "recovered_all_axes",
+        meaning: "pitch, roll and yaw recovered",
+        rule: "true when the wrapped pitch error from trim, the roll and the yaw (as for \
+               recovered, roll_recovered and yaw_recovered) are all smaller than 5 degrees in \
+               size at every row from some row to the end of the run and that stretch lasts at \
+               least 5 wingbeats",
+        unit: "",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::YesNo(s.recovered_all_axes),
+    },
+    Metric {
+        name: "recovery_all_axes_wingbeats",
+        meaning: "time to recover on every axis (wingbeats)",
+        rule: "the wingbeat of the first row of the stretch that makes recovered_all_axes true \
+               (0 when the whole run stays within 5 degrees on every axis); empty when the run \
+               did not recover on every axis",
+        unit: "wingbeats",
+        scale: ColourScale::Data,
+        empty_cell: "not recovered",
+        read: |s| match s.recovery_all_axes_wingbeats {
+            Some(w) => MetricValue::Number(w),
+            None => MetricValue::Nothing,
+        },
+    },
+    Metric {
+        name: "heading_change_deg",
+        meaning: "heading change (deg)",
+        rule: "the yaw (as for rms_yaw_error_deg, continuous through whole turns) at the last \
+               row minus the yaw at the first row, positive nose left",
+        unit: "deg",
+        scale: ColourScale::Data,
+        empty_cell: FAILED,
+        read: |s| MetricValue::Number(s.heading_change_deg),
     },
 ];
 
@@ -215,6 +351,11 @@ mod tests {
             "altitude_lost_m": 0.003, "final_horizontal_drift_m": 0.5,
             "final_horizontal_speed_m_s": 0.1, "growth_efold_wingbeats": null,
             "pitch_error_crossed_30deg_at_wingbeat": null, "pitch_turns": 0,
+            "rms_roll_error_deg": 2.5, "rms_yaw_error_deg": 0.75,
+            "rms_tilt_from_upright_deg": 1.5, "max_abs_roll_error_deg": 20.25,
+            "max_abs_yaw_error_deg": 3.0, "max_tilt_from_upright_deg": 14.5,
+            "roll_recovered": true, "yaw_recovered": false, "recovered_all_axes": false,
+            "recovery_all_axes_wingbeats": null, "heading_change_deg": -29.5,
             "complete": true
         })
     }
