@@ -210,6 +210,21 @@ pub struct AxisError {
     pub recovery_wingbeats: Option<f64>,
 }
 
+impl Summary {
+    /// The summary of a fly that fell (`fell`): recovered on no axis.
+    fn fallen(mut self, fell: bool) -> Summary {
+        if fell {
+            for a in [&mut self.pitch, &mut self.roll, &mut self.yaw] {
+                a.recovered = false;
+                a.recovery_wingbeats = None;
+            }
+            self.recovered_all_axes = false;
+            self.recovery_all_axes_wingbeats = None;
+        }
+        self
+    }
+}
+
 impl AxisError {
     /// The entry of an axis from its error through the flight: `unwrapped` (through whole
     /// turns) for the start, the extreme and the turns, `err` (as the axis judges it: wrapped
@@ -267,10 +282,10 @@ pub struct Summary {
     /// The tilt of the body's vertical axis from its trimmed direction.
     pub tilt: Tilt,
     /// The tilt from upright within 45 degrees over the whole second half (a fly rolled upside
-    /// down is not upright whatever its pitch).
+    /// down is not upright whatever its pitch), and the fly not falling ([`falling`]).
     pub stayed_upright: bool,
     /// Pitch (wrapped), roll and yaw all within 5 degrees from some wingbeat to the end, for
-    /// at least 5 wingbeats.
+    /// at least 5 wingbeats, and the fly not falling (a falling fly has recovered on no axis).
     pub recovered_all_axes: bool,
     /// The first wingbeat from which all three stay within 5 degrees.
     pub recovery_all_axes_wingbeats: Option<f64>,
@@ -283,6 +298,21 @@ pub struct Summary {
     /// e-folding time of the pitch error's growth, wingbeats, fitted while its envelope grows
     /// from 2 to 30 degrees (open-loop runs).
     pub growth_efold_wingbeats: Option<f64>,
+    /// The delays the commands acted with, from the exchange log (see
+    /// [`raised_in_exchanges`]): none in a summary computed from the time series alone; the
+    /// run's post-processing writes them beside the rest.
+    pub delay_flown: Option<DelayFlown>,
+}
+
+/// The delays the commands of a run acted with, as `summary.json` writes them flat.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DelayFlown {
+    /// Shortest delay a command acted with, wingbeats.
+    pub applied_min_wingbeats: Option<f64>,
+    /// Longest delay a command acted with, wingbeats.
+    pub applied_max_wingbeats: Option<f64>,
+    /// Commands that acted later than asked.
+    pub raised_measurements: u64,
 }
 
 /// `summary.json`'s keys as the file has them, in their order: one key per axis and quantity
@@ -350,6 +380,12 @@ pub struct SummaryFile {
     pub recovery_all_axes_wingbeats: Option<f64>,
     #[serde(deserialize_with = "nan_if_null")]
     pub heading_change_deg: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_delay_wingbeats_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_delay_wingbeats_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delay_raised_measurements: Option<u64>,
 }
 
 /// A number of `summary.json`; `null` (how JSON writes a number that is not finite) is NaN.
@@ -397,6 +433,9 @@ impl From<Summary> for SummaryFile {
             recovered_all_axes: s.recovered_all_axes,
             recovery_all_axes_wingbeats: s.recovery_all_axes_wingbeats,
             heading_change_deg: s.heading_change_deg,
+            applied_delay_wingbeats_min: s.delay_flown.and_then(|d| d.applied_min_wingbeats),
+            applied_delay_wingbeats_max: s.delay_flown.and_then(|d| d.applied_max_wingbeats),
+            delay_raised_measurements: s.delay_flown.map(|d| d.raised_measurements),
         }
     }
 }
@@ -449,6 +488,11 @@ impl From<SummaryFile> for Summary {
             final_horizontal_drift_m: f.final_horizontal_drift_m,
             final_horizontal_speed_m_s: f.final_horizontal_speed_m_s,
             growth_efold_wingbeats: f.growth_efold_wingbeats,
+            delay_flown: f.delay_raised_measurements.map(|n| DelayFlown {
+                applied_min_wingbeats: f.applied_delay_wingbeats_min,
+                applied_max_wingbeats: f.applied_delay_wingbeats_max,
+                raised_measurements: n,
+            }),
         }
     }
 }
@@ -544,8 +588,40 @@ fn rms_from(v: &[f64], from: usize) -> f64 {
     }
 }
 
-/// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`.
-pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
+/// Standard gravity, m/s^2: the scale of [`falling`].
+const G_M_S2: f64 = 9.80665;
+
+/// Whether the fly is falling: over the second half of the run its vertical velocity (the
+/// least-squares slope of `vz_m_s` against time) grows downward faster than half of gravity,
+/// so its wings carry less than half its weight. A fly with no aerodynamic force falls at g; a
+/// hovering or recovering fly's mean vertical acceleration is near zero. A falling fly is
+/// neither upright nor recovered, whatever its attitude (issue 32, item 9).
+pub fn falling(s: &Series, wingbeat_frequency_hz: f64) -> bool {
+    let n = s.wingbeat.len().min(s.vz_m_s.len());
+    let last = s.wingbeat.get(n.wrapping_sub(1)).copied().unwrap_or(0.0);
+    let pts: Vec<(f64, f64)> = (0..n)
+        .filter(|&i| s.wingbeat[i] >= last / 2.0)
+        .map(|i| (s.wingbeat[i] / wingbeat_frequency_hz, s.vz_m_s[i]))
+        .filter(|(t, v)| t.is_finite() && v.is_finite())
+        .collect();
+    if pts.len() < 3 {
+        return false;
+    }
+    let m = pts.len() as f64;
+    let (tm, vm) = pts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (t, v)| (a + t / m, b + v / m));
+    let (stt, stv) = pts.iter().fold((0.0, 0.0), |(a, b), (t, v)| {
+        (a + (t - tm) * (t - tm), b + (t - tm) * (v - vm))
+    });
+    stt > 0.0 && stv / stt < -0.5 * G_M_S2
+}
+
+/// Computes the summary of a series, pitch taken relative to `reference_pitch_deg`; with the
+/// wingbeat frequency, a falling fly ([`falling`]) is neither upright nor recovered on any
+/// axis.
+pub fn summarize(s: &Series, reference_pitch_deg: f64, wingbeat_frequency_hz: f64) -> Summary {
+    let fell = falling(s, wingbeat_frequency_hz);
     let n = s.wingbeat.len();
     // Distance from upright (wrapped), from the unwrapped pitch; the unwrapped one for extremes.
     let unwrapped = pitch_from_trim_deg(s, reference_pitch_deg);
@@ -571,7 +647,7 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
     let max_tilt = tilt.iter().fold(0.0f64, |m, e| m.max(e.abs()));
     // Upright: the body's vertical axis within 45 degrees of its trimmed direction over the
     // whole second half.
-    let upright = (half..n).all(|i| tilt[i] < 45.0);
+    let upright = !fell && (half..n).all(|i| tilt[i] < 45.0);
     let (all, all_at) = recovery_of(
         &s.wingbeat,
         |i| err[i].abs().max(roll[i].abs()).max(yaw[i].abs()),
@@ -609,7 +685,9 @@ pub fn summarize(s: &Series, reference_pitch_deg: f64) -> Summary {
         final_horizontal_drift_m: drift,
         final_horizontal_speed_m_s: speed,
         growth_efold_wingbeats: efold(&s.wingbeat, &err),
+        delay_flown: None,
     }
+    .fallen(fell)
 }
 
 /// In `wall` clock mode: the distribution of the measured sensing-to-arrival latency
@@ -652,9 +730,10 @@ pub fn latency_distribution(log: &ExchangeLog) -> anyhow::Result<Option<serde_js
     })))
 }
 
-/// Measurements whose command the schedule let act later than `schedule.delay_wingbeats` asks:
-/// a command cannot act before the exchange boundary after its sensing time, so a shorter
-/// delay is raised to that boundary (`exchanges.csv`'s `raised` column).
+/// Measurements whose command acted later than `schedule.delay_wingbeats` asks
+/// (`exchanges.csv`'s `raised` column), and the delays every command acted with. In lockstep
+/// the schedule serves every delay, so none is raised; in `wall` clock mode a command acts when
+/// it arrives, and one that arrives after the step it asked for counts here.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RaisedDelays {
     /// Measurements whose delay was raised.
@@ -667,6 +746,10 @@ pub struct RaisedDelays {
     /// was raised).
     pub applied_delay_wingbeats_min: Option<f64>,
     pub applied_delay_wingbeats_max: Option<f64>,
+    /// The shortest and longest delay any command acted with, wingbeats (`None` without
+    /// measurements): `Td` rounded up to the next integration step when nothing is raised.
+    pub every_applied_delay_wingbeats_min: Option<f64>,
+    pub every_applied_delay_wingbeats_max: Option<f64>,
 }
 
 impl RaisedDelays {
@@ -677,11 +760,21 @@ impl RaisedDelays {
             requested_delay_wingbeats: requested,
             applied_delay_wingbeats_min: None,
             applied_delay_wingbeats_max: None,
+            every_applied_delay_wingbeats_min: None,
+            every_applied_delay_wingbeats_max: None,
         }
     }
 
     fn add(&mut self, raised: bool, applied: f64) {
         self.of += 1;
+        let lo = self
+            .every_applied_delay_wingbeats_min
+            .get_or_insert(applied);
+        *lo = lo.min(applied);
+        let hi = self
+            .every_applied_delay_wingbeats_max
+            .get_or_insert(applied);
+        *hi = hi.max(applied);
         if raised {
             self.measurements += 1;
             let lo = self.applied_delay_wingbeats_min.get_or_insert(applied);
@@ -703,9 +796,8 @@ impl RaisedDelays {
             format!("{} to {}", round6(lo), round6(hi))
         };
         Some(format!(
-            "flyloop: note: schedule.delay_wingbeats = {} is raised for {} of {} measurements: \
-             a command cannot act before the next exchange boundary after its sensing time, so \
-             they act {applied} wingbeats after sensing (summary.json delay_raised; \
+            "flyloop: note: schedule.delay_wingbeats = {}: {} of {} commands acted later than \
+             asked, {applied} wingbeats after sensing (summary.json delay_raised; \
              exchanges.csv column raised)",
             round6(self.requested_delay_wingbeats),
             self.measurements,
@@ -723,11 +815,10 @@ fn round6(x: f64) -> f64 {
 pub fn raised_by_schedule(schedule: &protocol::schedule::Schedule, wingbeats: u64) -> RaisedDelays {
     let mut r = RaisedDelays::new(schedule.delay_wb);
     let spw = schedule.steps_per_wingbeat() as f64;
-    let intervals = schedule.intervals_for(wingbeats);
     // As `exchanges.csv` logs them: the commands that act before the run ends.
-    let end = intervals * schedule.steps_per_interval as u64;
-    for k in 0..intervals {
-        for req in schedule.requests_in_interval(k) {
+    let end = wingbeats * schedule.steps_per_wingbeat() as u64;
+    for e in schedule.exchanges().take_while(|e| e.end_step <= end) {
+        for req in schedule.requests_in(&e) {
             let a = schedule.action(req.index);
             if a.step < end {
                 r.add(a.raised, a.step as f64 / spw - req.t_wb);
@@ -880,7 +971,7 @@ mod tests {
             q: vec![],
             pitch_from_trim_deg: vec![],
         };
-        let sum = summarize(&s, 45.0);
+        let sum = summarize(&s, 45.0, 200.0);
         assert!(sum.pitch.recovered);
         // 30 exp(-w/3) = 5 at w = 3 ln 6 = 5.375: the first sample after that is 5.5.
         assert_eq!(sum.pitch.recovery_wingbeats, Some(5.5));
@@ -925,7 +1016,7 @@ mod tests {
             }
         };
         let s = series(&|w| 60.0 * (-w / 4.0).exp(), &|_| 0.0);
-        let sum = summarize(&s, p0);
+        let sum = summarize(&s, p0, 200.0);
         assert!((sum.roll.max_abs_deg - 60.0).abs() < 1e-9);
         // Tilt of a roll phi about the long axis pitched p0: acos(1 - cos^2 p0 (1 - cos phi)).
         let tilt = |phi: f64| {
@@ -942,7 +1033,7 @@ mod tests {
 
         // Upside down in roll from the start, pitch at trim; and a steady turn of 2 turns.
         let s = series(&|_| 179.0, &|w| 3.6 * w);
-        let sum = summarize(&s, p0);
+        let sum = summarize(&s, p0, 200.0);
         assert!(!sum.stayed_upright, "upside down is not upright");
         assert!(sum.pitch.recovered, "the pitch alone is at trim");
         assert!((sum.tilt.max_deg - tilt(179.0)).abs() < 1e-9);
@@ -980,17 +1071,50 @@ mod tests {
                 pitch_from_trim_deg: vec![],
             }
         };
-        let pitched = summarize(&series(97.0, 0.0), p0);
+        let pitched = summarize(&series(97.0, 0.0), p0, 200.0);
         assert!((pitched.pitch.rms_deg - 97.0).abs() < 1e-6, "{pitched:?}");
         assert!((pitched.tilt.rms_deg - 97.0).abs() < 1e-6, "{pitched:?}");
         assert!(!pitched.stayed_upright);
-        let turned = summarize(&series(0.0, 180.0), p0);
+        let turned = summarize(&series(0.0, 180.0), p0, 200.0);
         assert!(turned.tilt.max_deg < 1e-6, "{turned:?}");
         assert!(turned.stayed_upright);
         assert!(
             (turned.pitch.rms_deg - (180.0 - 2.0 * p0)).abs() < 1e-6,
             "{turned:?}"
         );
+    }
+
+    /// Issue 32, item 9: a fly in free fall at trim attitude (no aerodynamic force) was
+    /// summarised as upright and recovered. The same series hovering is both.
+    #[test]
+    fn a_falling_fly_is_neither_upright_nor_recovered() {
+        let f = 200.0;
+        let wb: Vec<f64> = (0..200).map(|i| i as f64 * 0.1).collect();
+        let series = |vz: &dyn Fn(f64) -> f64| Series {
+            wingbeat: wb.clone(),
+            pitch_deg: vec![45.0; 200],
+            roll_deg: vec![0.0; 200],
+            yaw_deg: vec![0.0; 200],
+            x_m: vec![0.0; 200],
+            y_m: vec![0.0; 200],
+            z_m: wb.iter().map(|w| -0.5 * G_M_S2 * (w / f).powi(2)).collect(),
+            vx_m_s: vec![0.0; 200],
+            vy_m_s: vec![0.0; 200],
+            vz_m_s: wb.iter().map(|w| vz(*w)).collect(),
+            q: vec![],
+            pitch_from_trim_deg: vec![],
+        };
+        let free_fall = series(&|w| -G_M_S2 * w / f);
+        assert!(falling(&free_fall, f));
+        let sum = summarize(&free_fall, 45.0, f);
+        assert!(!sum.stayed_upright && !sum.pitch.recovered, "{sum:?}");
+        assert_eq!(sum.pitch.recovery_wingbeats, None);
+        assert!(!sum.roll.recovered && !sum.yaw.recovered && !sum.recovered_all_axes);
+        // Hovering: vertical velocity oscillating within the wingbeat around zero.
+        let hover = series(&|w| 0.02 * (std::f64::consts::TAU * w).sin());
+        assert!(!falling(&hover, f));
+        let sum = summarize(&hover, 45.0, f);
+        assert!(sum.stayed_upright && sum.pitch.recovered, "{sum:?}");
     }
 
     #[test]

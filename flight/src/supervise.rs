@@ -14,6 +14,7 @@ use crate::scenario::{Resolved, SwapConfig};
 use anyhow::{anyhow, bail, Context};
 use protocol::control::{Control, ControlKind, SnapshotMsg, Status, StatusKind, AT_NEXT_INTERVAL};
 use protocol::scenario::FallbackPolicy;
+use protocol::schedule::Schedule;
 use protocol::services::Ipc;
 use protocol::services::{Inbox, Outbox, RunNamespace, Topic, TransportError};
 use protocol::Header;
@@ -67,6 +68,8 @@ struct Proc {
     /// The last lines of its stderr, kept in memory as they pass to its log (so they are known
     /// even when the log cannot be written, as on a full disk).
     tail: StderrTail,
+    /// Killed by the supervisor as hung: why (it stopped answering).
+    hung: Option<String>,
 }
 
 #[derive(Debug, Clone)]
@@ -80,12 +83,12 @@ struct SwapTicket {
 }
 
 impl SwapTicket {
-    fn scripted(w: &SwapConfig, intervals_per_wingbeat: u64) -> Self {
+    fn scripted(w: &SwapConfig, schedule: &Schedule) -> Self {
         Self {
             id: format!("scripted@{}", w.at_wingbeat),
             circuit: w.circuit.clone(),
             inherit: w.inherit_state,
-            at_interval: Some(w.at_wingbeat * intervals_per_wingbeat),
+            at_interval: Some(schedule.exchange_at_wingbeat(w.at_wingbeat)),
             result_file: None,
         }
     }
@@ -144,7 +147,8 @@ struct Supervisor<'a> {
     failure: Option<String>,
     latest_snapshot: Option<CircuitSnapshot>,
     last_snapshot_at: Option<Instant>,
-    intervals_per_wingbeat: u64,
+    /// The run's schedule: which exchange a wingbeat starts with.
+    schedule: Schedule,
     scripted: Vec<SwapConfig>,
     next_scripted: usize,
     /// Circuit instances that reported ready (so they listen to controls).
@@ -161,6 +165,17 @@ struct Supervisor<'a> {
     sim_done_at: Option<Instant>,
     /// Restarts waiting out their backoff.
     restart_due: Vec<DueRestart>,
+    /// Peers lost for good while the sim flew on under the fallback: what was lost and how.
+    /// The run ends in failure naming them, after the flight (the fallback kept it going).
+    lost_for_good: Vec<String>,
+    /// Instances the sim is told again and again are gone (a peer that died before the sim
+    /// listened would otherwise be lost on the sim for `fallback.silent_after_s`), and when
+    /// it was last told.
+    retell_lost: Vec<(u64, Role)>,
+    last_retold: Option<Instant>,
+    /// Whether the circuit in charge has ever answered (published a snapshot).
+    circuit_answered: bool,
+    sim_started_at: Option<Instant>,
 }
 
 /// The newest snapshot of the circuit in charge (what a restarted circuit inherits).
@@ -255,7 +270,7 @@ pub fn run_processes(
         failure: None,
         latest_snapshot: None,
         last_snapshot_at: None,
-        intervals_per_wingbeat: s.schedule.exchanges_per_wingbeat as u64,
+        schedule: Schedule::new(&s.schedule)?,
         scripted,
         next_scripted: 0,
         ready: Vec::new(),
@@ -265,13 +280,24 @@ pub fn run_processes(
         stopping_since: None,
         sim_done_at: None,
         restart_due: Vec::new(),
+        lost_for_good: Vec::new(),
+        retell_lost: Vec::new(),
+        last_retold: None,
+        circuit_answered: false,
+        sim_started_at: None,
     };
     catch_termination();
     sup.start()?;
     while !sup.step()? {
         std::thread::sleep(Duration::from_millis(5));
     }
-    let failure = sup.failure.take();
+    let mut failure = sup.failure.take();
+    if failure.is_none() && sup.lost_for_good.is_empty() {
+        sup.note_unrecovered_silence();
+    }
+    if failure.is_none() && !sup.lost_for_good.is_empty() {
+        failure = Some(sup.lost_for_good.join("; "));
+    }
     // The supervisor's ports close before the run's files are removed.
     drop(sup);
     // Every process of the run has ended: clean up what dead ones left, then the run's files.
@@ -290,6 +316,11 @@ pub fn run_processes(
 }
 
 impl Supervisor<'_> {
+    /// The wingbeat (from time zero) at which exchange `k` starts.
+    fn exchange_wingbeat(&self, k: u64) -> f64 {
+        self.schedule.exchange(k).start_step as f64 / self.schedule.steps_per_wingbeat() as f64
+    }
+
     fn spawn(
         &mut self,
         role: Role,
@@ -355,6 +386,7 @@ impl Supervisor<'_> {
             status: None,
             swap: None,
             tail,
+            hung: None,
         });
         Ok(self.procs.len() - 1)
     }
@@ -429,7 +461,11 @@ impl Supervisor<'_> {
         // A later scripted swap: this successor hands over in its turn.
         if let Some(next) = self.scripted.get(self.next_scripted) {
             extra.push("--hand-over-at".into());
-            extra.push((next.at_wingbeat * self.intervals_per_wingbeat).to_string());
+            extra.push(
+                self.schedule
+                    .exchange_at_wingbeat(next.at_wingbeat)
+                    .to_string(),
+            );
         }
         let program = self.circuit_program(binary);
         let i = self.spawn(Role::Standby, instance, &extra, program.as_ref())?;
@@ -472,7 +508,9 @@ impl Supervisor<'_> {
         if let Some(w) = self.scripted.first() {
             first = vec![
                 "--hand-over-at".to_string(),
-                (w.at_wingbeat * self.intervals_per_wingbeat).to_string(),
+                self.schedule
+                    .exchange_at_wingbeat(w.at_wingbeat)
+                    .to_string(),
             ];
         }
         let prog = self.circuit_program(None);
@@ -485,7 +523,7 @@ impl Supervisor<'_> {
         }
         if let Some(w) = self.scripted.first().cloned() {
             self.next_scripted = 1;
-            let t = SwapTicket::scripted(&w, self.intervals_per_wingbeat);
+            let t = SwapTicket::scripted(&w, &self.schedule);
             self.start_standby(t, w.binary.as_deref())?;
         }
         // With a scripted swap, the sim starts only when the circuits listen, so the hand-over
@@ -495,11 +533,12 @@ impl Supervisor<'_> {
         }
         // Tell the old circuit whom it hands over to (it may have missed the successor's ready).
         if let (Some(w), Some(succ)) = (self.scripted.first(), self.standby()) {
-            let at = w.at_wingbeat * self.intervals_per_wingbeat;
+            let at = self.schedule.exchange_at_wingbeat(w.at_wingbeat);
             self.control_circuit(ControlKind::HandOver, 3, succ, at)?;
         }
         let rd = self.run_dir.to_string_lossy().into_owned();
         let i = self.spawn(Role::Sim, 1, &["--run-dir".into(), rd], None)?;
+        self.sim_started_at = Some(Instant::now());
         self.events.log(
             "process_started",
             json!({"process": "flyloop-sim", "instance": 1, "pid": self.procs[i].child.id()}),
@@ -571,6 +610,7 @@ impl Supervisor<'_> {
         self.take_exits()?;
         self.start_due_restarts()?;
         self.check_hung();
+        self.retell_lost_peers()?;
         let all_done = self.procs.iter().all(|p| p.status.is_some());
         if all_done && self.restart_due.is_empty() {
             return Ok(true);
@@ -601,6 +641,7 @@ impl Supervisor<'_> {
         if let Some(snapshot) = newest {
             self.latest_snapshot = Some(snapshot);
             self.last_snapshot_at = Some(Instant::now());
+            self.circuit_answered = true;
         }
         Ok(())
     }
@@ -621,18 +662,34 @@ impl Supervisor<'_> {
                     if let Some(p) = self.procs.iter_mut().find(|p| p.instance == r.instance) {
                         p.role = Role::Retired;
                     }
-                    self.events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
+                    self.events.log("handed_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": self.exchange_wingbeat(r.interval)}));
                 }
                 Some(StatusKind::TookOver) => {
-                    self.finish_swap(
-                        r.instance,
-                        true,
-                        &format!("took over at interval {}", r.interval),
-                    );
-                    self.events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": r.interval as f64 / self.intervals_per_wingbeat as f64}));
+                    let inherited = self
+                        .procs
+                        .iter()
+                        .find(|p| p.instance == r.instance)
+                        .and_then(|p| p.swap.as_ref())
+                        .is_some_and(|t| t.inherit);
+                    let mut detail = format!("took over at interval {}", r.interval);
+                    // 1 + values restored, 0 when the circuit does not say.
+                    if inherited && r.detail == 1 {
+                        detail.push_str(", but --inherit-state restored nothing: the two circuits share no node or edge name, so the successor starts from its own fresh state");
+                        self.events.log(
+                            "inherit_restored_nothing",
+                            json!({"instance": r.instance, "at_interval": r.interval}),
+                        );
+                    } else if inherited && r.detail > 1 {
+                        detail.push_str(&format!(
+                            ", inheriting {} values of the old circuit's state",
+                            r.detail - 1
+                        ));
+                    }
+                    self.finish_swap(r.instance, true, &detail);
+                    self.events.log("took_over", json!({"instance": r.instance, "at_interval": r.interval, "wingbeat": self.exchange_wingbeat(r.interval)}));
                     if let Some(w) = self.scripted.get(self.next_scripted).cloned() {
                         self.next_scripted += 1;
-                        let t = SwapTicket::scripted(&w, self.intervals_per_wingbeat);
+                        let t = SwapTicket::scripted(&w, &self.schedule);
                         self.start_standby(t, w.binary.as_deref())?;
                     }
                 }
@@ -796,7 +853,11 @@ impl Supervisor<'_> {
                     return Ok(()); // another circuit is in charge
                 }
                 self.send_control(ControlKind::PeerLost, instance, 0, 0)?;
-                self.on_peer_lost(&label, role, st);
+                let how = match &self.procs[i].hung {
+                    Some(why) => why.clone(),
+                    None => format!("ended with {st}"),
+                };
+                self.on_peer_lost(&label, role, instance, &how, &tail);
             }
             _ => {}
         }
@@ -805,7 +866,7 @@ impl Supervisor<'_> {
 
     /// A lost sensor or circuit process: restart it if the scenario allows another restart,
     /// else fail the run (fallback `wait`) or fly on under the fallback.
-    fn on_peer_lost(&mut self, label: &str, role: Role, st: std::process::ExitStatus) {
+    fn on_peer_lost(&mut self, label: &str, role: Role, instance: u64, how: &str, tail: &str) {
         let s = &self.resolved.scenario;
         let r = &s.restart;
         let allowed = match role {
@@ -816,13 +877,20 @@ impl Supervisor<'_> {
             let backoff = r.backoff_s * 2f64.powi(self.restarts as i32);
             self.restarts += 1;
             self.events.log("restart_scheduled", json!({"process": label, "in_s": backoff, "restart": self.restarts, "of": r.max_restarts}));
+            eprintln!(
+                "flyloop: {} {how}; restarting it in {backoff} s (restart {} of {})",
+                self.program_of(role, label),
+                self.restarts,
+                r.max_restarts
+            );
             self.restart_due.push(DueRestart {
                 at: Instant::now() + Duration::from_secs_f64(backoff),
                 role,
             });
         } else if s.fallback.policy == FallbackPolicy::Wait {
             self.failure = Some(format!(
-                "{label} is gone ({st}), the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
+                "{} {how}: it is gone, the fallback is `wait` and no restart is allowed (restart.{} = {}, {} of {} restarts used): the run cannot go on",
+                self.program_of(role, label),
                 if role == Role::Circuit { "circuit" } else { "sensors" },
                 allowed,
                 self.restarts,
@@ -830,7 +898,110 @@ impl Supervisor<'_> {
             ));
         } else {
             self.events.log("fallback", json!({"process": label, "policy": format!("{:?}", s.fallback.policy), "restart": false}));
+            let policy = match s.fallback.policy {
+                FallbackPolicy::OpenLoop => "open-loop",
+                _ => "hold",
+            };
+            let tail = if tail.is_empty() {
+                String::new()
+            } else {
+                format!(" (its stderr: {tail})")
+            };
+            let what = format!(
+                "{} {how}{tail}, {}; the sim flew on under fallback.policy = \"{policy}\", without it",
+                self.program_of(role, label),
+                self.since_sim_start()
+            );
+            eprintln!("flyloop: {what}; the run will end in failure");
+            self.lost_for_good.push(what);
+            self.retell_lost.push((instance, role));
         }
+    }
+
+    /// How messages name the program of a lost peer: the `processes.*` command the scenario
+    /// gave, or the built-in executable.
+    fn program_of(&self, role: Role, label: &str) -> String {
+        let (key, cmd) = match role {
+            Role::Sensors => ("sensors", &self.resolved.scenario.processes.sensors),
+            _ => ("circuit", &self.resolved.scenario.processes.circuit),
+        };
+        match cmd {
+            Some(c) => format!(
+                "processes.{key} = {} (the {key} process {label})",
+                serde_json::to_string(c).unwrap_or_default()
+            ),
+            None => format!("the {key} process {label} (built-in, processes.{key} not set)"),
+        }
+    }
+
+    /// A peer the sim found silent by its own deadline and flew without to the end (the sim may
+    /// finish before the hung-circuit check here fires): lost for good as well. Read from the
+    /// sim's events: its last `peer_silent` with no `circuit_recovered` after it.
+    fn note_unrecovered_silence(&mut self) {
+        let Ok(events) =
+            protocol::rundir::read_events(&self.run_dir.join(protocol::rundir::EVENTS))
+        else {
+            return;
+        };
+        let last = events.iter().map(|e| &e.value).rfind(|v| {
+            v["process"] == "flyloop-sim"
+                && (v["event"] == "peer_silent" || v["event"] == "circuit_recovered")
+        });
+        if let Some(v) = last.filter(|v| v["event"] == "peer_silent") {
+            let policy = match self.resolved.scenario.fallback.policy {
+                FallbackPolicy::OpenLoop => "open-loop",
+                _ => "hold",
+            };
+            let how = if self.circuit_answered {
+                "stopped answering"
+            } else {
+                "never answered"
+            };
+            self.lost_for_good.push(format!(
+                "{} (or the sensors) {how}: the sim heard no command for {:.1} s at wingbeat {:.2} and flew on under fallback.policy = \"{policy}\", without it, to the end",
+                self.program_of(Role::Circuit, "flyloop-circuit"),
+                v["silent_s"].as_f64().unwrap_or(f64::NAN),
+                v["wingbeat"].as_f64().unwrap_or(f64::NAN),
+            ));
+        }
+    }
+
+    /// When it happened, as messages say it: seconds after the sim started.
+    fn since_sim_start(&self) -> String {
+        match self.sim_started_at {
+            Some(t) => format!("{:.2} s after the sim started", t.elapsed().as_secs_f64()),
+            None => "before the sim started".to_string(),
+        }
+    }
+
+    /// Tells the sim again that the peers lost for good are gone, every 50 ms while it flies: a
+    /// peer that died before the sim listened (a circuit program that exits at once) is then
+    /// answered by the fallback at once, not after `fallback.silent_after_s` of silence. The
+    /// sim takes the first word and ignores repeats.
+    fn retell_lost_peers(&mut self) -> anyhow::Result<()> {
+        if self.retell_lost.is_empty()
+            || self.failure.is_some()
+            || self.sim_done_at.is_some()
+            || self.alive(Role::Sim).count() == 0
+            || self
+                .last_retold
+                .is_some_and(|t| t.elapsed() < Duration::from_millis(50))
+        {
+            return Ok(());
+        }
+        // A circuit in charge again (a live swap's successor): the loss is over for it.
+        let circuit_back = self.current_circuit().is_some();
+        let due: Vec<u64> = self
+            .retell_lost
+            .iter()
+            .filter(|(_, r)| !(circuit_back && *r == Role::Circuit))
+            .map(|(i, _)| *i)
+            .collect();
+        for i in due {
+            self.send_control(ControlKind::PeerLost, i, 0, 0)?;
+        }
+        self.last_retold = Some(Instant::now());
+        Ok(())
     }
 
     /// Restarts whose backoff has passed; a restarted circuit inherits the newest snapshot.
@@ -873,6 +1044,9 @@ impl Supervisor<'_> {
                 self.resolved.scenario.processes.sensors.clone()
             };
             let i = self.spawn(role, instance, &extra, prog.as_ref())?;
+            if role == Role::Circuit {
+                self.circuit_answered = false;
+            }
             let p = &self.procs[i];
             self.events.log("process_restarted", json!({"process": p.label, "instance": instance, "pid": p.child.id(), "inherits": extra.get(1)}));
         }
@@ -880,7 +1054,10 @@ impl Supervisor<'_> {
     }
 
     /// A circuit that is alive but has stopped answering (no snapshot for `silent_after`
-    /// while the sim and the sensors run): hung, so it is killed and treated as lost.
+    /// while the sim and the sensors run): hung, so it is killed and treated as lost. One that
+    /// never answers is found by the sim's own deadline, which starts when the sim flies (its
+    /// set-up, such as finding the hover orbit, takes a while), and is reported when the run
+    /// ends ([`Supervisor::note_unrecovered_silence`]).
     fn check_hung(&mut self) {
         if self.failure.is_some() || self.sim_done_at.is_some() {
             return;
@@ -892,17 +1069,19 @@ impl Supervisor<'_> {
             && self.alive(Role::Sim).count() > 0
             && self.alive(Role::Sensors).count() > 0
         {
+            let silent = t.elapsed().as_secs_f64();
+            let why = format!("stopped answering (no snapshot for {silent:.1} s; killed)");
             if let Some(p) = self
                 .procs
                 .iter_mut()
                 .find(|p| p.instance == cur && p.status.is_none())
             {
-                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": t.elapsed().as_secs_f64(), "action": "SIGKILL"}));
+                self.events.log("process_hung", json!({"process": p.label, "instance": cur, "silent_s": silent, "action": "SIGKILL"}));
                 eprintln!(
-                    "flyloop: {} has not answered for {:.1} s: killing it",
-                    p.label,
-                    t.elapsed().as_secs_f64()
+                    "flyloop: {} has not answered for {silent:.1} s: killing it",
+                    p.label
                 );
+                p.hung = Some(why);
                 let _ = p.child.kill();
             }
             self.last_snapshot_at = None;
@@ -966,8 +1145,18 @@ mod tests {
             s.iter().map(|w| w.at_wingbeat).collect::<Vec<_>>(),
             [20, 60]
         );
-        let t = SwapTicket::scripted(&s[0], 2);
+        let sched = Schedule::new(&r.scenario.schedule).unwrap();
+        let t = SwapTicket::scripted(&s[0], &sched);
         assert_eq!(t.at_interval, Some(40));
+        // A delay that adds an exchange per wingbeat (samples mid-interval, Td below the
+        // wait for the next boundary): wingbeat 20 starts at exchange 60.
+        let short = Schedule::new(&protocol::schedule::ScheduleConfig {
+            sensing_phase_wingbeats: 0.3,
+            delay_wingbeats: 0.1,
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(SwapTicket::scripted(&s[0], &short).at_interval, Some(60));
         assert_eq!(t.id, "scripted@20");
         assert!(t.inherit && t.result_file.is_none());
         for at in [0, 100, 150] {

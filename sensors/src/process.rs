@@ -57,7 +57,7 @@ fn relay_settings(
         output: Topic::Measurements,
         // The circuit, and the sim's exchange log.
         output_subscribers: 2,
-        intervals: sensors.schedule.intervals_for(run.wingbeats),
+        intervals: sensors.schedule.exchanges_for(run.wingbeats),
         silent_after: Duration::from_secs_f64(fallback.silent_after_s),
     })
 }
