@@ -103,8 +103,8 @@ fn print_outcome(o: &run::Outcome) {
         o.wall_s,
         s.pitch.final_deg,
         s.pitch.rms_deg,
-        s.recovered,
-        s.recovery_wingbeats.map(|w| format!(" at wingbeat {w:.1}")).unwrap_or_default()
+        s.pitch.recovered,
+        s.pitch.recovery_wingbeats.map(|w| format!(" at wingbeat {w:.1}")).unwrap_or_default()
     );
     println!("{}", o.run_dir.display());
 }
