@@ -630,17 +630,7 @@ impl SimStage {
         };
         while self.state.commands_received < due {
             let m = self.state.commands_received;
-            let amplitudes = if source == Source::OpenLoop {
-                [0.0; MAX_MODES]
-            } else {
-                self.state.last_amplitudes
-            };
-            let f = self.flight.wingbeat_frequency_hz();
-            let c = Command {
-                measurement_index: m,
-                t_s: self.settings.schedule.request(m).t_wb / f,
-                amplitudes,
-            };
+            let c = self.fallback_command(m, source);
             self.take_command(c, source)?;
             n += 1;
         }
@@ -699,17 +689,7 @@ impl SimStage {
             if !(arrived || old || step >= last_step) {
                 break;
             }
-            let amplitudes = if source == Source::OpenLoop {
-                [0.0; MAX_MODES]
-            } else {
-                self.state.last_amplitudes
-            };
-            let f = self.flight.wingbeat_frequency_hz();
-            let c = Command {
-                measurement_index: m,
-                t_s: sched.request(m).t_wb / f,
-                amplitudes,
-            };
+            let c = self.fallback_command(m, source);
             self.take_command(c, source)?;
             n += 1;
         }
@@ -717,6 +697,20 @@ impl SimStage {
             self.log_exchanges()?;
         }
         Ok(n)
+    }
+
+    /// The fallback's answer to measurement `m`: no command (open loop) or the last one held.
+    fn fallback_command(&self, m: u64, source: Source) -> Command {
+        let amplitudes = if source == Source::OpenLoop {
+            [0.0; MAX_MODES]
+        } else {
+            self.state.last_amplitudes
+        };
+        Command {
+            measurement_index: m,
+            t_s: self.settings.schedule.request(m).t_wb / self.flight.wingbeat_frequency_hz(),
+            amplitudes,
+        }
     }
 
     fn take_command(&mut self, mut c: Command, source: Source) -> anyhow::Result<()> {
