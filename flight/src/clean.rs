@@ -116,30 +116,35 @@ fn holder_text(run_dir: &Path, run_id: Option<u64>) -> String {
 
 /// The lock of a run directory: the second run into the same directory is refused.
 pub fn lock_run_dir(run_dir: &Path) -> anyhow::Result<FileLock> {
-    let path = run_dir.join(protocol::rundir::LOCK);
-    match FileLock::try_take(&path, Some(&holder_text(run_dir, None)))? {
-        Ok(l) => Ok(l),
-        Err(holder) => {
-            let who = serde_json::from_str::<serde_json::Value>(&holder)
-                .ok()
-                .and_then(|v| v["pid"].as_u64())
-                .map(|p| format!("flyloop process {p}"))
-                .unwrap_or_else(|| "another flyloop process".into());
-            bail!(
-                "{} is in use by another run ({who} holds {}): choose another --out",
-                run_dir.display(),
-                path.display()
-            )
-        }
-    }
+    lock_folder(run_dir, protocol::rundir::LOCK, |who, lock| {
+        format!(
+            "{} is in use by another run ({who} holds {lock}): choose another --out",
+            run_dir.display()
+        )
+    })
 }
 
 /// The lock of a sweep's output folder (`lock_name` in it: one per shard, so the tasks of a
 /// job array share the folder): a second sweep into the same folder at once is refused, naming
 /// the folder and the holder, before it writes anything.
 pub fn lock_sweep_dir(out: &Path, lock_name: &str) -> anyhow::Result<FileLock> {
-    let path = out.join(lock_name);
-    match FileLock::try_take(&path, Some(&holder_text(out, None)))? {
+    lock_folder(out, lock_name, |who, lock| {
+        format!(
+            "{} is in use by another sweep ({who} holds {lock}): nothing was changed; wait for it, or choose another --out",
+            out.display()
+        )
+    })
+}
+
+/// Takes the lock file `name` in `dir`, or refuses with `refusal(holder, lock path)`, the holder
+/// named by the pid its lock file records.
+fn lock_folder(
+    dir: &Path,
+    name: &str,
+    refusal: impl FnOnce(&str, &str) -> String,
+) -> anyhow::Result<FileLock> {
+    let path = dir.join(name);
+    match FileLock::try_take(&path, Some(&holder_text(dir, None)))? {
         Ok(l) => Ok(l),
         Err(holder) => {
             let who = serde_json::from_str::<serde_json::Value>(&holder)
@@ -147,11 +152,7 @@ pub fn lock_sweep_dir(out: &Path, lock_name: &str) -> anyhow::Result<FileLock> {
                 .and_then(|v| v["pid"].as_u64())
                 .map(|p| format!("flyloop process {p}"))
                 .unwrap_or_else(|| "another flyloop process".into());
-            bail!(
-                "{} is in use by another sweep ({who} holds {}): nothing was changed; wait for it, or choose another --out",
-                out.display(),
-                path.display()
-            )
+            bail!("{}", refusal(&who, &path.display().to_string()))
         }
     }
 }

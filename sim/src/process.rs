@@ -684,9 +684,10 @@ impl SimStage {
             if sched.action(m).step > step {
                 break;
             }
+            // `exchange_of` walks the exchanges from the start: asked only when the measurement
+            // has not arrived (this runs before every step of a wall-clock run).
             let arrived = m < self.state.next_measurement;
-            let old = sched.exchange_of(m) + 1 < k;
-            if !(arrived || old || step >= last_step) {
+            if !(arrived || step >= last_step || sched.exchange_of(m) + 1 < k) {
                 break;
             }
             let c = self.fallback_command(m, source);
