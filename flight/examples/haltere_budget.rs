@@ -19,12 +19,9 @@
 
 use anyhow::{bail, Context};
 use flight::scenario;
+use flight::twin::{Observer, Twin};
 use glam::DVec3;
-use protocol::circuit_to_sim::CommandBatch;
-use protocol::header::Reusable;
-use protocol::sensors_to_circuit::MeasurementBatch;
-use protocol::sim_to_sensors::{BodySample, IntervalRecord};
-use protocol::stage::{Answer, Take};
+use protocol::sim_to_sensors::BodySample;
 use sensors::haltere::{
     knob_forces_at, BodyMotion, HaltereGeometry, HaltereParams, KnobForces, Side, StrokeWaveform,
 };
@@ -98,15 +95,9 @@ fn main() -> anyhow::Result<()> {
     let run_dir = out.join("run");
     std::fs::create_dir_all(&run_dir)?;
     let settings = SimSettings::from_table(table, base)?;
-    let mut sim = SimStage::new(settings, &run_dir, 1, 1)?;
-    let mut rec = IntervalRecord::boxed_zeroed();
-    let mut sensors = sensors::ScheduledSensors::from_table(table, base, 1, 2)?;
-    let mut circuit = circuit::FramedCircuit::from_table(table, base, 1, 3)?;
-    let mut meas = Box::new(MeasurementBatch::empty(protocol::Header::default()));
-    let mut cmds = Box::new(CommandBatch::empty(protocol::Header::default()));
+    let sim = SimStage::new(settings, &run_dir, 1, 1)?;
+    let twin = Twin::from_table(sim, table, base, 1)?;
 
-    let mut rows: Vec<Row> = Vec::new();
-    let mut last_step: Option<u64> = None;
     let mut csv = std::fs::File::create(out.join("budget.csv"))?;
     let mut header = String::from("wingbeat,true_pitch_rate,true_roll_rate,true_yaw_rate");
     for t in TERMS {
@@ -115,33 +106,55 @@ fn main() -> anyhow::Result<()> {
         }
     }
     writeln!(csv, "{header}")?;
+    let mut obs = Budget {
+        geoms,
+        wave,
+        two_m_l,
+        sb,
+        cb,
+        rows: Vec::new(),
+        last_step: None,
+        csv,
+    };
+    // The closed loop as a flight flies it (the twin's interval order); the budget reads each
+    // interval's record before the sensors do.
+    twin.fly(&mut obs)?;
+    eprintln!("wrote {}", out.join("budget.csv").display());
+    Ok(())
+}
 
-    while !sim.finished() {
-        rec.reset();
-        sim.run_interval(&mut rec)?;
+/// What the budget keeps between intervals: the knob geometry and the rows of the last wingbeat.
+struct Budget {
+    geoms: [HaltereGeometry; 2],
+    wave: StrokeWaveform,
+    two_m_l: f64,
+    sb: f64,
+    cb: f64,
+    rows: Vec<Row>,
+    last_step: Option<u64>,
+    csv: std::fs::File,
+}
+
+impl Observer for Budget {
+    fn record(&mut self, twin: &Twin) -> anyhow::Result<()> {
+        let rec = twin.record();
         let f = rec.wingbeat_frequency_hz;
         let spw = (1.0 / (f * rec.dt_s)).round() as usize;
         for s in rec.samples() {
-            if matches!(last_step, Some(l) if s.step <= l) {
+            if matches!(self.last_step, Some(l) if s.step <= l) {
                 continue;
             }
-            last_step = Some(s.step);
-            rows.push(row(s, f, &geoms, &wave, two_m_l));
-            if rows.len() > spw && s.step.is_multiple_of(spw as u64) {
-                let w = &rows[rows.len() - spw - 1..];
-                writeln!(csv, "{}", budget(w, s, spw, sb, cb, &geoms, f, two_m_l))?;
+            self.last_step = Some(s.step);
+            self.rows
+                .push(row(s, f, &self.geoms, &self.wave, self.two_m_l));
+            if self.rows.len() > spw && s.step.is_multiple_of(spw as u64) {
+                let w = &self.rows[self.rows.len() - spw - 1..];
+                let line = budget(w, s, spw, self.sb, self.cb, &self.geoms, f, self.two_m_l);
+                writeln!(self.csv, "{line}")?;
             }
         }
-        meas.reset();
-        sensors.answer(&*rec, &mut *meas)?;
-        sim.take(&*meas)?;
-        cmds.reset();
-        circuit.answer(&*meas, &mut *cmds)?;
-        sim.take(&*cmds)?;
+        Ok(())
     }
-    sim.finish()?;
-    eprintln!("wrote {}", out.join("budget.csv").display());
-    Ok(())
 }
 
 fn row(
