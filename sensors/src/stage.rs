@@ -721,7 +721,7 @@ impl SensorStage {
                         h.push(s, f_hz, dt);
                         // Refresh the rate that drives the attitude integral eight times per
                         // haltere cycle (each refresh fits a whole cycle).
-                        let stride = (h.window_steps() / 8).max(1) as u64;
+                        let stride = memory::refresh_stride(h);
                         if s.step.is_multiple_of(stride) {
                             match h.decode_with_leads(self.lead, self.lateral_lead) {
                                 Some(d) => {

@@ -6,19 +6,25 @@
 use super::HalteresSense;
 
 impl HalteresSense {
-    /// How many of the newest window entries the next readings use: one cycle (`n + 1`
-    /// entries, both ends) without a lead, two with one (the reading one cycle earlier).
+    /// How many of the newest window entries the next readings use: each reading is a fit
+    /// over one cycle (`n + 1` entries, both ends) less the drift of its signals' mean
+    /// against the cycle before, so two cycles (`2 n + 1` entries) without a lead, and three
+    /// with one (the reading one cycle earlier, and its drift). (With the drift's cycle left
+    /// out, a flight from a perturbed orbit left the monodromy's prediction by 6 % at its
+    /// second period: the map reset that cycle to the unperturbed one at every period.)
     fn remembered_entries(&self, lead: f64) -> usize {
         let n = self.window_steps;
         if lead == 0.0 {
-            n + 1
-        } else {
             2 * n + 1
+        } else {
+            3 * n + 1
         }
     }
 
-    /// Names of [`HalteresSense::memory`]'s numbers, for a decoder read with `lead`.
-    pub fn memory_names(&self, lead: f64) -> Vec<String> {
+    /// Names of [`HalteresSense::memory`]'s numbers, for a decoder read with `lead` (any
+    /// nonzero lead, pitch's or the lateral one, reads the cycle before), with the wings'
+    /// motion when `wings`.
+    pub fn memory_names(&self, lead: f64, wings: bool) -> Vec<String> {
         let mut v = Vec::new();
         for j in 0..self.remembered_entries(lead) {
             for side in ["left", "right"] {
@@ -30,17 +36,39 @@ impl HalteresSense {
                 v.push(format!("haltere sensilla filter {side}, rad"));
             }
         }
+        if self.wings_remembered(wings) {
+            for j in 0..self.remembered_entries(lead) {
+                for what in [
+                    "stroke asymmetry",
+                    "stroke symmetric part",
+                    "wing pitch asymmetry",
+                ] {
+                    v.push(format!("efference copy: wing {what}, {j} steps back, rad"));
+                }
+            }
+        }
         v
+    }
+
+    /// Whether the memory holds the wings' motion: asked for (`wings`) and read (an
+    /// efference copy is set).
+    fn wings_remembered(&self, wings: bool) -> bool {
+        wings && self.efference.is_some()
     }
 
     /// The decoder's memory that the body's motion writes: the sensilla signal of each
     /// haltere at every entry of the window the next readings use (newest first), and the
     /// sensilla filter's signal state when there is one, each times the beat period (rad: the
-    /// signals are in rad/s). Not in it, because no body perturbation changes it: the reference
-    /// waveforms and the times (the clock's), the forces' noise (refused by the caller), and the
-    /// true rates kept for the steady-flight reading (read only until that reading is taken).
-    /// `None` before a whole window has been sensed.
-    pub fn memory(&self, lead: f64) -> Option<Vec<f64>> {
+    /// signals are in rad/s); with `wings` and an efference copy, then the wings' motion the
+    /// copy reads at the same entries (its stroke asymmetry, symmetric part and wing pitch
+    /// asymmetry, rad), which the circuit's commands write. Leave the wings out only where
+    /// they stay mirror-symmetric (a pitch-only loop on the longitudinal state): their
+    /// asymmetry is then exactly zero and the copy reads nothing. Not in it, because no
+    /// perturbation changes it: the reference waveforms and the times (the clock's), the
+    /// forces' noise (refused by the caller), and the true rates kept for the steady-flight
+    /// reading (read only until that reading is taken). `None` before a whole window has been
+    /// sensed.
+    pub fn memory(&self, lead: f64, wings: bool) -> Option<Vec<f64>> {
         let m = self.remembered_entries(lead);
         if self.window_steps == 0 || self.len < m {
             return None;
@@ -54,13 +82,18 @@ impl HalteresSense {
             let f = self.filtered?;
             v.extend([f[0] * t, f[1] * t]);
         }
+        if self.wings_remembered(wings) {
+            v.extend(self.window(0, m - 1).flat_map(|e| e.wing));
+        }
         Some(v)
     }
 
     /// Writes [`HalteresSense::memory`]'s numbers back (the same length; `Err` otherwise).
-    pub fn set_memory(&mut self, lead: f64, x: &[f64]) -> Result<(), String> {
+    pub fn set_memory(&mut self, lead: f64, wings: bool, x: &[f64]) -> Result<(), String> {
         let m = self.remembered_entries(lead);
-        let want = 2 * m + 2 * self.lowpass_hz.is_some() as usize;
+        let filter = 2 * self.lowpass_hz.is_some() as usize;
+        let wing = 3 * m * self.wings_remembered(wings) as usize;
+        let want = 2 * m + filter + wing;
         if x.len() != want || self.len < m || self.beat_period_s <= 0.0 {
             return Err(format!(
                 "haltere memory of {} numbers, expected {want} (a window of {m} entries sensed)",
@@ -77,6 +110,13 @@ impl HalteresSense {
             if let Some(f) = self.filtered.as_mut() {
                 f[0] = x[2 * m] / t;
                 f[1] = x[2 * m + 1] / t;
+            }
+        }
+        if wing > 0 {
+            let w = &x[2 * m + filter..];
+            for j in 0..m {
+                let e = &mut self.ring[(self.head + cap - j) % cap];
+                e.wing = [w[3 * j], w[3 * j + 1], w[3 * j + 2]];
             }
         }
         Ok(())

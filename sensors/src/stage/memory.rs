@@ -10,18 +10,51 @@
 //! it: the heading error of the integrated attitude (nothing pulls it back, and a fly turned
 //! by any angle flies the same: a neutral direction, a multiplier of exactly 1 that says
 //! nothing of stability; [`SensorStage::rebase_last_sample`] keeps it), and a held
-//! steady-flight reading (a constant of the loop once taken). The ideal kinds remember nothing
+//! steady-flight reading (a constant of the loop once taken). With the efference copy on, a
+//! state with lateral coordinates also needs the wings' motion over the decoder's window (the
+//! copy reads its asymmetry, which the circuit's roll and yaw commands write); a
+//! mirror-symmetric loop leaves it out (its asymmetry is exactly zero). The stage's own clock
+//! ([`SensorStage::clock_steps`]): a loop through the halteres is periodic only over a
+//! multiple of the decoder's refresh stride. The ideal kinds remember nothing
 //! a shooting method needs beyond what the rebase keeps: no numbers.
 
 use super::*;
+
+/// Steps between the haltere decoder's refreshes of the rate that drives the attitude
+/// integral: eight per haltere cycle of `h`, at the steps that are multiples of this (the
+/// stage's own clock, counted from the run's first step).
+pub(super) fn refresh_stride(h: &HalteresSense) -> u64 {
+    (h.window_steps() / 8).max(1) as u64
+}
 
 impl SensorStage {
     fn adapting(&self) -> bool {
         self.cancel && self.adapt_wb > 0.0
     }
 
+    /// A lead the decoder's readings are taken with, as far as its memory goes: nonzero when
+    /// either lead (pitch's, or the roll and yaw readings') reads the cycle before.
+    fn read_lead(&self) -> f64 {
+        if self.lead != 0.0 {
+            self.lead
+        } else {
+            self.lateral_lead
+        }
+    }
+
+    /// The stage's own clock, steps: it treats steps `s` and `s + k * clock_steps()` alike
+    /// (for the halteres, the decoder's refreshes of the integral's rate fall on the
+    /// multiples of [`refresh_stride`]; 1 for the ideal senses, or before a sample). A loop is
+    /// periodic over a number of steps only if that number is a multiple of this.
+    pub fn clock_steps(&self) -> u64 {
+        match self.halteres.as_ref() {
+            Some(h) if h.window_steps() > 0 => refresh_stride(h),
+            _ => 1,
+        }
+    }
+
     /// Names of [`SensorStage::memory`]'s numbers, with units.
-    pub fn memory_names(&self) -> Vec<String> {
+    pub fn memory_names(&self, lateral: bool) -> Vec<String> {
         let Some(h) = self.halteres.as_ref() else {
             return Vec::new();
         };
@@ -41,13 +74,15 @@ impl SensorStage {
                 ));
             }
         }
-        v.extend(h.memory_names(self.lead));
+        v.extend(h.memory_names(self.read_lead(), lateral));
         v
     }
 
     /// The memory at the last sample (see the module docs), or why there is none to take:
-    /// noise, or a window not yet sensed, or no steady-flight reading yet.
-    pub fn memory(&self) -> Result<Vec<f64>, String> {
+    /// noise, or a window not yet sensed, or no steady-flight reading yet. `lateral`: for a
+    /// state with lateral coordinates, with the wings' motion the efference copy reads
+    /// ([`crate::decode::HalteresSense::memory`]; a mirror-symmetric loop may leave it out).
+    pub fn memory(&self, lateral: bool) -> Result<Vec<f64>, String> {
         let Some(h) = self.halteres.as_ref() else {
             return Ok(Vec::new());
         };
@@ -72,15 +107,15 @@ impl SensorStage {
             v.extend([b.x * t, b.y * t, b.z * t]);
         }
         v.extend(
-            h.memory(self.lead)
+            h.memory(self.read_lead(), lateral)
                 .ok_or("the decoder has not yet sensed a whole window")?,
         );
         Ok(v)
     }
 
-    /// Writes [`SensorStage::memory`]'s numbers back; the heading of the integrated attitude
-    /// is kept.
-    pub fn set_memory(&mut self, x: &[f64]) -> Result<(), String> {
+    /// Writes [`SensorStage::memory`]'s numbers (taken with the same `lateral`) back; the
+    /// heading of the integrated attitude is kept.
+    pub fn set_memory(&mut self, lateral: bool, x: &[f64]) -> Result<(), String> {
         let Some(t) = self.halteres.as_ref().map(|h| h.beat_period_s()) else {
             return if x.is_empty() {
                 Ok(())
@@ -110,10 +145,10 @@ impl SensorStage {
             let at = self.baseline.map(|(_, at)| at).unwrap_or(last.t_s);
             self.baseline = Some((DVec3::new(x[5], x[6], x[7]) / t, at));
         }
-        let lead = self.lead;
+        let lead = self.read_lead();
         self.halteres
             .as_mut()
             .expect("checked above")
-            .set_memory(lead, &x[own..])
+            .set_memory(lead, lateral, &x[own..])
     }
 }

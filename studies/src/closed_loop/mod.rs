@@ -3,8 +3,10 @@
 //! one state at a period boundary (see [`sim::analysis::closed_loop`] for the method).
 //!
 //! The period is the least common multiple of the wingbeat and `Ts` (`Ts = p/q` wingbeats in
-//! lowest terms: `p` wingbeats, `q` measurements). The coordinates of the loop's state at a
-//! period boundary:
+//! lowest terms: `p` wingbeats, `q` measurements), and of the sensors' own clock
+//! ([`sensors::SensorStage::clock_steps`]: the haltere decoder refreshes the integral's rate
+//! every 12 of 100 steps, so through the halteres the period is a multiple of 3 wingbeats). The
+//! coordinates of the loop's state at a period boundary:
 //!
 //! - the body's longitudinal state `[U_x, U_z, theta, omega]` (world forward and vertical
 //!   velocity, pitch, pitch rate) when the circuit drives only symmetric modes and reads no
@@ -19,8 +21,9 @@
 //!
 //! - the sensors stage's memory, exported and imported by the stage
 //!   ([`sensors::SensorStage::memory`]): for the halteres, the decoder's window of sensilla
-//!   signals, the integrated pitch and roll's error, the integral's rate; nothing for the
-//!   ideal senses.
+//!   signals (every entry its next readings fit or take the drift from), the integrated pitch
+//!   and roll's error, the integral's rate, and over the full state the wings' motion the
+//!   efference copy reads; nothing for the ideal senses.
 //!
 //! Not a coordinate: the sensors' integrated attitude is perturbed with the body (its error
 //! against the true attitude, the integral's memory, is kept). That error is a neutral

@@ -53,9 +53,19 @@ pub fn applied_delay(sched: &protocol::schedule::Schedule, measurements: u64) ->
     out
 }
 
-/// The loop's period for a sensing interval `ts` (wingbeats), `p` for `ts = p/q`.
+/// The schedule's period for a sensing interval `ts` (wingbeats), `p` for `ts = p/q`: the
+/// loop's ([`FlyLoop::period_wingbeats`]) for the ideal senses; for the halteres the loop's is
+/// a multiple of it, for the decoder's own clock.
 pub fn period_of(ts: f64) -> Option<u64> {
     rational(ts, MAX_DENOMINATOR).map(|(p, _)| p)
+}
+
+fn gcd(a: u64, b: u64) -> u64 {
+    if b == 0 {
+        a.max(1)
+    } else {
+        gcd(b, a % b)
+    }
 }
 
 /// What every loop of one scenario shares: the resolved table (perturbation removed) and the
@@ -272,6 +282,24 @@ impl FlyLoop {
         let warm_wb = sched.delay_wb + ts + sched.blend_wb + 2.0;
         let periods = ((warm_wb / p as f64).ceil() as u64).max(1);
         run_wingbeats(&mut st, periods * p)?;
+        // The sensors' own clock: the loop repeats only over a multiple of it (the haltere
+        // decoder refreshes the integral's rate every 12 of the default 100 steps per
+        // wingbeat, so at Ts = 1 the loop's period is 3 wingbeats: over one wingbeat the
+        // flight from the orbit came back with its refreshes at other steps).
+        let repeats = {
+            let clock = st.sensors.stage.clock_steps();
+            let steps = p * u64::from(sched.steps_per_wingbeat());
+            clock / gcd(clock, steps)
+        };
+        let (p, q) = (p * repeats, q * repeats);
+        if p > max_period_wb {
+            bail!(
+                "schedule.sensing_interval_wingbeats = {ts}: the loop's period, the least \
+                 common multiple of the wingbeat, Ts and the sensors' clock ({} steps), is {p} \
+                 wingbeats, above --max-period-wingbeats = {max_period_wb}",
+                st.sensors.stage.clock_steps()
+            );
+        }
         st.sensors
             .stage
             .clone()
@@ -291,13 +319,14 @@ impl FlyLoop {
                 st.circuit.stage.circuit().name()
             );
         }
-        st.sensors.stage.memory().map_err(|e| {
+        let lateral = coordinates == BodyCoordinates::Full;
+        st.sensors.stage.memory(lateral).map_err(|e| {
             anyhow::anyhow!(
                 "sensors.kind = {:?}: the closed-loop analysis cannot take this sensor's memory: {e}",
                 st.sensors.stage.config().kind.name()
             )
         })?;
-        let sensor_names = st.sensors.stage.memory_names();
+        let sensor_names = st.sensors.stage.memory_names(lateral);
         let snap = st.circuit.stage.snapshot();
         let mut circuit_keys = Vec::new();
         for (name, line) in &snap.delay_lines {
@@ -331,6 +360,11 @@ impl FlyLoop {
 
     pub fn coordinates(&self) -> BodyCoordinates {
         self.coordinates
+    }
+
+    /// Whether the state has lateral coordinates (and the sensors' memory the wings' motion).
+    fn lateral(&self) -> bool {
+        self.coordinates == BodyCoordinates::Full
     }
 
     /// The number of body coordinates (the first ones of the state).
@@ -471,7 +505,7 @@ impl PeriodicLoop for FlyLoop {
         x.extend(
             st.sensors
                 .stage
-                .memory()
+                .memory(self.lateral())
                 .map_err(|e| anyhow::anyhow!("sensors: {e}"))?,
         );
         Ok(x)
@@ -533,7 +567,7 @@ impl PeriodicLoop for FlyLoop {
         }
         st.sensors
             .stage
-            .set_memory(&x[i..])
+            .set_memory(self.lateral(), &x[i..])
             .map_err(|e| anyhow::anyhow!("sensors: {e}"))?;
         Ok(st)
     }

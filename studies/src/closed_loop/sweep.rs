@@ -27,11 +27,9 @@ pub(super) fn sweep_row(
     let t = std::time::Instant::now();
     let run = || -> anyhow::Result<(u64, Search, Option<AxisSearch>)> {
         let s = setup.with(&[("schedule.sensing_interval_wingbeats", format!("{ts}"))])?;
-        let period = match rational(ts, MAX_DENOMINATOR) {
-            Some((p, _)) => p,
-            None => 0,
-        };
         let (lp, _) = FlyLoop::new(&s, args.max_period_wingbeats)?;
+        // The loop's period: the schedule's, or a multiple of it for the sensors' own clock.
+        let period = lp.period_wingbeats();
         if lp.coordinates() == BodyCoordinates::Full {
             let a = axis_critical_delays(&s, args)?;
             let trace = a.trace.iter().map(|(d, v)| (*d, v[3])).collect();

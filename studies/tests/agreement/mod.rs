@@ -3,7 +3,7 @@
 //! largest multiplier inside the unit circle must mean a flight that settles, and outside it
 //! one that does not.
 
-use studies::closed_loop::{analyze, flight_decays, fly_pitch, LoopSetup};
+use studies::closed_loop::{analyze, flight_decays, fly_pitch, FlyLoop, LoopSetup};
 
 /// Flies the grid Ts in {0.5, 1, 1.5, 2} x Td in {0, 0.25, ..., 0.25 * `last_k`} from
 /// `base(Ts)` and asserts that at least `min_points` points lie away from the boundary (their
@@ -14,10 +14,21 @@ pub fn linear_verdict_agrees_with_flights(
     last_k: usize,
     min_points: usize,
 ) {
+    let delays: Vec<f64> = (0..=last_k).map(|k| 0.25 * k as f64).collect();
+    linear_verdict_agrees_on(base, &[0.5, 1.0, 1.5, 2.0], &delays, min_points);
+}
+
+/// [`linear_verdict_agrees_with_flights`] on the grid `ts` x `delays` (wingbeats).
+pub fn linear_verdict_agrees_on(
+    base: impl Fn(f64) -> LoopSetup,
+    ts_values: &[f64],
+    delays: &[f64],
+    min_points: usize,
+) {
     let mut agree = 0;
     let mut total = 0;
     let mut report = Vec::new();
-    for ts in [0.5, 1.0, 1.5, 2.0] {
+    for &ts in ts_values {
         let base = base(ts);
         let at = |td: f64| {
             base.with(&[("schedule.delay_wingbeats", format!("{td}"))])
@@ -28,9 +39,9 @@ pub fn linear_verdict_agrees_with_flights(
                 .map(|(_, a)| a.max_modulus)
                 .unwrap_or(f64::INFINITY)
         };
-        let period = studies::closed_loop::period_of(ts).unwrap() as usize;
-        for k in 0..=last_k {
-            let td = 0.25 * k as f64;
+        // The loop's period (the sensors' clock may make it a multiple of the schedule's).
+        let period = FlyLoop::new(&at(0.0), 64).unwrap().0.period_wingbeats() as usize;
+        for &td in delays {
             let m = modulus(td);
             let near = [td - 1.0 / 16.0, td + 1.0 / 16.0]
                 .iter()
