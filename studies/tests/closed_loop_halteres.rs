@@ -28,15 +28,38 @@ fn setup(sets: &[&str]) -> LoopSetup {
 /// the third wingbeat back) and before the loop's period took in the decoder's refresh clock
 /// (every 12 of 100 steps: 3 wingbeats at Ts = 1): at the second wingbeat the flight's pitch
 /// deviation was 1.056e-5 against the prediction's 0.991e-5 (6 %).
+///
+/// Still failed with them (run to its end for the first time after the eigenvectors stopped
+/// taking hours): at the second period (wingbeat 6) the flown forward-velocity deviation was
+/// -2.072e-6 against the prediction's -1.868e-6. That was the loop's decode, not the halteres:
+/// it set the body's velocities before the commands, and the body's momenta then moved with
+/// the wings' pose (the same on the ideal gyro, below).
 #[test]
 fn the_haltere_loop_flies_as_its_monodromy_predicts() {
     let s = setup(&[]);
-    let (lp, base) = FlyLoop::new(&s, 64).unwrap();
-    let a = analyze_loop(&lp, base.clone(), &shooting(1e-5)).unwrap();
-    assert!(a
-        .names
+    let names = flies_as_its_monodromy_predicts(&s, 3);
+    assert!(names
         .iter()
         .any(|n| n.contains("haltere signal left, 0 steps back")));
+}
+
+/// The same check on the ideal gyro (the same controller, sim and circuit; no sensor memory).
+/// Failed before the loop's decode set the commands before the body (the body's momenta
+/// depend on the wings' pose, which the commands move): at the second period the flown forward
+/// velocity deviation was -1.861e-6 against the prediction's -0.771e-6.
+#[test]
+fn the_gyro_loop_flies_as_its_monodromy_predicts() {
+    let r = scenario::load(None, &[]).unwrap();
+    let s = LoopSetup::new(&r.table, std::path::Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap();
+    flies_as_its_monodromy_predicts(&s, 1);
+}
+
+/// From the controlled orbit of `s` (period `period` wingbeats) pitched up by 1e-5 rad, 10
+/// periods flown by the stages against `M^n dx`, to 0.5 % of the deviation's size in every
+/// body coordinate. Returns the state's names.
+fn flies_as_its_monodromy_predicts(s: &LoopSetup, period: u64) -> Vec<String> {
+    let (lp, base) = FlyLoop::new(s, 64).unwrap();
+    let a = analyze_loop(&lp, base.clone(), &shooting(1e-5)).unwrap();
     let n = a.names.len();
     let mut dx = vec![0.0; n];
     dx[2] = 1e-5;
@@ -44,7 +67,7 @@ fn the_haltere_loop_flies_as_its_monodromy_predicts() {
     let mut st = lp.decode(&base, &x0).unwrap();
     let m = &a.orbit.monodromy;
     let mut pred = nalgebra::DVector::from_vec(dx.clone());
-    assert_eq!(lp.period_wingbeats(), 3);
+    assert_eq!(lp.period_wingbeats(), period);
     for k in 1..=10 {
         lp.run_period(&mut st).unwrap();
         pred = m * pred;
@@ -60,17 +83,19 @@ fn the_haltere_loop_flies_as_its_monodromy_predicts() {
             );
         }
     }
+    a.names
 }
 
 /// As for the ideal senses (`closed_loop.rs`): for sensing intervals and delays more than
 /// 1/16 wingbeat from a change of the linear verdict, the linear verdict through the halteres
 /// is the verdict of a nonlinear flight through them from a 5-degree pitch-up start, at 95 %
-/// of at least 40 points (Ts = 0.5, 1, 1.5, 2; Td = 0 to 3.5 by quarters). Slow in the dev
-/// profile (180 analyses of about 600 coordinates over 3 to 6 wingbeats each): run with
-/// `cargo test --release -p flyloop-studies --test closed_loop_halteres -- --ignored`; its
-/// result is in docs/guide/stability.md. The suite runs the two points below.
+/// of at least 40 points (Ts = 0.5, 1, 1.5, 2; Td = 0 to 3.5 by quarters). Slow: 180 analyses
+/// of about 410 coordinates over 3 to 6 wingbeats (about 4 s of CPU each at Ts = 1) and 60
+/// flights of 240 wingbeats: run with
+/// `cargo test --release -p flyloop-studies --test closed_loop_halteres -- --ignored`. Not yet
+/// run to its end (see docs/guide/stability.md). The suite runs the two points below.
 #[test]
-#[ignore = "slow in the dev profile (180 haltere analyses); run with --release --ignored"]
+#[ignore = "slow (180 haltere analyses); run with --release --ignored"]
 fn the_haltere_loops_linear_verdict_agrees_with_its_flights() {
     agreement::linear_verdict_agrees_with_flights(
         |ts| setup(&[&format!("schedule.sensing_interval_wingbeats={ts}")]),
