@@ -511,16 +511,28 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     /// many there were.
     pub fn receive_each<E: From<TransportError>>(
         &self,
-        mut f: impl FnMut(&T) -> Result<(), E>,
+        f: impl FnMut(&T) -> Result<(), E>,
     ) -> Result<usize, E> {
-        let mut n = 0;
-        while let Some(sample) = self.subscriber.receive().map_err(iox("receive a sample"))? {
-            self.unsettled.set(true);
-            f(&sample)?;
-            n += 1;
-        }
-        Ok(n)
+        receive_each(&self.subscriber, Some(&self.unsettled), f)
     }
+}
+
+/// Hands every message `subscriber` holds to `f`, in order, stopping at the first error, and
+/// returns how many there were; `unsettled` (an [`Inbox`]'s) is set by every sample taken.
+fn receive_each<T: Debug + ZeroCopySend + 'static, E: From<TransportError>>(
+    subscriber: &Subscriber<Ipc, T, ()>,
+    unsettled: Option<&std::cell::Cell<bool>>,
+    mut f: impl FnMut(&T) -> Result<(), E>,
+) -> Result<usize, E> {
+    let mut n = 0;
+    while let Some(sample) = subscriber.receive().map_err(iox("receive a sample"))? {
+        if let Some(u) = unsettled {
+            u.set(true);
+        }
+        f(&sample)?;
+        n += 1;
+    }
+    Ok(n)
 }
 
 impl<T: Debug + ZeroCopySend + 'static> Ear for Inbox<T> {
@@ -563,14 +575,9 @@ impl<T: Debug + ZeroCopySend + 'static> Mailbox<T> {
     /// many there were.
     pub fn receive_each<E: From<TransportError>>(
         &self,
-        mut f: impl FnMut(&T) -> Result<(), E>,
+        f: impl FnMut(&T) -> Result<(), E>,
     ) -> Result<usize, E> {
-        let mut n = 0;
-        while let Some(sample) = self.subscriber.receive().map_err(iox("receive a sample"))? {
-            f(&sample)?;
-            n += 1;
-        }
-        Ok(n)
+        receive_each(&self.subscriber, None, f)
     }
 }
 

@@ -111,6 +111,127 @@ impl AttitudeBranch {
     }
 }
 
+impl AttitudeBranch {
+    /// Updates the branch as [`AttitudeBranch::angles`] and [`AttitudeBranch::yaw`] do (the
+    /// same flips, decided by the same roll) and says whether it changed. The roll's
+    /// arctangent is taken only where the sign of the body's up axis leaves a doubt: on the
+    /// usual branch with up above the horizontal the roll is within +-90 deg, and on the other
+    /// branch with up below it the other branch's roll is, so neither can pass the switch at
+    /// 120 deg. (The sign is read from the rotation's quadratic form, which is `|q|^2` times
+    /// the up axis's height: where it could differ in the last bit from the rotated vector's,
+    /// the roll is near 90 deg, far from the switch.)
+    pub fn track(&mut self, q: DQuat) -> bool {
+        let up_z = q.w * q.w - q.x * q.x - q.y * q.y + q.z * q.z;
+        let settled = match self.flipped {
+            false => up_z > 0.0,
+            true => up_z < 0.0,
+        };
+        if settled {
+            return false;
+        }
+        let (roll, _) = usual_roll_yaw(q);
+        let current = match self.flipped {
+            true => wrap_pi(roll + std::f64::consts::PI),
+            false => roll,
+        };
+        if current.abs() > 0.5 * std::f64::consts::PI + Self::SWITCH_MARGIN_RAD {
+            self.flipped = !self.flipped;
+            return true;
+        }
+        false
+    }
+
+    /// The yaw on the branch in use, which is left as it is ([`AttitudeBranch::yaw`] is
+    /// [`AttitudeBranch::track`] then this, bit for bit).
+    pub fn yaw_on(self, q: DQuat) -> f64 {
+        let nose = q.mul_vec3(DVec3::X);
+        let yaw = nose.y.atan2(nose.x);
+        match self.flipped {
+            true => wrap_pi(yaw + std::f64::consts::PI),
+            false => yaw,
+        }
+    }
+
+    /// Whether the yaw on the branch in use is within 60 deg of zero (the nose's horizontal
+    /// direction, turned by 180 deg on the other branch, within 60 deg of the x axis), told
+    /// without an arctangent from the rotation's quadratic form (`|q|^2` times the nose's x
+    /// and y; the last bit it may differ by moves the 60 deg by far less than the 60 deg
+    /// [`TrackedHeading`] keeps from where its rounding could go either way).
+    fn yaw_near_zero(self, q: DQuat) -> bool {
+        let nx = q.w * q.w + q.x * q.x - q.y * q.y - q.z * q.z;
+        let ny = 2.0 * (q.x * q.y + q.w * q.z);
+        let x = if self.flipped { -nx } else { nx };
+        x > 0.0 && 3.0 * x * x > ny * ny
+    }
+}
+
+/// The branch and the continuous heading of an attitude sense that takes an attitude at every
+/// step but reads its heading only at its measurements: at every step the same branch and, when
+/// read, the same heading, bit for bit, as [`AttitudeBranch::yaw`] then
+/// [`ContinuousYaw::update`] at every step, with the arctangents computed only where the
+/// unwrapping needs them.
+///
+/// Why it is the same: the continuous heading at a step is its branch yaw `v` plus `2 pi n`,
+/// `n` rounded from the heading before. While the branch stays and every yaw is within 60 deg
+/// of zero, two consecutive yaws differ by less than 120 deg, far from the 180 deg where the
+/// rounding could go either way, so `n` stays, and unwrapping the last yaw against any earlier
+/// heading of that stretch gives the same `n` and so the same bits. Such steps keep only their
+/// attitude (the last one, to read); any other step (a flip, a yaw away from zero) settles the
+/// kept one and is unwrapped at once, as before.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackedHeading {
+    branch: AttitudeBranch,
+    /// The heading up to the last attitude unwrapped.
+    yaw: ContinuousYaw,
+    /// The last attitude taken and its branch, when it is not yet in `yaw` (every attitude
+    /// since the one in `yaw` is of the stretch described above).
+    kept: Option<(DQuat, AttitudeBranch)>,
+    /// The last attitude taken had its yaw within 60 deg of zero on the branch in use.
+    near_zero: bool,
+}
+
+impl TrackedHeading {
+    /// Takes the attitude of the next step.
+    pub fn update(&mut self, q: DQuat) {
+        let flipped = self.branch.track(q);
+        let near_zero = self.branch.yaw_near_zero(q);
+        if near_zero && self.near_zero && !flipped {
+            self.kept = Some((q, self.branch));
+        } else {
+            if let Some((k, b)) = self.kept.take() {
+                self.yaw.update(b.yaw_on(k));
+            }
+            self.yaw.update(self.branch.yaw_on(q));
+        }
+        self.near_zero = near_zero;
+    }
+
+    /// The continuous heading at the last attitude taken, rad (0 before the first).
+    pub fn get(&self) -> f64 {
+        match self.kept {
+            Some((k, b)) => { self.yaw }.update(b.yaw_on(k)),
+            None => self.yaw.get(),
+        }
+    }
+
+    /// The branch in use.
+    pub fn branch(&self) -> AttitudeBranch {
+        self.branch
+    }
+
+    /// [`AttitudeBranch::angles`] on the branch in use, updating it (between two steps: the
+    /// leak of the haltere-integrated attitude reads the angles before it relaxes them).
+    pub fn angles(&mut self, q: DQuat) -> (f64, f64, f64) {
+        let before = self.branch;
+        let a = self.branch.angles(q);
+        if self.branch != before {
+            // The previous attitude's yaw was judged on the other branch.
+            self.near_zero = false;
+        }
+        a
+    }
+}
+
 /// The body-to-world rotation with these angles, rad.
 pub fn from_euler_angles(pitch: f64, roll: f64, yaw: f64) -> DQuat {
     DQuat::from_rotation_z(yaw) * DQuat::from_rotation_y(-pitch) * DQuat::from_rotation_x(roll)
@@ -207,6 +328,49 @@ mod tests {
             flips += (a != before) as usize;
         }
         assert!(flips >= 2, "{flips}");
+    }
+
+    /// The tracked heading is, at every step, the per-step branch yaw unwrapped at every step,
+    /// bit for bit, and keeps the same branch: through full turns (yaw past +-180 deg on both
+    /// branches), rolls past the switch, pitches past vertical, slow drifts near zero, and
+    /// a relaxation between steps (`angles`) that flips the branch.
+    #[test]
+    fn the_tracked_heading_is_the_heading_unwrapped_at_every_step() {
+        let (mut skipped, mut flips) = (0usize, 0usize);
+        for case in 0..4 {
+            let mut branch = AttitudeBranch::default();
+            let mut cont = ContinuousYaw::default();
+            let mut t = TrackedHeading::default();
+            for i in 0..6000 {
+                let s = i as f64 * 0.01;
+                let q = match case {
+                    0 => from_euler_angles(1.7 * (0.9 * s).sin(), 2.6 * (0.37 * s).sin(), 0.8 * s),
+                    1 => from_euler_angles(
+                        0.2 * (3.1 * s).sin(),
+                        0.1 * s.sin(),
+                        0.3 * (0.5 * s).sin(),
+                    ),
+                    2 => from_euler_angles(0.05 * s, 0.4 * (0.7 * s).sin(), -2.3 * s),
+                    _ => from_euler_angles(1.5 + 0.2 * s.sin(), 3.0 * (0.2 * s).sin(), 1.1 * s),
+                };
+                if case == 3 && i % 7 == 0 {
+                    // Between steps: the angles read and the branch possibly turned.
+                    let q2 = from_euler_angles(0.3, 2.2 * (i as f64 * 0.003).sin(), 0.0);
+                    let before = branch;
+                    assert_eq!(t.angles(q2), branch.angles(q2), "{case} {i}");
+                    flips += (branch != before) as usize;
+                }
+                let before = branch;
+                let y = cont.update(branch.yaw(q));
+                flips += (branch != before) as usize;
+                t.update(q);
+                skipped += t.kept.is_some() as usize;
+                assert_eq!(t.branch(), branch, "{case} {i}");
+                assert_eq!(t.get().to_bits(), y.to_bits(), "{case} {i}");
+            }
+        }
+        assert!(flips >= 4, "{flips}");
+        assert!(skipped > 10_000, "{skipped}");
     }
 
     #[test]

@@ -126,8 +126,7 @@
 //! samples in step order and takes each measurement as soon as its step has been ingested.
 
 use crate::attitude::{
-    from_euler_angles, integrate_body_rate, rates_from_omega, wrap_pi, AttitudeBranch,
-    ContinuousYaw,
+    from_euler_angles, integrate_body_rate, rates_from_omega, wrap_pi, TrackedHeading,
 };
 use crate::decode::HalteresSense;
 use crate::efference::EfferenceMap;
@@ -471,11 +470,10 @@ pub struct SensorStage {
     q_own: DQuat,
     /// The kind's own body rate at the last sample (filtered gyro or decoded halteres).
     omega_own: DVec3,
-    yaw_true: ContinuousYaw,
-    yaw_own: ContinuousYaw,
-    /// The Euler branch of the true and of the own attitude, updated at every sample.
-    branch_true: AttitudeBranch,
-    branch_own: AttitudeBranch,
+    /// The Euler branch and the continuous heading of the true and of the own attitude,
+    /// updated at every sample (the heading's arctangents only where they are needed).
+    heading_true: TrackedHeading,
+    heading_own: TrackedHeading,
     z0_m: f64,
     /// Reafference cancellation on (kind `halteres`).
     cancel: bool,
@@ -542,10 +540,8 @@ impl SensorStage {
             last: None,
             q_own: DQuat::IDENTITY,
             omega_own: DVec3::ZERO,
-            yaw_true: ContinuousYaw::default(),
-            yaw_own: ContinuousYaw::default(),
-            branch_true: AttitudeBranch::default(),
-            branch_own: AttitudeBranch::default(),
+            heading_true: TrackedHeading::default(),
+            heading_own: TrackedHeading::default(),
             z0_m: 0.0,
             cancel: cfg.kind == SensorKind::Halteres && cfg.cancel_reafference.unwrap_or(true),
             adapt_wb: cfg.adaptation_wingbeats.unwrap_or(0.0),
@@ -766,7 +762,7 @@ impl SensorStage {
                             true => k,
                             false => relax(self.roll_leak_wb),
                         };
-                        let (p, r, y) = self.branch_own.angles(self.q_own);
+                        let (p, r, y) = self.heading_own.angles(self.q_own);
                         let p = p + wrap_pi(record.reference_pitch_rad - p) * k;
                         self.q_own = from_euler_angles(p, r - r * kr, y);
                     }
@@ -774,10 +770,8 @@ impl SensorStage {
             }
         }
         self.omega_own = new_own;
-        let yaw_true = self.branch_true.yaw(q_true);
-        self.yaw_true.update(yaw_true);
-        let yaw_own = self.branch_own.yaw(self.q_own);
-        self.yaw_own.update(yaw_own);
+        self.heading_true.update(q_true);
+        self.heading_own.update(self.q_own);
         self.last = Some(*s);
     }
 
@@ -854,8 +848,11 @@ impl SensorStage {
         let omega_true = DVec3::from_array(s.omega_body_rad_s);
         let (rates, angles) = match self.cfg.kind {
             SensorKind::Attitude => {
-                let (p, r, _) = { self.branch_true }.angles(q_true);
-                (rates_from_omega(omega_true), (p, r, self.yaw_true.get()))
+                let (p, r, _) = self.heading_true.branch().angles(q_true);
+                (
+                    rates_from_omega(omega_true),
+                    (p, r, self.heading_true.get()),
+                )
             }
             SensorKind::Gyro | SensorKind::Halteres => {
                 let omega = match self
@@ -879,8 +876,8 @@ impl SensorStage {
                     }
                     None => self.omega_own,
                 };
-                let (p, r, _) = { self.branch_own }.angles(self.q_own);
-                (rates_from_omega(omega), (p, r, self.yaw_own.get()))
+                let (p, r, _) = self.heading_own.branch().angles(self.q_own);
+                (rates_from_omega(omega), (p, r, self.heading_own.get()))
             }
         };
         a[Afferent::PitchRate.slot()] = rates.0;
@@ -889,7 +886,7 @@ impl SensorStage {
         a[Afferent::Pitch.slot()] = wrap_pi(angles.0 - record.reference_pitch_rad);
         a[Afferent::Roll.slot()] = angles.1;
         a[Afferent::Yaw.slot()] = angles.2;
-        let heading = { self.branch_true }.yaw(q_true);
+        let heading = self.heading_true.branch().yaw(q_true);
         let (sh, ch) = heading.sin_cos();
         let [vx, vy, vz] = s.velocity_m_s;
         a[Afferent::Altitude.slot()] = s.position_m[2] - self.z0_m;

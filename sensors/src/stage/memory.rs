@@ -62,8 +62,8 @@ impl SensorStage {
         }
         let t = h.beat_period_s();
         let q_true = sample_attitude(&last);
-        let (pt, rt, _) = { self.branch_true }.angles(q_true);
-        let (po, ro, _) = { self.branch_own }.angles(self.q_own);
+        let (pt, rt, _) = self.heading_true.branch().angles(q_true);
+        let (po, ro, _) = self.heading_own.branch().angles(self.q_own);
         let mut v = vec![wrap_pi(po - pt), wrap_pi(ro - rt)];
         let w = self.omega_own;
         v.extend([w.x * t, -w.y * t, w.z * t]);
@@ -102,8 +102,8 @@ impl SensorStage {
             return Err("no sample ingested yet".into());
         };
         let q_true = sample_attitude(&last);
-        let (pt, rt, _) = { self.branch_true }.angles(q_true);
-        let (_, _, yo) = { self.branch_own }.angles(self.q_own);
+        let (pt, rt, _) = self.heading_true.branch().angles(q_true);
+        let (_, _, yo) = self.heading_own.branch().angles(self.q_own);
         self.q_own = from_euler_angles(pt + x[0], rt + x[1], yo);
         self.omega_own = DVec3::new(x[2] / t, -x[3] / t, x[4] / t);
         if self.adapting() {
