@@ -49,8 +49,8 @@ incomplete). ``render()`` (``render_mode =
 processes as ``flyloop run`` does, and the agent answers as the circuit peer (``flight::peer``:
 the circuit process's own loop on a thread of this interpreter); an observation is the
 measurement message the circuit process would have received, the action becomes its command
-message. The run directory is ``flyloop run``'s (into ``record=``, else a temporary folder
-removed after the episode). A crashed sim or sensors process raises :class:`FlyloopError`
+message. The run directory is ``flyloop run``'s (into ``record=``, else only its summary, in
+a temporary folder removed after the episode). A crashed sim or sensors process raises :class:`FlyloopError`
 naming it; ``close()`` stops the processes and removes their shared memory. An agent slower
 than ``fallback.silent_after_s`` per measurement is an error. Slower than in-process (see
 ``python/bench.py``): for checking a policy on the real message path, not for training.

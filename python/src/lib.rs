@@ -569,8 +569,9 @@ fn agent_answerer(
 impl Episode {
     /// Starts an episode of `scenario` with `sets`; with `out`, it writes a run directory.
     /// With `processes`, the flight runs through the sim and sensors processes, the agent in
-    /// the circuit process's place ([`flight::peer`]); it always writes a run directory (into
-    /// a temporary folder, removed at the end, without `out`).
+    /// the circuit process's place ([`flight::peer`]); it always writes a run directory:
+    /// without `out`, into a temporary folder removed at the end, and then only its summary
+    /// level (`output.level = "summary"`: no time series or plots that nobody would read).
     #[new]
     #[pyo3(signature = (scenario, sets, out=None, processes=false))]
     fn new(
@@ -581,6 +582,12 @@ impl Episode {
         processes: bool,
     ) -> PyResult<Self> {
         let (resolved, settings, modes) = guarded(|| {
+            let mut sets = sets;
+            if processes && out.is_none() {
+                // The run directory is scratch (removed at the end): write no more of it
+                // than the flight needs.
+                sets.push("output.level=\"summary\"".to_string());
+            }
             let r = load(scenario, &sets)?;
             if r.scenario.clock.mode == ClockMode::Wall {
                 bail!("clock.mode = \"wall\": the environment flies in lockstep");

@@ -226,6 +226,43 @@ def test_ctrl_c_during_an_episode_through_the_processes_raises_and_cleans_up(tmp
     assert alive == [] and shm == []
 
 
+def _run_dir_of_child_processes():
+    """The run directory the flyloop processes this interpreter started are flying in, from
+    their command lines."""
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = pathlib.Path(f"/proc/{entry}/stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            args = pathlib.Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid != os.getpid():
+            continue
+        for a in args:
+            p = pathlib.Path(os.fsdecode(a))
+            for d in (p, p.parent):
+                if d.is_absolute() and (d / "manifest.json").is_file():
+                    return d
+    return None
+
+
+def test_an_episode_through_the_processes_without_record_writes_only_a_summary():
+    # The run directory of an unrecorded episode is scratch, removed at the end: it used to
+    # get the whole of a run (time series, exchanges, and at the end a plot) for nobody.
+    env = FlightEnv(set={**SETS, "run.wingbeats": 100000}, in_process=False)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.zeros(1))
+    run_dir = _run_dir_of_child_processes()
+    written = {p.name for p in run_dir.iterdir()} if run_dir else set()
+    env.close()
+    assert run_dir is not None and "manifest.json" in written, written
+    assert not written & {"timeseries.csv", "exchanges.csv"}, written
+    assert not run_dir.exists()  # and the scratch folder is gone
+
+
 def test_a_crashed_sim_process_raises_naming_it(tmp_path, monkeypatch):
     monkeypatch.setenv("FLYLOOP_FAULT", "sim-1:crash-at:5")
     env = FlightEnv(set=SETS, record=tmp_path / "env", in_process=False)
