@@ -146,7 +146,7 @@ fn linearity_table(table: &toml::Table) -> anyhow::Result<()> {
     setup.initial_omega_body_rad_s = [0.0; 3];
     setup.torque_pulse = None;
     setup.gusts = None;
-    let cal = calibrate(&setup, &params, None, (0.5, 0.0))?;
+    let cal = calibrate(&setup, &params, None, (0.5, 0.0), None)?;
     println!(
         "hover reading (body frame, rad/s): {:.4?}",
         cal.hover_reading_rad_s
@@ -164,7 +164,7 @@ fn linearity_table(table: &toml::Table) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|");
     for mode in STEERING {
         for c in [0.025, 0.05, 0.1, 0.2, 0.4, 0.75, -0.1, -0.4] {
-            let w = calibration_flight(&hover, &params, None, mode, c, CALIBRATION_WINGBEATS);
+            let w = calibration_flight(&hover, &params, None, mode, c, CALIBRATION_WINGBEATS, 100);
             let n = w.len() as f64;
             let mut e = [0.0; 3];
             let mut left = [0.0; 3];

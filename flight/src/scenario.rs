@@ -889,6 +889,7 @@ mod settings_tests {
         s.sensors.efference_copy = Some(true);
         s.sensors.lateral_lead_wingbeats = Some(0.0);
         s.sensors.roll_leak_wingbeats = Some(60.0);
+        s.sensors.efference_switching = Some(true);
         s.sensors.sensilla_file = Some("s.toml".into());
         s.processes.sensors = Some(vec!["a".into()]);
         s.processes.circuit = Some(vec!["b".into()]);

@@ -70,7 +70,7 @@
 //! settles within 2% after three. Both readings are whole-cycle fits, so whatever repeats
 //! every wingbeat reads the same in both and the lead does not touch it.
 
-use crate::efference::{EfferenceMap, WingAsymmetry};
+use crate::efference::{EfferenceFeatures, EfferenceMap, WingAsymmetry};
 use crate::haltere::{
     normal_forces_at, BodyMotion, HaltereGeometry, HaltereParams, Side, StrokeWaveform,
 };
@@ -307,10 +307,41 @@ impl HalteresSense {
         Some(self.wing_asymmetry_ending(0))
     }
 
+    /// The efference copy's features of the window ending `back` steps before the last sample
+    /// ([`EfferenceFeatures`]): the wings' asymmetry over its newer and older halves and over
+    /// the cycle before it (zero where that cycle has not been sensed), and the window's end
+    /// phase.
+    pub fn efference_features(&self, back: usize) -> Option<EfferenceFeatures> {
+        let n = self.window_steps;
+        if n == 0 || self.len < back + n + 1 {
+            return None;
+        }
+        let h = n / 2;
+        let newer = self.wing_asymmetry_span(back, h);
+        let older = self.wing_asymmetry_span(back + h, n - h);
+        let before = if self.len > back + 2 * n {
+            self.wing_asymmetry_span(back + n, n)
+        } else {
+            WingAsymmetry::default()
+        };
+        let t_end = self.window(back, 0).next().map_or(0.0, |e| e.t_s);
+        let phase = (t_end / self.beat_period_s).rem_euclid(1.0);
+        Some(EfferenceFeatures {
+            halves: [newer, older],
+            before,
+            end_phase: phase,
+        })
+    }
+
     /// [`WingAsymmetry`] over the cycle ending `back` steps before the last sample (trapezoid
     /// weights, as the fit's).
     fn wing_asymmetry_ending(&self, back: usize) -> WingAsymmetry {
-        let n = self.window_steps;
+        self.wing_asymmetry_span(back, self.window_steps)
+    }
+
+    /// [`WingAsymmetry`] over the `n` steps ending `back` steps before the last sample
+    /// (trapezoid weights, as the fit's).
+    fn wing_asymmetry_span(&self, back: usize, n: usize) -> WingAsymmetry {
         let mut m = [0.0; 3];
         let (mut sa_ss, mut ss_ss) = (0.0, 0.0);
         for (j, e) in self.window(back, n).enumerate() {
@@ -451,9 +482,17 @@ impl HalteresSense {
         if let Some(map) = &self.efference {
             // Mirror-symmetric wings (every pitch-only flight) give an asymmetry of exactly
             // zero and leave the reading's bits alone.
-            let a = self.wing_asymmetry_ending(back);
-            if !a.is_zero() {
-                let [p, ro, y] = map.predict(&a);
+            let pred = match &map.phased {
+                Some(ph) => {
+                    let a = self.efference_features(back)?;
+                    (!a.is_zero()).then(|| ph.predict(&a))
+                }
+                None => {
+                    let a = self.wing_asymmetry_ending(back);
+                    (!a.is_zero()).then(|| map.predict(&a))
+                }
+            };
+            if let Some([p, ro, y]) = pred {
                 rates.pitch_rad_s -= p;
                 rates.roll_rad_s -= ro;
                 rates.yaw_rad_s -= y;
@@ -678,6 +717,7 @@ mod tests {
                 [-300.0, 60.0, -90.0],
                 [140.0, -18.0, -127.0],
             ],
+            phased: None,
         };
         for asymmetric in [false, true] {
             let mut plain = HalteresSense::new(&p, None, 7);

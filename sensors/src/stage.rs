@@ -89,8 +89,11 @@
 //!    their own lead (`lateral_lead_wingbeats`, default 0: a lead amplifies what is left of
 //!    the steering transients) and the integrated roll its own leak (`roll_leak_wingbeats`,
 //!    default 60 wingbeats: with 6 the fly forgets a real roll and settles off level). All
-//!    four leave a mirror-symmetric (pitch-only) flight as it was. The numbers:
-//!    docs/guide/sensing.md.
+//!    four leave a mirror-symmetric (pitch-only) flight as it was. With
+//!    `efference_switching` (default off) the map is calibrated also on commands switched when
+//!    the schedule's commands act and fitted per phase of the window's end
+//!    ([`crate::efference::calibrate`]): the decoded lateral rates then follow the true ones
+//!    within about 1 rad/s where the held map left tens. The numbers: docs/guide/sensing.md.
 //!
 //! In closed loop (the default scenario: 30 deg nose-up, the review's time-delayed PD, 200
 //! wingbeats; the test `halteres_closed_loop`), RMS pitch error over the second half:
@@ -221,6 +224,12 @@ pub struct SensorsConfig {
     /// constant, wingbeats; 0 turns it off. Not given: [`DEFAULT_ROLL_LEAK_WINGBEATS`].
     /// (`attitude_leak_wingbeats` is then the pitch's alone.)
     pub roll_leak_wingbeats: Option<f64>,
+    /// Efference copy calibrated on switching commands (kind `halteres` only): besides the
+    /// held commands, calibration flights whose command changes when the schedule's commands
+    /// act, fitted per phase of the window's end on the asymmetry of the window's halves and
+    /// of the cycle before it ([`crate::efference::calibrate`]). Not given: off (the held
+    /// commands alone, on the whole window's asymmetry).
+    pub efference_switching: Option<bool>,
 }
 
 /// Default time constant of the leak of the haltere-integrated attitude, wingbeats.
@@ -250,6 +259,7 @@ impl Default for SensorsConfig {
             efference_copy: None,
             lateral_lead_wingbeats: None,
             roll_leak_wingbeats: None,
+            efference_switching: None,
         }
     }
 }
@@ -384,6 +394,7 @@ impl SensorsConfig {
         for (field, value) in [
             ("cancel_reafference", self.cancel_reafference),
             ("efference_copy", self.efference_copy),
+            ("efference_switching", self.efference_switching),
         ] {
             if let (Some(c), true) = (value, self.kind != SensorKind::Halteres) {
                 return Err(config_err(
@@ -938,6 +949,9 @@ impl ScheduledSensors {
                 &params,
                 cfg.lowpass_hz,
                 (stage.lead, stage.lateral_lead),
+                cfg.efference_switching
+                    .unwrap_or(false)
+                    .then_some(&schedule),
             )
             .map_err(|e| anyhow::anyhow!("sensors.efference_copy: calibration flight: {e}"))?;
             stage.set_efference(

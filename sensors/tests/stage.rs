@@ -453,6 +453,7 @@ fn bad_configs_name_the_field() {
         efference_copy: Some(false),
         lateral_lead_wingbeats: Some(0.5),
         roll_leak_wingbeats: Some(20.0),
+        efference_switching: Some(true),
     };
     for c in [full, SensorsConfig::default()] {
         let text = toml::to_string(&c).unwrap();
