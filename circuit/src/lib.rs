@@ -62,4 +62,4 @@ pub use error::{CircuitError, Problem};
 pub use shipped::{load, load_reporting_all, load_spec, validate_file, CircuitProblems};
 pub use snapshot::{RestoreReport, Snapshot};
 pub use spec::{parse, Spec};
-pub use stage::{CircuitConfig, CircuitStage, FramedCircuit};
+pub use stage::{AnswerError, CircuitConfig, CircuitStage, FramedCircuit};

@@ -627,6 +627,9 @@ impl Process {
             }
         }
         protocol::fault::act(self.fault, k);
+        // A batch the circuit refuses (another run's, or spikes lost) gets no answer: the
+        // error ends the process before a half-written command could reach the sim.
+        self.circuit.check(b)?;
         let fault = self.fault;
         let circuit = &mut self.circuit;
         let answer = &mut self.answer;

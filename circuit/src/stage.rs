@@ -8,7 +8,9 @@ use crate::snapshot::{RestoreReport, Snapshot};
 use protocol::circuit_to_sim::CommandBatch;
 use protocol::modes::{Mode, MAX_MODES};
 use protocol::scenario::section;
-use protocol::sensors_to_circuit::{MeasurementBatch, MAX_MEASUREMENTS_PER_INTERVAL};
+use protocol::sensors_to_circuit::{
+    MeasurementBatch, MAX_MEASUREMENTS_PER_INTERVAL, MAX_SPIKES_PER_INTERVAL,
+};
 use protocol::stage::Answer;
 use protocol::Header;
 use serde::{Deserialize, Serialize};
@@ -138,17 +140,65 @@ impl FramedCircuit {
     }
 }
 
+/// Why the circuit stage refused a measurement batch.
+#[derive(Debug, thiserror::Error)]
+pub enum AnswerError {
+    #[error(transparent)]
+    Header(#[from] protocol::header::HeaderError),
+    /// The sensilla emitted more spikes in one exchange than its message carries: a spiking
+    /// circuit would run on a truncated spike train, so the run stops instead.
+    #[error(
+        "exchange interval {interval} (integration steps {first_step} to {last_step}): the haltere sensilla \
+         emitted {emitted} spikes, more than the {limit} one measurement message carries, and the \
+         spiking circuit reads every spike; the run stops rather than fly on {dropped} lost spikes. \
+         Use fewer sensilla (the fields' `units` in the file of sensors.sensilla_file), narrower \
+         windows, or more exchanges per wingbeat (schedule.exchanges_per_wingbeat: an exchange \
+         covers 1/exchanges_per_wingbeat of a wingbeat, whatever the sensing interval)"
+    )]
+    SpikeOverflow {
+        interval: u64,
+        first_step: u64,
+        last_step: u64,
+        emitted: u64,
+        dropped: u64,
+        limit: usize,
+    },
+}
+
+impl FramedCircuit {
+    /// Whether the circuit can answer `batch`: it is of this run and protocol, and all its
+    /// spikes are there (or the circuit does not read spikes). [`Answer::answer`] checks the
+    /// same first; the circuit process checks it before it sends anything, so a refused batch
+    /// gets no answer at all.
+    pub fn check(&self, batch: &MeasurementBatch) -> Result<(), AnswerError> {
+        batch.header.check(self.run_id)?;
+        if batch.dropped_spikes == 0 || !self.stage.circuit().is_spiking() {
+            return Ok(());
+        }
+        Err(AnswerError::SpikeOverflow {
+            interval: batch.header.interval,
+            first_step: batch.first_step,
+            last_step: (batch.first_step + batch.n_steps as u64).saturating_sub(1),
+            emitted: batch.spikes_emitted(),
+            dropped: batch.dropped_spikes as u64,
+            limit: MAX_SPIKES_PER_INTERVAL,
+        })
+    }
+}
+
 impl Answer<MeasurementBatch> for FramedCircuit {
     type Output = CommandBatch;
-    type Error = protocol::header::HeaderError;
+    type Error = AnswerError;
 
-    /// Answers one interval's measurements.
+    /// Answers one interval's measurements; refuses a batch from another run or protocol, and
+    /// one whose spikes overflowed the message when the circuit reads spikes
+    /// ([`AnswerError::SpikeOverflow`]).
     fn answer(
         &mut self,
         batch: &MeasurementBatch,
         out: &mut CommandBatch,
-    ) -> Result<(), protocol::header::HeaderError> {
-        batch.header.check(self.run_id)?;
+    ) -> Result<(), AnswerError> {
+        self.check(batch)?;
         out.header = Header::new(
             self.run_id,
             self.instance_id,

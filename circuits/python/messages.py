@@ -21,7 +21,7 @@ PROTOCOL_VERSION = 2
 # protocol/src/sensors_to_circuit.rs
 MAX_MEASUREMENTS_PER_INTERVAL = 64
 N_AFFERENTS = 12
-MAX_SPIKES_PER_INTERVAL = 256
+MAX_SPIKES_PER_INTERVAL = 1024
 # protocol/src/sim_to_sensors.rs: MAX_SAMPLES_PER_RECORD, the most steps one batch covers
 MAX_STEPS_PER_BATCH = 513
 # protocol/src/modes.rs

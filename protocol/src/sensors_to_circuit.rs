@@ -7,7 +7,23 @@
 //! record the measurements came from, so every step of a run is in exactly one batch. A
 //! spiking circuit runs its neurons step by step through them (`circuit::engine`), so spike
 //! times are exact to a step, not to an exchange. At most [`MAX_SPIKES_PER_INTERVAL`] spikes
-//! travel in one batch; spikes beyond that are counted in `dropped_spikes` and lost.
+//! travel in one batch; spikes beyond that are counted in `dropped_spikes`, and a circuit that
+//! reads spikes refuses such a batch (`circuit::stage`: the run stops with an error naming the
+//! count, the limit and what to change), so no flight goes on with a truncated spike train.
+//!
+//! **How many spikes an exchange can carry.** A sensillum fires at most once per pass of its
+//! field's window (`sensors::sensilla`), and an exchange covers at most one regular exchange
+//! interval, `1 / exchanges_per_wingbeat` of a wingbeat (a measurement may end it earlier,
+//! never later: `schedule::Schedule::exchange_end`), whatever the sensing interval. So an
+//! exchange holds at most one or two passes of each field (two only when the interval and the
+//! window together span more than a wingbeat), on each of the two halteres. The shipped
+//! sensilla file (five fields, 224 sensilla per haltere) emits at most 448 spikes in one
+//! exchange at one exchange per wingbeat, and 320 at two (the falling half-stroke's three
+//! fields); `sensors::sensilla::Sensilla::max_spikes_per_exchange` computes the bound for any
+//! file and schedule. The bound is 1024 to keep that with room to spare at 16 KiB; the largest
+//! file the sensilla loader accepts (16 fields of 256 sensilla, windows of a whole wingbeat)
+//! could emit 16384, a 256 KiB message per exchange, which is not worth its memory for a case
+//! that is refused when it happens.
 
 use crate::sim_to_sensors::MAX_SAMPLES_PER_RECORD;
 use crate::Header;
@@ -15,8 +31,9 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Most measurements in one exchange interval.
 pub const MAX_MEASUREMENTS_PER_INTERVAL: usize = 64;
-/// Most sensilla spikes in one exchange interval; more are dropped and counted.
-pub const MAX_SPIKES_PER_INTERVAL: usize = 256;
+/// Most sensilla spikes in one exchange interval; more are dropped and counted, and a spiking
+/// circuit refuses the batch (module docs: how many an exchange can carry).
+pub const MAX_SPIKES_PER_INTERVAL: usize = 1024;
 /// Most steps one batch covers (a record's samples: the first record also carries step 0).
 pub const MAX_STEPS_PER_BATCH: usize = MAX_SAMPLES_PER_RECORD;
 /// Number of afferent channels in a measurement.
@@ -173,6 +190,11 @@ impl MeasurementBatch {
     /// The spikes in use.
     pub fn spikes(&self) -> &[Spike] {
         &self.spikes[..(self.n_spikes as usize).min(MAX_SPIKES_PER_INTERVAL)]
+    }
+
+    /// Every spike the sensilla emitted in the covered steps: those carried and those dropped.
+    pub fn spikes_emitted(&self) -> u64 {
+        self.n_spikes as u64 + self.dropped_spikes as u64
     }
 
     /// Adds a spike, or counts it as dropped when the batch is full.

@@ -212,6 +212,47 @@ impl SensillaParams {
     }
 }
 
+/// The most spikes the two halteres' sensilla can emit in one exchange. An exchange covers the
+/// new steps of one interval record, a subset of the steps `k S + 1 ..= (k + 1) S` of one
+/// regular exchange interval of `S = steps_per_interval` steps (the first one step 0 as well;
+/// a measurement may end an exchange early, never late), and in it each sensillum fires at
+/// most once per pass of its field's window that those steps touch. The step pattern repeats
+/// every wingbeat (`steps_per_wingbeat` a multiple of `S`; the phase of step `j` is
+/// `j / steps_per_wingbeat`, the sim's to rounding), so the intervals of one wingbeat and the
+/// first one are all there is to count.
+impl SensillaParams {
+    pub fn max_spikes_per_exchange(
+        &self,
+        steps_per_wingbeat: u32,
+        steps_per_interval: u32,
+    ) -> usize {
+        let spw = steps_per_wingbeat.max(1) as u64;
+        let s = steps_per_interval.max(1) as u64;
+        let count = |steps: std::ops::RangeInclusive<u64>| -> usize {
+            let mut n = 0;
+            for f in &self.fields {
+                let mut passes: Vec<i64> = Vec::with_capacity(2);
+                for j in steps.clone() {
+                    let rel = j as f64 / spw as f64 - (f.preferred_phase - 0.5 * f.window);
+                    let pass = rel.floor();
+                    if rel - pass < f.window && !passes.contains(&(pass as i64)) {
+                        passes.push(pass as i64);
+                    }
+                }
+                n += passes.len() * f.thresholds_n.len();
+            }
+            2 * n
+        };
+        let mut most = count(0..=s);
+        let mut k = 0;
+        while k * s < spw {
+            most = most.max(count(k * s + 1..=(k + 1) * s));
+            k += 1;
+        }
+        most
+    }
+}
+
 /// The sensilla of both halteres and their state.
 #[derive(Debug, Clone)]
 pub struct Sensilla {
@@ -440,5 +481,84 @@ mod tests {
                 "two spikes in one pass"
             );
         }
+    }
+
+    /// The shipped file fits the measurement message at every exchange rate the schedule
+    /// allows (the bound of `protocol::sensors_to_circuit`'s module docs: 448 spikes at one
+    /// exchange per wingbeat, 320 at two), and the bound is reached: a strain above every
+    /// threshold in every window fires every sensillum once per pass.
+    #[test]
+    fn the_shipped_file_fits_one_message_at_every_exchange_rate() {
+        use protocol::sensors_to_circuit::MAX_SPIKES_PER_INTERVAL;
+        let p = SensillaParams::drosophila();
+        assert_eq!(p.units(), 224);
+        for spw in [100u32, 104, 200, 1024] {
+            for n in [1u32, 2, 4, 8] {
+                if spw % n != 0 || spw / n < 4 || spw / n > 512 {
+                    continue;
+                }
+                let most = p.max_spikes_per_exchange(spw, spw / n);
+                assert!(most <= MAX_SPIKES_PER_INTERVAL, "spw {spw}, n {n}: {most}");
+                if n == 1 {
+                    assert_eq!(most, 448, "spw {spw}");
+                }
+                if n == 2 {
+                    assert_eq!(most, 320, "spw {spw}");
+                }
+            }
+        }
+        // Reached: a field of either polarity fires all its units in every pass when the
+        // strain alternates in sign from step to step with a magnitude above every threshold.
+        let h = HaltereParams::dickinson_drosophila();
+        let mut s = Sensilla::new(&p, &h);
+        let per_wb = 100u64;
+        let mut most = 0;
+        for half in 0..8 {
+            let mut out = MeasurementBatch::empty(Header::default());
+            for step in half * per_wb / 2 + 1..=(half + 1) * per_wb / 2 {
+                let sample = BodySample {
+                    step,
+                    quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+                    wingbeat_phase: step as f64 / per_wb as f64,
+                    ..BodySample::default()
+                };
+                let sign = if step % 2 == 0 { 1.0 } else { -1.0 };
+                s.add_strain(BTreeMap::from([(step, [sign * 1e-6, sign * 1e-6])]));
+                s.step(&sample, 250.0, &mut out);
+            }
+            assert_eq!(out.dropped_spikes, 0);
+            most = most.max(out.spikes().len());
+        }
+        assert_eq!(most, 320);
+    }
+
+    /// Spikes beyond the message's capacity are counted, never carried, so the circuit can
+    /// refuse the batch (`circuit::stage`): a field of 256 sensilla with a window of a whole
+    /// wingbeat and a threshold every strain reaches emits 512 spikes per wingbeat per field.
+    #[test]
+    fn spikes_beyond_the_message_are_counted_as_dropped() {
+        use protocol::sensors_to_circuit::MAX_SPIKES_PER_INTERVAL;
+        let text = DEFAULT_SENSILLA_TOML.replace("units = 32", "units = 256");
+        let text = text.replace("window = 0.4", "window = 1.0");
+        let p = SensillaParams::from_toml_str(&text, "wide.toml").unwrap();
+        let bound = p.max_spikes_per_exchange(100, 100);
+        assert!(bound > MAX_SPIKES_PER_INTERVAL, "{bound}");
+        let h = HaltereParams::dickinson_drosophila();
+        let mut s = Sensilla::new(&p, &h);
+        let mut out = MeasurementBatch::empty(Header::default());
+        for step in 1..=100u64 {
+            let sample = BodySample {
+                step,
+                quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+                wingbeat_phase: step as f64 / 100.0,
+                ..BodySample::default()
+            };
+            let sign = if step % 2 == 0 { 1.0 } else { -1.0 };
+            s.add_strain(BTreeMap::from([(step, [sign * 1e-6, sign * 1e-6])]));
+            s.step(&sample, 250.0, &mut out);
+        }
+        assert_eq!(out.spikes().len(), MAX_SPIKES_PER_INTERVAL);
+        assert!(out.dropped_spikes > 0);
+        assert!(out.spikes_emitted() as usize <= bound);
     }
 }
