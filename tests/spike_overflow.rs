@@ -109,6 +109,7 @@ fn a_flight_whose_spikes_overflow_the_message_stops_with_the_count_and_the_limit
     let out = d.join("pid");
     let mut a = args(&out, true);
     a[4] = "circuit.file=pid-3axis".into();
+    a[6] = "run.wingbeats=2".into();
     let a: Vec<&str> = a.iter().map(String::as_str).collect();
     run_ok(&a);
     assert!(summary(&out).is_object());

@@ -1,13 +1,19 @@
 //! `flyloop b1-chain --study SWEEP_OUT`: the MNb1 silencing study's numbers and figures from
-//! the output folder of `flyloop sweep scenarios/mnb1-silencing.toml`.
+//! the output folder of `flyloop sweep scenarios/mnb1-silencing.toml` (the three-axis reflex)
+//! or `scenarios/mnb1-silencing-pitch.toml` (the pitch-only one).
 //!
-//! The points fall into groups by the circuit they start with and whether they swap: control
-//! (b1-reflex), silenced (b1-reflex-silenced) and silenced at wingbeat W (b1-reflex with a
-//! scripted swap). Per group: the descent rate (height lost per second, over the whole flight,
-//! and for a swap group before and after the swap), the RMS pitch error from trim, the fraction
-//! of flies that stay upright (the summary's `stayed_upright`), and the time from silencing to
-//! losing control: the first wingbeat at which the pitch error from trim passes 30 degrees,
-//! counted from the silencing (wingbeat 0 for the silenced group, W for a swap group).
+//! The points fall into groups by the circuit they start with and the circuit they swap to:
+//! control (a circuit not named `silenced`), each silenced circuit flown from the start in a
+//! group of its own (`b1-reflex-silenced`, `b1-reflex-yaw-silenced`, ...), and each scripted
+//! swap (silenced at wingbeat W, to the circuit named). Per group: the descent rate (height
+//! lost per second, over the whole flight, and for a swap group before and after the swap),
+//! the RMS pitch error from trim, roll and tilt from upright (after the swap for a swap group),
+//! the fraction of flies that stay upright (the summary's `stayed_upright`), and per axis the
+//! time from silencing to losing control: the first wingbeat at which the pitch error from
+//! trim, the roll or the tilt (the angle of the body's up axis from its hover direction) is
+//! more than 30 degrees from where it was at the silencing (wingbeat 0 for a group silenced
+//! from the start, W for a swap group), and which of pitch and roll went first. The heading is
+//! drawn, not counted: the hover does not depend on it.
 
 use anyhow::{anyhow, Context};
 use plotters::prelude::*;
@@ -15,8 +21,16 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The pitch error at which a fly has lost control, deg.
+/// The angle from where an axis was at the silencing at which a fly has lost control, deg.
 pub const LOST_AT_DEG: f64 = 30.0;
+
+/// The axes whose loss is timed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Axis {
+    Pitch,
+    Roll,
+    Tilt,
+}
 
 /// One fly of the study.
 #[derive(Debug, Clone)]
@@ -26,10 +40,22 @@ struct Fly {
     silenced_at: Option<f64>,
     wingbeat: Vec<f64>,
     pitch_error_deg: Vec<f64>,
+    roll_deg: Vec<f64>,
+    /// Heading change from the start, deg (unwrapped).
+    yaw_deg: Vec<f64>,
+    tilt_deg: Vec<f64>,
     height_m: Vec<f64>,
     forward_m: Vec<f64>,
     frequency_hz: f64,
     stayed_upright: bool,
+}
+
+/// Wingbeats from silencing to losing an axis: median, min, max over the flies that lost it,
+/// and how many did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Lost {
+    pub wingbeats: Option<(f64, f64, f64)>,
+    pub flies: usize,
 }
 
 /// Per-group results.
@@ -44,11 +70,20 @@ pub struct Group {
     /// RMS pitch error from trim over the whole flight (after the swap for a swap group),
     /// mean and standard deviation, deg.
     pub rms_pitch_deg: (f64, f64),
+    /// RMS roll from upright, the same way, deg.
+    pub rms_roll_deg: (f64, f64),
+    /// RMS tilt from upright, the same way, deg.
+    pub rms_tilt_deg: (f64, f64),
     pub upright_fraction: f64,
-    /// Wingbeats from silencing to a pitch error of 30 degrees: median, min, max; flies that
-    /// lost control / flies silenced.
+    /// Wingbeats from silencing to a pitch error 30 degrees from the silencing's: median, min,
+    /// max; flies that lost control / flies silenced.
     pub lost_control_wingbeats: Option<(f64, f64, f64)>,
     pub lost_control_flies: usize,
+    /// The same for the roll and the tilt.
+    pub lost_roll: Lost,
+    pub lost_tilt: Lost,
+    /// Of the silenced flies that lost pitch or roll: how many lost pitch first, and roll.
+    pub first_pitch_roll: (usize, usize),
 }
 
 fn mean_sd(v: &[f64]) -> (f64, f64) {
@@ -88,15 +123,29 @@ fn read_fly(dir: &Path) -> anyhow::Result<Fly> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let swap_at = scenario
+    let swap = scenario
         .get("swap")
         .and_then(|s| s.as_array())
-        .and_then(|a| a.first())
+        .and_then(|a| a.first());
+    let swap_at = swap
         .and_then(|w| w.get("at_wingbeat"))
         .and_then(|w| w.as_integer());
+    let swap_to = swap
+        .and_then(|w| w.get("circuit"))
+        .and_then(|c| c.as_str())
+        .map(|c| {
+            Path::new(c)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        })
+        .unwrap_or_default();
     let (group, silenced_at) = match (circuit.as_str(), swap_at) {
-        (_, Some(w)) => (format!("silenced at wingbeat {w}"), Some(w as f64)),
-        (c, None) if c.contains("silenced") => ("silenced".to_string(), Some(0.0)),
+        (c, Some(w)) => (
+            format!("{c}, silenced at wingbeat {w} ({swap_to})"),
+            Some(w as f64),
+        ),
+        (c, None) if c.contains("silenced") => (format!("silenced ({c})"), Some(0.0)),
         (c, None) => (format!("control ({c})"), None),
     };
     let series = flight::summary::read_series(&dir.join("timeseries.csv"))?;
@@ -104,6 +153,8 @@ fn read_fly(dir: &Path) -> anyhow::Result<Fly> {
         .as_f64()
         .ok_or_else(|| anyhow!("{}: sim.json has no reference_pitch_deg", dir.display()))?;
     let pitch = flight::summary::pitch_from_trim_deg(&series, reference);
+    let attitude = flight::summary::attitude_series(&series.q);
+    let yaw0 = attitude.first().map(|a| a.1).unwrap_or(0.0);
     let z0 = series.z_m.first().copied().unwrap_or(0.0);
     let x0 = series.x_m.first().copied().unwrap_or(0.0);
     Ok(Fly {
@@ -111,6 +162,9 @@ fn read_fly(dir: &Path) -> anyhow::Result<Fly> {
         silenced_at,
         wingbeat: series.wingbeat.clone(),
         pitch_error_deg: pitch,
+        roll_deg: attitude.iter().map(|a| a.0).collect(),
+        yaw_deg: attitude.iter().map(|a| a.1 - yaw0).collect(),
+        tilt_deg: flight::summary::tilt_series(&series.q, reference),
         height_m: series.z_m.iter().map(|z| z - z0).collect(),
         forward_m: series.x_m.iter().map(|x| x - x0).collect(),
         frequency_hz: sim["wingbeat_frequency_hz"].as_f64().unwrap_or(f64::NAN),
@@ -130,18 +184,44 @@ impl Fly {
         -(self.height_m[b] - self.height_m[a]) / dt
     }
 
-    fn rms_pitch(&self, from: f64) -> f64 {
-        let v = &self.pitch_error_deg[self.at(from)..];
+    fn series(&self, axis: Axis) -> &[f64] {
+        match axis {
+            Axis::Pitch => &self.pitch_error_deg,
+            Axis::Roll => &self.roll_deg,
+            Axis::Tilt => &self.tilt_deg,
+        }
+    }
+
+    fn rms(&self, axis: Axis, from: f64) -> f64 {
+        let v = &self.series(axis)[self.at(from)..];
         (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
     }
 
-    fn lost_control_after(&self, from: f64) -> Option<f64> {
+    /// Wingbeats from `from` to the first sample at which `axis` is more than
+    /// [`LOST_AT_DEG`] from its value at `from` (a fly silenced in mid-flight may be some
+    /// degrees off already, and a yawing fly's pitch from trim moves with its heading).
+    fn lost_after(&self, axis: Axis, from: f64) -> Option<f64> {
         let i = self.at(from);
-        self.pitch_error_deg[i..]
+        let v = self.series(axis);
+        let at = v.get(i).copied().unwrap_or(0.0);
+        v[i.min(v.len())..]
             .iter()
-            .position(|p| p.abs() > LOST_AT_DEG)
+            .position(|p| (p - at).abs() > LOST_AT_DEG)
             .map(|k| self.wingbeat[i + k] - from)
     }
+}
+
+fn lost(fs: &[&Fly], axis: Axis) -> Lost {
+    let mut v: Vec<f64> = fs
+        .iter()
+        .filter_map(|f| f.silenced_at.and_then(|w| f.lost_after(axis, w)))
+        .collect();
+    let flies = v.len();
+    let wingbeats = (!v.is_empty()).then(|| {
+        let m = median(&mut v);
+        (m, v[0], v[v.len() - 1])
+    });
+    Lost { wingbeats, flies }
 }
 
 fn read_flies(sweep_out: &Path) -> anyhow::Result<Vec<Fly>> {
@@ -176,47 +256,64 @@ fn groups(flies: &[Fly]) -> Vec<Group> {
                     mean_sd(&fs.iter().map(|f| f.descent_m_s(w, end)).collect::<Vec<_>>()).0,
                 )
             });
-            let rms: Vec<f64> = fs
-                .iter()
-                .map(|f| f.rms_pitch(swap.unwrap_or(0.0)))
-                .collect();
-            let mut lost: Vec<f64> = fs
-                .iter()
-                .filter_map(|f| f.silenced_at.and_then(|w| f.lost_control_after(w)))
-                .collect();
-            let lost_control_flies = lost.len();
-            let lost_control_wingbeats = (!lost.is_empty()).then(|| {
-                let m = median(&mut lost);
-                (m, lost[0], lost[lost.len() - 1])
-            });
+            let from = swap.unwrap_or(0.0);
+            let rms = |axis| mean_sd(&fs.iter().map(|f| f.rms(axis, from)).collect::<Vec<_>>());
+            let pitch = lost(&fs, Axis::Pitch);
+            let mut first = (0, 0);
+            for f in &fs {
+                let Some(w) = f.silenced_at else { continue };
+                match (f.lost_after(Axis::Pitch, w), f.lost_after(Axis::Roll, w)) {
+                    (Some(p), Some(r)) if p <= r => first.0 += 1,
+                    (Some(_), None) => first.0 += 1,
+                    (_, Some(_)) => first.1 += 1,
+                    (None, None) => {}
+                }
+            }
             Group {
                 group: g,
                 flies: fs.len(),
                 descent_m_s: mean_sd(&descent),
                 descent_before_after_m_s: before_after,
-                rms_pitch_deg: mean_sd(&rms),
+                rms_pitch_deg: rms(Axis::Pitch),
+                rms_roll_deg: rms(Axis::Roll),
+                rms_tilt_deg: rms(Axis::Tilt),
                 upright_fraction: fs.iter().filter(|f| f.stayed_upright).count() as f64
                     / fs.len() as f64,
-                lost_control_wingbeats,
-                lost_control_flies,
+                lost_control_wingbeats: pitch.wingbeats,
+                lost_control_flies: pitch.flies,
+                lost_roll: lost(&fs, Axis::Roll),
+                lost_tilt: lost(&fs, Axis::Tilt),
+                first_pitch_roll: first,
             }
         })
         .collect();
-    // Control first, then silenced, then swaps.
+    // Control first, then silenced from the start, then swaps.
     out.sort_by_key(|g| {
         (
             !g.group.starts_with("control"),
-            !g.group.starts_with("silenced") || g.group.contains("at wingbeat"),
+            !g.group.starts_with("silenced ("),
             g.group.clone(),
         )
     });
     out
 }
 
+/// `median (range; n of N flies)` of a lost time, or what stands in for it.
+fn lost_cell(l: &Lost, g: &Group) -> String {
+    match l.wingbeats {
+        Some((m, lo, hi)) => format!(
+            "median {m:.1} (range {lo:.1} to {hi:.1}; {} of {} flies)",
+            l.flies, g.flies
+        ),
+        None if g.group.starts_with("control") => "not silenced".to_string(),
+        None => format!("never (0 of {} flies)", g.flies),
+    }
+}
+
 /// The study's table as Markdown.
 fn table(gs: &[Group], e_fold_wb: Option<f64>) -> String {
     let mut s = String::from(
-        "| group | flies | descent rate (m/s) | pitch RMS (deg) | stay upright | silencing to 30 deg (wingbeats) |\n|---|---|---|---|---|---|\n",
+        "| group | flies | descent rate (m/s) | RMS pitch / roll / tilt (deg) | stay upright | silencing to 30 deg of pitch (wingbeats) | of roll | of tilt | first lost: pitch / roll |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for g in gs {
         let descent = match g.descent_before_after_m_s {
@@ -226,30 +323,38 @@ fn table(gs: &[Group], e_fold_wb: Option<f64>) -> String {
             ),
             None => format!("{:.4} ± {:.4}", g.descent_m_s.0, g.descent_m_s.1),
         };
-        let rms = if g.descent_before_after_m_s.is_some() {
-            format!(
-                "{:.2} ± {:.2} (after the swap)",
-                g.rms_pitch_deg.0, g.rms_pitch_deg.1
-            )
-        } else {
-            format!("{:.2} ± {:.2}", g.rms_pitch_deg.0, g.rms_pitch_deg.1)
+        let mut rms = format!(
+            "{:.2} ± {:.2} / {:.2} ± {:.2} / {:.2} ± {:.2}",
+            g.rms_pitch_deg.0,
+            g.rms_pitch_deg.1,
+            g.rms_roll_deg.0,
+            g.rms_roll_deg.1,
+            g.rms_tilt_deg.0,
+            g.rms_tilt_deg.1
+        );
+        if g.descent_before_after_m_s.is_some() {
+            rms.push_str(" (after the swap)");
+        }
+        let pitch = Lost {
+            wingbeats: g.lost_control_wingbeats,
+            flies: g.lost_control_flies,
         };
-        let lost = match g.lost_control_wingbeats {
-            Some((m, lo, hi)) => format!(
-                "median {m:.1} (range {lo:.1} to {hi:.1}; {} of {} flies)",
-                g.lost_control_flies, g.flies
-            ),
-            None if g.group.starts_with("control") => "not silenced".to_string(),
-            None => format!("never (0 of {} flies)", g.flies),
+        let first = if g.group.starts_with("control") {
+            "-".to_string()
+        } else {
+            format!("{} / {}", g.first_pitch_roll.0, g.first_pitch_roll.1)
         };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.0} % | {} |\n",
+            "| {} | {} | {} | {} | {:.0} % | {} | {} | {} | {} |\n",
             g.group,
             g.flies,
             descent,
             rms,
             100.0 * g.upright_fraction,
-            lost
+            lost_cell(&pitch, g),
+            lost_cell(&g.lost_roll, g),
+            lost_cell(&g.lost_tilt, g),
+            first
         ));
     }
     if let Some(e) = e_fold_wb {
@@ -260,11 +365,13 @@ fn table(gs: &[Group], e_fold_wb: Option<f64>) -> String {
     s
 }
 
-const GROUP_COLORS: [RGBColor; 4] = [
+const GROUP_COLORS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
 ];
 
 /// Wingbeat means of `y` against `x` (both per sample).
@@ -275,13 +382,37 @@ fn means(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
 
 type Pick = fn(&Fly) -> Vec<(f64, f64)>;
 
-/// Panels of every fly of `groups`, coloured by group: `(y label, y range, pick)`.
+/// The y range of a panel: the data's, padded by a twentieth (at least `min_span`), so no
+/// curve is clipped.
+fn y_range(series: &[(usize, Vec<(f64, f64)>)], min_span: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, s) in series {
+        for (_, y) in s {
+            if y.is_finite() {
+                lo = lo.min(*y);
+                hi = hi.max(*y);
+            }
+        }
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (-1.0, 1.0);
+    }
+    if hi - lo < min_span {
+        let mid = 0.5 * (lo + hi);
+        (lo, hi) = (mid - 0.5 * min_span, mid + 0.5 * min_span);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Panels of every fly of `groups`, coloured by group: `(x label, y label, smallest y span,
+/// pick)`; each panel's y range holds all of its data.
 fn draw_figure<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     flies: &[&Fly],
     groups: &[String],
-    panels: &[(&str, &str, (f64, f64), Pick)],
+    panels: &[(&str, &str, f64, Pick)],
     marker: Option<f64>,
 ) -> anyhow::Result<()> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing the figure: {x:?}");
@@ -290,7 +421,7 @@ fn draw_figure<DB: DrawingBackend>(
         .titled(title, ("sans-serif", 22).into_font())
         .map_err(e)?;
     let areas = root.split_evenly((panels.len(), 1));
-    for (area, (x_label, y_label, (y0, y1), pick)) in areas.iter().zip(panels) {
+    for (area, (x_label, y_label, min_span, pick)) in areas.iter().zip(panels) {
         let series: Vec<(usize, Vec<(f64, f64)>)> = flies
             .iter()
             .map(|f| {
@@ -308,11 +439,12 @@ fn draw_figure<DB: DrawingBackend>(
         if !(x0.is_finite() && x1 > x0) {
             (x0, x1) = (0.0, 1.0);
         }
+        let (y0, y1) = y_range(&series, *min_span);
         let mut chart = ChartBuilder::on(area)
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, *y0..*y1)
+            .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(e)?;
         chart
             .configure_mesh()
@@ -323,18 +455,14 @@ fn draw_figure<DB: DrawingBackend>(
             .map_err(e)?;
         for (g, s) in &series {
             let c = GROUP_COLORS[g % GROUP_COLORS.len()].mix(0.45);
-            let clipped = s
-                .iter()
-                .map(|(x, y)| (*x, y.clamp(*y0, *y1)))
-                .collect::<Vec<_>>();
             chart
-                .draw_series(LineSeries::new(clipped, c.stroke_width(1)))
+                .draw_series(LineSeries::new(s.iter().copied(), c.stroke_width(1)))
                 .map_err(e)?;
         }
         if let Some(w) = marker.filter(|_| x_label.starts_with("wingbeat")) {
             chart
                 .draw_series(LineSeries::new(
-                    vec![(w, *y0), (w, *y1)],
+                    vec![(w, y0), (w, y1)],
                     BLACK.mix(0.6).stroke_width(1),
                 ))
                 .map_err(e)?;
@@ -370,31 +498,53 @@ fn figure(
     marker: Option<f64>,
 ) -> anyhow::Result<()> {
     flight::plot::register_font();
-    let panels: [(&str, &str, (f64, f64), Pick); 3] = [
-        (
+    let mut panels: Vec<(&str, &str, f64, Pick)> = vec![(
+        "wingbeats",
+        "pitch error from trim (deg, wingbeat mean)",
+        10.0,
+        |f| means(&f.wingbeat, &f.pitch_error_deg),
+    )];
+    // The lateral panels when there is lateral motion to draw (the pitch-only study has none).
+    let lateral = flies
+        .iter()
+        .any(|f| f.roll_deg.iter().chain(&f.yaw_deg).any(|a| a.abs() > 1.0));
+    if lateral {
+        panels.push((
             "wingbeats",
-            "pitch error from trim (deg, wingbeat mean)",
-            (-90.0, 90.0),
-            |f| means(&f.wingbeat, &f.pitch_error_deg),
-        ),
-        ("wingbeats", "height (m)", (-2.0, 0.2), |f| {
-            means(&f.wingbeat, &f.height_m)
-        }),
-        (
-            "forward position (m): the path in the sagittal plane",
-            "height (m)",
-            (-2.0, 0.2),
-            |f| {
-                f.forward_m
-                    .iter()
-                    .copied()
-                    .zip(f.height_m.iter().copied())
-                    .step_by(25)
-                    .collect()
-            },
-        ),
-    ];
-    let size = (1000, 1000);
+            "roll from upright (deg, wingbeat mean)",
+            10.0,
+            |f| means(&f.wingbeat, &f.roll_deg),
+        ));
+        panels.push((
+            "wingbeats",
+            "heading change (deg, wingbeat mean)",
+            10.0,
+            |f| means(&f.wingbeat, &f.yaw_deg),
+        ));
+        panels.push((
+            "wingbeats",
+            "tilt from upright (deg, wingbeat mean)",
+            10.0,
+            |f| means(&f.wingbeat, &f.tilt_deg),
+        ));
+    }
+    panels.push(("wingbeats", "height (m)", 0.2, |f| {
+        means(&f.wingbeat, &f.height_m)
+    }));
+    panels.push((
+        "forward position (m): the path in the sagittal plane",
+        "height (m)",
+        0.2,
+        |f| {
+            f.forward_m
+                .iter()
+                .copied()
+                .zip(f.height_m.iter().copied())
+                .step_by(25)
+                .collect()
+        },
+    ));
+    let size = (1000, 330 * panels.len() as u32 + 10);
     draw_figure(
         BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area(),
         title,
@@ -431,10 +581,16 @@ pub fn run(
             let ns: Vec<String> = names.iter().filter(|n| want(n)).cloned().collect();
             (flies.iter().filter(|f| ns.contains(&f.group)).collect(), ns)
         };
+        // Named after the sweep (mnb1-silencing, mnb1-silencing-pitch, ...).
+        let stem = sweep_out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .filter(|n| !n.is_empty())
+            .unwrap_or_else(|| "mnb1-silencing".to_string());
         let (a, an) = pick(&|n| !n.contains("at wingbeat"));
         figure(
-            &dir.join("mnb1-silencing"),
-            "MNb1 silencing under gusts: control vs silenced flies",
+            &dir.join(&stem),
+            "Silencing under gusts: control vs silenced flies",
             &a,
             &an,
             None,
@@ -443,8 +599,8 @@ pub fn run(
         if !b.is_empty() {
             let w = b[0].silenced_at;
             figure(
-                &dir.join("mnb1-silencing-swap"),
-                "MNb1 silenced in mid-flight by a scripted hot swap",
+                &dir.join(format!("{stem}-swap")),
+                "Silenced in mid-flight by a scripted hot swap",
                 &b,
                 &bn,
                 w,
