@@ -611,3 +611,73 @@ pub fn run(
     writeln!(out, "\n{}", serde_json::to_string_pretty(&gs)?)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fly of `group` whose roll runs away at `roll_rate` and pitch at `pitch_rate` (deg per
+    /// wingbeat) from the silencing at `at`.
+    fn fly(group: &str, at: Option<f64>, pitch_rate: f64, roll_rate: f64) -> Fly {
+        let wingbeat: Vec<f64> = (0..500).map(|i| i as f64).collect();
+        let from = at.unwrap_or(1e9);
+        let ramp = |r: f64| -> Vec<f64> {
+            wingbeat
+                .iter()
+                .map(|w| if *w > from { r * (w - from) } else { 1.0 })
+                .collect()
+        };
+        Fly {
+            group: group.to_string(),
+            silenced_at: at,
+            pitch_error_deg: ramp(pitch_rate),
+            roll_deg: ramp(roll_rate),
+            yaw_deg: vec![0.0; 500],
+            tilt_deg: ramp(pitch_rate.max(roll_rate)),
+            height_m: vec![0.0; 500],
+            forward_m: vec![0.0; 500],
+            wingbeat,
+            frequency_hz: 250.0,
+            stayed_upright: at.is_none(),
+        }
+    }
+
+    /// Every silenced circuit is a group of its own (the study lumped them together before),
+    /// ordered control, silenced from the start, swaps; each group's loss times are counted
+    /// from its silencing, per axis, and the axis lost first is the one that went first.
+    #[test]
+    fn each_silenced_circuit_is_its_own_group_with_per_axis_loss_times() {
+        let flies = vec![
+            fly("control (b1-reflex)", None, 0.0, 0.0),
+            fly("silenced (b1-reflex-silenced)", Some(0.0), 1.0, 0.5),
+            fly("silenced (b1-reflex-yaw-silenced)", Some(0.0), 0.25, 2.0),
+            fly(
+                "b1-reflex, silenced at wingbeat 250 (b1-reflex-silenced)",
+                Some(250.0),
+                2.0,
+                1.0,
+            ),
+        ];
+        let gs = groups(&flies);
+        let names: Vec<&str> = gs.iter().map(|g| g.group.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "control (b1-reflex)",
+                "silenced (b1-reflex-silenced)",
+                "silenced (b1-reflex-yaw-silenced)",
+                "b1-reflex, silenced at wingbeat 250 (b1-reflex-silenced)",
+            ]
+        );
+        assert_eq!(gs[0].lost_control_flies, 0);
+        // Pitch at 1 deg/wingbeat is more than 30 from its start (1 deg) at wingbeat 32.
+        assert_eq!(gs[1].lost_control_wingbeats.map(|l| l.0), Some(32.0));
+        assert_eq!(gs[1].lost_roll.wingbeats.map(|l| l.0), Some(63.0));
+        assert_eq!(gs[1].first_pitch_roll, (1, 0));
+        assert_eq!(gs[2].first_pitch_roll, (0, 1));
+        assert_eq!(gs[2].lost_roll.wingbeats.map(|l| l.0), Some(16.0));
+        // The swap group counts from wingbeat 250, from where the fly was then.
+        assert_eq!(gs[3].lost_control_wingbeats.map(|l| l.0), Some(16.0));
+        assert!(gs[3].descent_before_after_m_s.is_some());
+    }
+}
