@@ -17,7 +17,7 @@ import ctypes
 import json
 
 # protocol/src/header.rs
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 # protocol/src/sensors_to_circuit.rs
 MAX_MEASUREMENTS_PER_INTERVAL = 64
 N_AFFERENTS = 12

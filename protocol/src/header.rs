@@ -4,7 +4,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the message layouts and of the schedule contract. A peer that reports another
 /// version is refused at connect time.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// The common header of every flyloop message.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
