@@ -300,7 +300,30 @@ pub fn calibration_flight(
         amps[m.slot()] = sign * command_rad;
     }
     sim.schedule_command(sim.step_index(), &amps);
-    // The decoder alone, without the sensilla noise: what is learned is the mean reading.
+    let spw = u64::from(sim.steps_per_wingbeat());
+    let every = every_steps.max(1);
+    windows(
+        &mut sim,
+        params,
+        lowpass_hz,
+        wingbeats,
+        |k| k % every == 0 && k / spw >= 2,
+        (mode.0, command_rad),
+    )
+}
+
+/// Flies `sim` on for `wingbeats` wingbeats through a quiet copy of the halteres of `params`
+/// (no sensilla noise: what is learned is the mean reading) and returns the fitted windows
+/// ending at the steps `k` (counted from the start, 1 to the end) that `keep` takes, each
+/// labelled `(mode, command_rad)`.
+fn windows(
+    sim: &mut FlightSim,
+    params: &HaltereParams,
+    lowpass_hz: Option<f64>,
+    wingbeats: u32,
+    keep: impl Fn(u64) -> bool,
+    (mode, command_rad): (&'static str, f64),
+) -> Vec<CalibrationWindow> {
     let mut quiet = params.clone();
     quiet.sensilla_force_noise_n = 0.0;
     let mut sense = HalteresSense::new(&quiet, lowpass_hz, 0);
@@ -312,8 +335,7 @@ pub fn calibration_flight(
     for k in 1..=u64::from(wingbeats) * spw {
         sim.step();
         sense.push(&sim.sample(), f_hz, dt);
-        let wb = k / spw;
-        if k % every_steps.max(1) != 0 || wb < 2 {
+        if !keep(k) {
             continue;
         }
         let (Some(d), Some(moved), Some(a), Some(features)) = (
@@ -326,9 +348,9 @@ pub fn calibration_flight(
         };
         let (tp, tr, ty) = crate::attitude::rates_from_omega(moved);
         out.push(CalibrationWindow {
-            mode: mode.0,
+            mode,
             command_rad,
-            wingbeat: wb as u32,
+            wingbeat: (k / spw) as u32,
             asymmetry: a,
             features,
             reading_error_rad_s: [d.pitch_rad_s - tp, d.roll_rad_s - tr, d.yaw_rad_s - ty],
@@ -371,39 +393,15 @@ pub fn switching_flight(
         }
         sim.schedule_command(at, &amps);
     }
-    let mut quiet = params.clone();
-    quiet.sensilla_force_noise_n = 0.0;
-    let mut sense = HalteresSense::new(&quiet, lowpass_hz, 0);
-    let (f_hz, dt) = (sim.wingbeat_frequency_hz(), sim.dt_s());
     let stride = (spw / 8).max(1);
-    sense.push(&sim.sample(), f_hz, dt);
-    let mut out = Vec::new();
-    for k in 1..=u64::from(wingbeats) * spw {
-        sim.step();
-        sense.push(&sim.sample(), f_hz, dt);
-        if k % stride != 0 || k < 2 * spw {
-            continue;
-        }
-        let (Some(d), Some(moved), Some(a), Some(features)) = (
-            sense.decode(),
-            sense.mean_body_rate(),
-            sense.wing_asymmetry(),
-            sense.efference_features(0),
-        ) else {
-            continue;
-        };
-        let (tp, tr, ty) = crate::attitude::rates_from_omega(moved);
-        out.push(CalibrationWindow {
-            mode: SWITCHING_LABEL,
-            command_rad,
-            wingbeat: (k / spw) as u32,
-            asymmetry: a,
-            features,
-            reading_error_rad_s: [d.pitch_rad_s - tp, d.roll_rad_s - tr, d.yaw_rad_s - ty],
-            true_rate_rad_s: [tp, tr, ty],
-        });
-    }
-    out
+    windows(
+        &mut sim,
+        params,
+        lowpass_hz,
+        wingbeats,
+        |k| k % stride == 0 && k >= 2 * spw,
+        (SWITCHING_LABEL, command_rad),
+    )
 }
 
 /// The calibration of the efference copy on the body of `setup` (its perturbation left out),
