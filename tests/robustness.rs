@@ -335,10 +335,17 @@ fn kill_launcher_and_check(d: &Path, left: &mut Leftovers, child: &mut Child) ->
         Duration::from_secs(10),
         || pids.iter().all(|&p| gone(p)),
     );
-    // Until someone cleans up, the dead run's files are there (and say it did not finish).
+    // Until someone cleans up, the dead run's files are there and say it did not finish.
+    // Other tests of this file start multi-process runs, each of which first cleans dead runs:
+    // one of them may already have begun to (it writes the manifest first, then the events
+    // and the summary: the callers check those once their own clean has waited for it).
     let m = json(&d.join("manifest.json"));
     assert_eq!(m["complete"], false);
-    assert_eq!(m["finished"], false);
+    if m["finished"] == true {
+        assert!(m["ended"].as_str().unwrap().contains("launcher"), "{m}");
+    } else {
+        assert_eq!(m["finished"], false, "{m}");
+    }
     id
 }
 
