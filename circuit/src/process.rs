@@ -627,20 +627,18 @@ impl Process {
             }
         }
         protocol::fault::act(self.fault, k);
-        // A batch the circuit refuses (another run's, or spikes lost) gets no answer: the
-        // error ends the process before a half-written command could reach the sim.
-        self.circuit.check(b)?;
         let fault = self.fault;
         let circuit = &mut self.circuit;
         let answer = &mut self.answer;
-        let mut err = None;
-        ports.commands.send_reused(|out| {
-            let r = match answer {
-                Some(f) => f(circuit, b, out),
-                None => circuit.answer(b, out).map_err(anyhow::Error::from),
-            };
-            if let Err(e) = r {
-                err = Some(e);
+        // A batch the circuit refuses (another run's, or spikes lost) gets no answer: the
+        // command is not sent, and the error ends the process.
+        ports.commands.try_send_reused(|out| {
+            match answer {
+                Some(f) => {
+                    circuit.check(b)?;
+                    f(circuit, b, out)?
+                }
+                None => circuit.answer(b, out)?,
             }
             let bad = match fault {
                 Fault::NanAt(n) if k == n => Some(f64::NAN),
@@ -654,10 +652,8 @@ impl Process {
                     }
                 }
             }
-        })?;
-        if let Some(e) = err {
-            return Err(e);
-        }
+            Ok::<(), anyhow::Error>(())
+        })??;
         self.last_answered = Some(k);
         if self.snapshot_every_interval {
             self.publish_snapshot(ports, k)?;

@@ -167,9 +167,9 @@ pub enum AnswerError {
 
 impl FramedCircuit {
     /// Whether the circuit can answer `batch`: it is of this run and protocol, and all its
-    /// spikes are there (or the circuit does not read spikes). [`Answer::answer`] checks the
-    /// same first; the circuit process checks it before it sends anything, so a refused batch
-    /// gets no answer at all.
+    /// spikes are there (or the circuit does not read spikes). [`Answer::answer`] checks it
+    /// first, and so does the circuit process before an answer hook takes the circuit's place;
+    /// a refused batch's command is never sent (`Outbox::try_send_reused`).
     pub fn check(&self, batch: &MeasurementBatch) -> Result<(), AnswerError> {
         batch.header.check(self.run_id)?;
         if batch.dropped_spikes == 0 || !self.stage.circuit().is_spiking() {

@@ -412,21 +412,41 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
     where
         T: Reusable,
     {
+        self.try_send_reused(|msg| {
+            fill(msg);
+            Ok::<(), std::convert::Infallible>(())
+        })
+        .map(|_| ())
+    }
+
+    /// [`Outbox::send_reused`] with a `fill` that may fail: then nothing is sent (the loaned
+    /// slot goes back unsent, so no reader ever sees a half-written message) and its error is
+    /// returned inside the `Ok`; the outer error is the transport's.
+    pub fn try_send_reused<E>(
+        &self,
+        fill: impl FnOnce(&mut T) -> Result<(), E>,
+    ) -> Result<Result<(), E>, TransportError>
+    where
+        T: Reusable,
+    {
         let mut sample = self.publisher.loan_uninit().map_err(iox("loan a sample"))?;
         let slot = sample.payload_mut();
         // SAFETY: the slot's bytes are initialised: iceoryx2's data segment is a shared-memory
         // file, zero when created, and each slot then holds zeros or an earlier message of
         // this type. flyloop messages are plain `repr(C)` structs of integers and floats, for
         // which every bit pattern is a valid value, so the slot is a valid `T`.
-        let sample = unsafe {
+        let (sample, filled) = unsafe {
             let msg = &mut *slot.as_mut_ptr();
             msg.reset();
-            fill(msg);
-            sample.assume_init()
+            let filled = fill(msg);
+            (sample.assume_init(), filled)
         };
+        if filled.is_err() {
+            return Ok(filled);
+        }
         sample.send().map_err(iox("send a sample"))?;
         self.notifier.notify().map_err(iox("notify"))?;
-        Ok(())
+        Ok(filled)
     }
 }
 
@@ -696,11 +716,9 @@ where
                 return Ok(());
             }
             if failure.is_none() && !finished {
-                outbox.send_reused(|out| {
-                    if let Err(e) = answer(msg, out) {
-                        failure = Some(e);
-                    }
-                })?;
+                if let Err(e) = outbox.try_send_reused(|out| answer(msg, out))? {
+                    failure = Some(e);
+                }
                 done += 1;
                 finished = msg.header().interval + 1 >= s.intervals;
             }
