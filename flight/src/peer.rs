@@ -1,7 +1,7 @@
 //! The external circuit peer: a program that is not a circuit process (the Python package's
 //! environment, whose learning agent answers the measurements) takes the circuit process's
 //! place in a multi-process run. The sim and sensors processes are started and supervised as
-//! in any flight ([`crate::supervise::run_processes_with`]); the circuit's side of the run is
+//! in any flight ([`crate::supervise::run_processes`]); the circuit's side of the run is
 //! served on a thread of this program by the circuit's own loop
 //! ([`circuit::process::serve_answering`]: the same services, statuses, framing and order),
 //! with an [`Answerer`] writing the commands.

@@ -108,6 +108,7 @@ pub fn run_with(
             run_id,
             opts.pin_one_core,
             events,
+            None,
         ),
         Execution::InProcess | Execution::OpenLoop => run_twin(
             &resolved.table,

@@ -252,23 +252,12 @@ fn write_swap_result(events: &mut EventLog, file: &Path, result: &serde_json::Va
     }
 }
 
-/// Runs the three processes of `resolved` to the end of the run.
+/// Runs the three processes of `resolved` to the end of the run, or, with `peer` (started on
+/// this run), the sim and the sensors with the peer in the circuit process's place: they are
+/// started and supervised as in any run; the peer is waited for (it says it is ready) before the
+/// sim starts, its failure fails the run, and it is stopped before the run's shared memory is
+/// removed.
 pub fn run_processes(
-    resolved: &Resolved,
-    scenario: &Path,
-    run_dir: &Path,
-    run_id: u64,
-    pin: bool,
-    events: &mut EventLog,
-) -> anyhow::Result<()> {
-    run_processes_with(resolved, scenario, run_dir, run_id, pin, events, None)
-}
-
-/// [`run_processes`], or with `peer` (started on this run) in the circuit process's place:
-/// the sim and the sensors are started and supervised as in any run; the peer is waited for
-/// (it says it is ready) before the sim starts, its failure fails the run, and it is stopped
-/// before the run's shared memory is removed.
-pub fn run_processes_with(
     resolved: &Resolved,
     scenario: &Path,
     run_dir: &Path,

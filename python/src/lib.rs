@@ -893,7 +893,7 @@ fn episode_through_processes(
                     + Send,
             > = Box::new(move |ns| agent_answerer(ns, modes, silent_after_s, to_agent, from_agent));
             let mut peer = flight::peer::Peer::start(scenario_path, run_id, make)?;
-            flight::supervise::run_processes_with(
+            flight::supervise::run_processes(
                 &resolved,
                 scenario_path,
                 &dir,
