@@ -35,7 +35,6 @@ fn setup(sets: &[&str]) -> LoopSetup {
 /// it set the body's velocities before the commands, and the body's momenta then moved with
 /// the wings' pose (the same on the ideal gyro, below).
 #[test]
-#[ignore = "fails until the closed-loop decode sets the commands before the body (the known defect in docs/guide/stability.md): the fix moves the shipped critical delays, which are regenerated with it"]
 fn the_haltere_loop_flies_as_its_monodromy_predicts() {
     let s = setup(&[]);
     let names = flies_as_its_monodromy_predicts(&s, 3);
@@ -49,7 +48,6 @@ fn the_haltere_loop_flies_as_its_monodromy_predicts() {
 /// depend on the wings' pose, which the commands move): at the second period the flown forward
 /// velocity deviation was -1.861e-6 against the prediction's -0.771e-6.
 #[test]
-#[ignore = "fails until the closed-loop decode sets the commands before the body (the known defect in docs/guide/stability.md): the fix moves the shipped critical delays, which are regenerated with it"]
 fn the_gyro_loop_flies_as_its_monodromy_predicts() {
     let r = scenario::load(None, &[]).unwrap();
     let s = LoopSetup::new(&r.table, std::path::Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap();

@@ -512,13 +512,25 @@ impl PeriodicLoop for FlyLoop {
     }
 
     fn decode(&self, base: &Twin, x: &[f64]) -> anyhow::Result<Twin> {
-        // Known defect (docs/guide/stability.md, "A known defect of the decode"): the body is
-        // set before the commands, but the body's state is held as momenta, which depend on
-        // the wings' pose, which the commands move; so `encode(decode(x)) != x` when a period
-        // starts from perturbed commands. Setting the commands first fixes it and moves every
-        // shipped closed-loop result by up to 3 % (and the gain rule's optimum): the fix waits
-        // for those to be regenerated with it.
         let mut st = base.clone();
+        // The commands first, then the body: the body's state is held as momenta, which
+        // depend on the wings' pose, which the commands move. Set the other way round, the
+        // body's velocities and rates were those of `x` under the base's pose and moved off
+        // `x` when the commands moved the wings, so that `encode(decode(x)) != x` in every
+        // period that started from perturbed commands: the flight from a perturbed orbit left
+        // the monodromy's prediction at its second period (2.4x in the forward velocity on
+        // the ideal gyro at Ts = 1, 10 % through the halteres), though the first agreed.
+        let mut i = self.body_len();
+        for (slot, _, _) in &self.slots {
+            let now = st.sim.flight().command_levels(*slot);
+            for (j, level) in now.iter().enumerate() {
+                let h = x[i] - level;
+                if h != 0.0 {
+                    st.sim.shift_command_level(j, *slot, h);
+                }
+                i += 1;
+            }
+        }
         let b = st.sim.flight().state();
         let f = self.frequency_hz;
         st.sim.set_body_state(match self.coordinates {
@@ -543,17 +555,6 @@ impl PeriodicLoop for FlyLoop {
             .stage
             .rebase_last_sample(&sample)
             .map_err(|e| anyhow::anyhow!("sensors: {e}"))?;
-        let mut i = self.body_len();
-        for (slot, _, _) in &self.slots {
-            let now = st.sim.flight().command_levels(*slot);
-            for (j, level) in now.iter().enumerate() {
-                let h = x[i] - level;
-                if h != 0.0 {
-                    st.sim.shift_command_level(j, *slot, h);
-                }
-                i += 1;
-            }
-        }
         if !self.circuit_keys.is_empty() {
             let mut snap = st.circuit.stage.snapshot();
             for k in &self.circuit_keys {
