@@ -135,7 +135,7 @@ fn pd_time_delayed_equals_k_theta_theta_plus_k_omega_omega_exactly() {
             cfg.params = params(&[("K_THETA", t), ("K_OMEGA", o)]);
         }
         let mut stage = CircuitStage::new(&cfg, Path::new(".")).unwrap();
-        let (kt, ko) = (k_theta.unwrap_or(-0.225), k_omega.unwrap_or(-0.00155));
+        let (kt, ko) = (k_theta.unwrap_or(-0.2), k_omega.unwrap_or(-0.00145));
         let mut rng = Xoshiro256::seed(3);
         let inputs: Vec<(f64, f64)> = (0..300)
             .map(|_| (rng.next_f64() - 0.5, 40.0 * (rng.next_f64() - 0.5)))

@@ -22,7 +22,7 @@ import tempfile
 
 import flyloop
 
-SHIPPED = (-0.225, -0.00155)  # circuits/pd-time-delayed.toml's K_THETA, K_OMEGA
+SHIPPED = (-0.2, -0.00145)  # circuits/pd-time-delayed.toml's K_THETA, K_OMEGA
 
 
 def sweep_text(gains, ts=(0.5, 1.0, 2.0), td=(0.0, 0.5, 1.5), wingbeats=80) -> str:

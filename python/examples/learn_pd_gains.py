@@ -91,4 +91,4 @@ def train(iterations: int = 8, directions: int = 4, sigma: float = 0.05, step: f
 if __name__ == "__main__":
     gains, history = train()
     print(f"learned: K_THETA = {gains[0]:.4f}, K_OMEGA = {gains[1]:.6f} s "
-          f"(shipped pd-time-delayed: -0.225, -0.00155 s)")
+          f"(shipped pd-time-delayed: -0.2, -0.00145 s)")
