@@ -363,3 +363,87 @@ fn stage_gains_multiply_to_the_end_to_end_loop_gain() {
         "product of the stage gains {p} vs end to end {e}"
     );
 }
+
+/// The three-axis chain about roll and yaw (issue 27): `flyloop b1-chain --stage-gains --axis
+/// roll|yaw` measures, for `b1-reflex`, each pathway's stages (the MNb1 pair and the yaw pair,
+/// each ending on the stroke-offset difference, the amplitude and the wing-pitch asymmetry)
+/// from their own small inputs, and the sum of the pathways' products against the end-to-end
+/// gain (`b1-reflex` minus the circuit silenced in both pathways). In the first pass there is
+/// no term between the pathways (each pathway's command acts only after the other's window
+/// pass has ended), so the sum must match the end-to-end gain: within 5 % at 4 rad/s of roll
+/// (measured 0.2 %) and at 1 rad/s of yaw (0.06 %). The pairs' spikes move in whole
+/// integration steps, so their differences are whole half-steps (the chain is a staircase, and
+/// halving the input does not halve it: docs/guide/reflex.md); the other stages are linear to
+/// a part in a hundred; the loop opposes a roll rate.
+#[test]
+fn lateral_stage_gains_sum_to_the_end_to_end_loop_gain() {
+    for (axis, rate) in [("roll", "4"), ("yaw", "1")] {
+        let out = std::process::Command::new(flyloop_tests::bin_dir().join("flyloop"))
+            .args([
+                "b1-chain",
+                "--stage-gains",
+                "--json",
+                "--axis",
+                axis,
+                "--rate-rad-s",
+                rate,
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let g: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        println!("{}", serde_json::to_string_pretty(&g).unwrap());
+        let f = |v: &serde_json::Value| v.as_f64().unwrap();
+        let (acts, ends) = (
+            g["acts_from_step"].as_array().unwrap(),
+            g["window_ends_at_step"].as_array().unwrap(),
+        );
+        assert!(
+            f(&acts[0]) > f(&ends[1]) && f(&acts[1]) > f(&ends[0]),
+            "{axis}: a pathway's command acts before the other's window pass ends"
+        );
+        let step = 0.01; // cycles: 100 steps per wingbeat in the default scenario
+        for p in g["pathways"].as_array().unwrap() {
+            let s1 = &p["strain_per_rate"];
+            assert!(
+                (f(&s1["gain_at_half"]) / f(&s1["gain"]) - 1.0).abs() < 0.01,
+                "{axis}: strain stage not linear: {s1}"
+            );
+            let s2 = &p["phase_per_strain"];
+            let moved = f(&s2["gain"]) * f(&s2["input"]);
+            let halves = moved / (0.5 * step);
+            assert!(
+                (halves - halves.round()).abs() < 1e-6,
+                "{axis}: the pair's difference moved {moved} cycles, not whole half-steps"
+            );
+            for m in p["modes"].as_array().unwrap() {
+                let s3 = &m["mode_per_phase"];
+                if f(&s3["gain"]) != 0.0 {
+                    assert!(
+                        (f(&s3["gain_at_half"]) / f(&s3["gain"]) - 1.0).abs() < 0.01,
+                        "{axis}: {s3}"
+                    );
+                }
+                if let Some(s4) = m["rate_per_mode"].as_object() {
+                    assert!(
+                        (f(&s4["gain_at_half"]) / f(&s4["gain"]) - 1.0).abs() < 0.01,
+                        "{axis}: {s4:?}"
+                    );
+                }
+            }
+        }
+        let (sum, e) = (f(&g["sum"]), f(&g["end_to_end"]));
+        assert!(e != 0.0 && sum != 0.0, "{axis}: nothing moved ({sum}, {e})");
+        assert!(
+            (sum / e - 1.0).abs() < 0.05,
+            "{axis}: sum of the pathways' products {sum} vs end to end {e}"
+        );
+        if axis == "roll" {
+            assert!(e < 0.0, "the loop must oppose a roll rate: {e}");
+        }
+    }
+}

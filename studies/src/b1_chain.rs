@@ -37,6 +37,9 @@ pub struct B1ChainOptions {
     pub rate_rad_s: f64,
     /// With `--stage-gains`: print JSON.
     pub json: bool,
+    /// With `--stage-gains`: the body axis, `pitch` (the pitch-only `b1-reflex-pitch`), `roll`
+    /// or `yaw` (the three-axis `b1-reflex`, its two pathways).
+    pub axis: String,
     /// The output folder of the MNb1 silencing sweep (`flyloop sweep
     /// scenarios/mnb1-silencing.toml`): print its per-group table (nothing is flown).
     pub study: Option<PathBuf>,
@@ -192,6 +195,24 @@ pub fn run(a: &B1ChainOptions, w: &mut dyn Write) -> anyhow::Result<()> {
             );
         }
         let scratch = crate::b1_gains::scratch_dir();
+        let lateral = match a.axis.as_str() {
+            "pitch" => None,
+            "roll" => Some(crate::b1_gains_lateral::Axis::Roll),
+            "yaw" => Some(crate::b1_gains_lateral::Axis::Yaw),
+            other => anyhow::bail!("--axis {other:?}: allowed pitch, roll or yaw"),
+        };
+        if let Some(axis) = lateral {
+            let g = crate::b1_gains_lateral::measure(
+                &r.table,
+                axis,
+                "b1-reflex",
+                a.rate_rad_s,
+                8,
+                &scratch,
+            );
+            std::fs::remove_dir_all(&scratch).ok();
+            return crate::b1_gains_lateral::print(&g?, a.json, w);
+        }
         let g = crate::b1_gains::measure(
             &r.table,
             "b1-reflex-pitch",

@@ -229,7 +229,7 @@ impl Observer for ProbeFlight<'_> {
 }
 
 /// `measurement -> (sample_step, applied_step)` from a run's `exchanges.csv`.
-fn applied_steps(path: &Path) -> anyhow::Result<BTreeMap<u64, (u64, u64)>> {
+pub(crate) fn applied_steps(path: &Path) -> anyhow::Result<BTreeMap<u64, (u64, u64)>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
@@ -336,7 +336,10 @@ pub struct StageGains {
     pub window_pass: i64,
 }
 
-fn with_sets(table: &toml::Table, sets: &[(&str, String)]) -> anyhow::Result<toml::Table> {
+pub(crate) fn with_sets(
+    table: &toml::Table,
+    sets: &[(&str, String)],
+) -> anyhow::Result<toml::Table> {
     let mut t = table.clone();
     for (k, v) in sets {
         scenario::set_dotted(&mut t, k, v)?;
@@ -345,7 +348,7 @@ fn with_sets(table: &toml::Table, sets: &[(&str, String)]) -> anyhow::Result<tom
 }
 
 /// The circuit's parameter `name` (its file's value unless the scenario overrides it).
-fn circuit_param(table: &toml::Table, circuit: &str, name: &str) -> anyhow::Result<f64> {
+pub(crate) fn circuit_param(table: &toml::Table, circuit: &str, name: &str) -> anyhow::Result<f64> {
     if let Some(v) = table
         .get("circuit")
         .and_then(|c| c.get("params"))

@@ -9,6 +9,7 @@
 
 pub mod b1_chain;
 pub mod b1_gains;
+pub mod b1_gains_lateral;
 pub mod b1_study;
 pub mod basis_tools;
 pub mod bench;

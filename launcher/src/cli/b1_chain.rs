@@ -33,6 +33,10 @@ pub struct B1ChainArgs {
     /// With `--stage-gains`: print JSON.
     #[arg(long)]
     pub json: bool,
+    /// With `--stage-gains`: the body axis: `pitch` (the pitch-only `b1-reflex-pitch`), `roll`
+    /// or `yaw` (the three-axis `b1-reflex`, a sum over its two pathways and their wing modes).
+    #[arg(long, default_value = "pitch", value_parser = ["pitch", "roll", "yaw"])]
+    pub axis: String,
     /// The output folder of the MNb1 silencing sweep (`flyloop sweep
     /// scenarios/mnb1-silencing.toml`): print its per-group table (nothing is flown).
     #[arg(long)]
@@ -58,6 +62,7 @@ impl B1ChainArgs {
             stage_gains: self.stage_gains,
             rate_rad_s: self.rate_rad_s,
             json: self.json,
+            axis: self.axis.clone(),
             study: self.study.clone(),
             figures: self.figures.clone(),
             e_fold_wingbeats: self.e_fold_wingbeats,
