@@ -272,6 +272,45 @@ impl std::error::Error for CircuitProblems {}
 mod tests {
     use super::*;
 
+    /// Each silenced variant of the three-axis `b1-reflex` differs from it only in the weights
+    /// that drive the pair it silences (and its name and description), so a swap to it
+    /// silences that pair and nothing else. This failed before `b1-reflex-yaw-silenced` had
+    /// `W_CLK` restored: it zeroed MNb1's clock as well, so MNb1 fell silent with MNy.
+    #[test]
+    fn the_three_axis_silencings_silence_only_their_own_pair() {
+        let params = |name: &str| -> BTreeMap<String, f64> {
+            load_spec(name, Path::new("/nonexistent"))
+                .unwrap()
+                .params
+                .into_iter()
+                .map(|p| (p.name, p.value))
+                .collect()
+        };
+        let full = params("b1-reflex");
+        for (variant, drive) in [
+            ("b1-reflex-silenced", ["W_CLK", "W_IPSI", "W_CONTRA"]),
+            (
+                "b1-reflex-yaw-silenced",
+                ["W_YCLK", "W_YAW_IPSI", "W_YAW_CONTRA"],
+            ),
+        ] {
+            let v = params(variant);
+            assert_eq!(
+                v.keys().collect::<Vec<_>>(),
+                full.keys().collect::<Vec<_>>(),
+                "{variant}"
+            );
+            for (k, x) in &v {
+                if drive.contains(&k.as_str()) {
+                    assert_eq!(*x, 0.0, "{variant}: {k} must be 0 to silence its pair");
+                    assert_ne!(full[k], 0.0, "b1-reflex: {k}");
+                } else {
+                    assert_eq!(*x, full[k], "{variant}: {k} differs from b1-reflex's");
+                }
+            }
+        }
+    }
+
     #[test]
     fn every_shipped_circuit_builds() {
         for name in shipped_names() {
