@@ -335,14 +335,21 @@ fn check_playing(exe: &Path, d: &Path, html: &Path) {
     // Play: from wingbeat 10 at 1/250 of real time (one wingbeat a second) the replay moves
     // on by exactly the speed times the animation time it credited to playing. That time is
     // the wall clock's, at most a tenth of a second a frame, so it is positive and no more
-    // than the 1.5 s waited (plus the report's own delay); how much of the 1.5 s a headless
+    // than the time waited (plus the report's own delay); how much of it a headless
     // browser on a loaded machine gets to draw is not asserted.
-    let p = page_state(exe, d, html, "seek=10&speed=0.004&play=1500");
+    // A browser starved of CPU for the whole wait draws no frame and credits nothing: then
+    // the same check once more with a longer wait (seen at a load average of 8 on 2 cores).
+    let mut p = page_state(exe, d, html, "seek=10&speed=0.004&play=1500");
+    let mut waited = 1.5;
+    if f(&p["played_s"]) == 0.0 {
+        p = page_state(exe, d, html, "seek=10&speed=0.004&play=6000");
+        waited = 6.0;
+    }
     assert_eq!(p["playing"], Value::Bool(true), "{p}");
     let (w, played) = (f(&p["wingbeat"]), f(&p["played_s"]));
     assert!(
-        played > 0.0 && played < 3.0,
-        "played {played} s in 1.5 s: {p}"
+        played > 0.0 && played < waited + 1.5,
+        "played {played} s in {waited} s: {p}"
     );
     let expected = 10.0 + played * 0.004 * 250.0;
     assert!(
