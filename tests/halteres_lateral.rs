@@ -154,7 +154,7 @@ fn pid_3axis_holds_roll_and_yaw_on_the_halteres_through_the_processes() {
 
 /// Through the three processes: `pid-3axis` on the halteres recovers on every axis from the
 /// combined pitch/roll/yaw start of 20/20/20 degrees (100 wingbeats; every axis within 5
-/// degrees from wingbeat 48.7 to the end, measured in-process). Before its lateral gains were
+/// degrees from wingbeat 47.1 to the end, measured in-process). Before its lateral gains were
 /// retuned on the halteres (`circuits/pid-3axis.toml`; the former K_P_ROLL 0.1, K_I_ROLL 0.001,
 /// K_P_YAW 0.05, which the second flight gives) it did not: after that start the roll swung
 /// slowly (RMS roll error 3.7 deg over the second half, back within 5 degrees only from
@@ -192,5 +192,37 @@ fn pid_3axis_recovers_from_a_combined_start_on_the_halteres_through_the_processe
     let s = summary(&d.join("old"));
     assert_eq!(s["yaw_recovered"], false, "{s}");
     assert_eq!(s["recovered_all_axes"], false, "{s}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// Through the three processes: `pid-3axis` on the halteres recovers on every axis from a
+/// 60-degree roll start (200 wingbeats; every axis within 5 degrees from wingbeat 91.0). With
+/// the former clamp U_MAX = 0.75 rad (the second flight) it did not: the first command (the
+/// roll derivative term's kick on the whole start) swung the body to -74 degrees of roll at
+/// rates where the decoded yaw rate is far from the true one, the integrated heading kept that
+/// error (6 to 11 degrees), and the yaw loop held the fly on it (`circuits/pid-3axis.toml`).
+/// The second flight checks that the former clamp still fails, so the test shows the retune.
+#[test]
+fn pid_3axis_recovers_from_a_60_degree_roll_on_the_halteres_through_the_processes() {
+    let d = scratch("halteres-lateral-roll60");
+    let common = [
+        "sensors.kind=halteres",
+        "circuit.file=pid-3axis",
+        "perturbation.pitch_deg=0",
+        "perturbation.roll_deg=60",
+        "run.wingbeats=200",
+    ];
+    fly(&d.join("new"), &common, false);
+    let s = summary(&d.join("new"));
+    assert_eq!(s["recovered_all_axes"], true, "{s}");
+    assert_eq!(s["stayed_upright"], true, "{s}");
+    assert!(s["rms_yaw_error_deg"].as_f64().unwrap() < 5.0, "{s}");
+
+    let mut old = common.to_vec();
+    old.push("circuit.params.U_MAX=0.75");
+    fly(&d.join("old"), &old, false);
+    let s = summary(&d.join("old"));
+    assert_eq!(s["yaw_recovered"], false, "{s}");
+    assert!(s["rms_yaw_error_deg"].as_f64().unwrap() > 5.0, "{s}");
     std::fs::remove_dir_all(&d).ok();
 }

@@ -22,7 +22,8 @@
 //! `attitude` module): pitch runs through nose-vertical without folding, roll reads as roll up
 //! to 120 degrees. Where pid-3axis stops working (in-process, 150 wingbeats, same schedule;
 //! the numbers are in `circuits/pid-3axis.toml`): rolls of 120 degrees and more do not
-//! recover, and a roll of 105 takes 142 wingbeats. These limits are documented here, not
+//! recover; a roll of 105 takes 17.6 wingbeats (142 with the former clamp of 0.75 rad and
+//! the halteres' lateral gains, where it failed). These limits are documented here, not
 //! asserted.
 
 use flyloop_tests::{bin_dir, read_csv, scratch, summary};
