@@ -209,20 +209,23 @@ fn shipped_gains_correct_in_the_reasoned_directions() {
     assert!(u[0][Mode::AmplitudeAsymmetry.slot()] > 0.0);
     assert!(u[0][Mode::WingPitchAsymmetry.slot()] > 0.0);
     // The axes do not talk to each other: changing the roll input alone changes only the roll
-    // output.
+    // output. The inputs stay within +-0.11 rad, where the roll output (under 0.1 rad) stays
+    // inside the clamp U_MAX = 0.325 rad: at the clamp two different roll inputs give the same
+    // output, which would hide an output that ignores its input (with inputs of +-0.5 rad and
+    // a 0.3 rad step, as before the clamp was lowered from 0.75 rad, both sides saturate).
     let mut rng = Xoshiro256::seed(5);
     let base: Vec<Vec<(Afferent, f64)>> = (0..50)
         .map(|_| {
             vec![
-                (Afferent::Pitch, rng.next_f64() - 0.5),
-                (Afferent::Roll, rng.next_f64() - 0.5),
-                (Afferent::Yaw, rng.next_f64() - 0.5),
+                (Afferent::Pitch, 0.2 * (rng.next_f64() - 0.5)),
+                (Afferent::Roll, 0.2 * (rng.next_f64() - 0.5)),
+                (Afferent::Yaw, 0.2 * (rng.next_f64() - 0.5)),
             ]
         })
         .collect();
     let mut other = base.clone();
     for m in &mut other {
-        m[1].1 += 0.3;
+        m[1].1 += 0.01;
     }
     let fresh = || {
         CircuitStage::new(
