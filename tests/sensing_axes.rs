@@ -68,8 +68,9 @@ fn the_axis_diagrams_validate_and_each_draws_its_axis() {
     }
 }
 
-/// The linear roll window at `ts` from the shipped three-axis critical-delay table: (first
-/// stable delay of the scan, critical delay from there).
+/// The delays over which the linear roll loop at `ts` is stable, from the shipped three-axis
+/// critical-delay table: from 0 to its critical delay when roll is stable at Td = 0, else its
+/// window (first stable delay of the scan, critical delay from there).
 fn linear_roll_window(ts: f64) -> (f64, f64) {
     let (h, rows) = read_csv(&root().join("docs/closed-loop-critical-delay-3axis.csv"));
     let col = |n: &str| h.iter().position(|c| c == n).unwrap();
@@ -77,11 +78,9 @@ fn linear_roll_window(ts: f64) -> (f64, f64) {
         .iter()
         .find(|r| r[col("Ts_wingbeats")].parse::<f64>().unwrap() == ts)
         .unwrap();
-    assert_eq!(
-        r[col("critical_delay_roll_wingbeats")],
-        "",
-        "roll is stable at Td = 0?"
-    );
+    if let Ok(c) = r[col("critical_delay_roll_wingbeats")].parse::<f64>() {
+        return (0.0, c);
+    }
     (
         r[col("stable_from_roll_wingbeats")].parse().unwrap(),
         r[col("window_critical_delay_roll_wingbeats")]
@@ -90,12 +89,15 @@ fn linear_roll_window(ts: f64) -> (f64, f64) {
     )
 }
 
-/// At Ts = 1 the linear roll loop is stable from 0.25 to 0.72 wingbeat of delay. Flown from the
-/// roll diagram's start through the in-process sweep (40 wingbeats), a delay inside that window
-/// recovers its roll and one a quarter wingbeat beyond its upper edge does not. (Below the
-/// window, at Td = 0, the linearly unstable mode is a flip of the sampled roll rate that
-/// saturates within a degree of roll, which the 5-degree recovery cannot see: the guide says
-/// so, and this test does not claim that edge.)
+/// At Ts = 1 the linear roll loop of the shipped gains is stable from Td = 0 to 0.97 wingbeat.
+/// Flown from the roll diagram's start through the in-process sweep (120 wingbeats, the
+/// diagram's length), a delay inside that range recovers its roll and one a quarter wingbeat
+/// beyond its upper edge does not. (With the former gains roll was stable only in a window,
+/// 0.25 to 0.72, and 40 wingbeats sufficed; the present gains' roll loop decays more slowly,
+/// 0.98 per wingbeat in the middle of the range, and from 10 degrees a 40-wingbeat flight is
+/// still 3.8 degrees RMS. Below a window's lower edge the linearly unstable mode was a flip of
+/// the sampled roll rate that saturates within a degree of roll, which the 5-degree recovery
+/// cannot see; the test does not claim such an edge.)
 #[test]
 fn the_roll_diagram_boundary_lies_where_the_linear_roll_curve_says() {
     let (from, upper) = linear_roll_window(1.0);
@@ -105,7 +107,7 @@ fn the_roll_diagram_boundary_lies_where_the_linear_roll_curve_says() {
     let shipped = root().join("scenarios/sensing-phase-diagram-roll.toml");
     let t: toml::Table = toml::from_str(&std::fs::read_to_string(&shipped).unwrap()).unwrap();
     let mut base = t["base"].as_table().unwrap().clone();
-    base.insert("run".into(), toml::toml! { wingbeats = 40 }.into());
+    base.insert("run".into(), toml::toml! { wingbeats = 120 }.into());
     let mut sweep = toml::Table::new();
     sweep.insert(
         "sweep".into(),
