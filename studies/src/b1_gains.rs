@@ -347,6 +347,23 @@ pub(crate) fn with_sets(
     Ok(t)
 }
 
+/// The scenario on halteres from trimmed hover, `wingbeats` long: no start, no gusts (the base
+/// every stage-gain flight of the chain sets its one input on).
+pub(crate) fn quiet_hover(table: &toml::Table, wingbeats: u64) -> anyhow::Result<toml::Table> {
+    with_sets(
+        table,
+        &[
+            ("sensors.kind", "\"halteres\"".into()),
+            ("perturbation.pitch_deg", "0.0".into()),
+            ("perturbation.roll_deg", "0.0".into()),
+            ("perturbation.yaw_deg", "0.0".into()),
+            ("perturbation.omega_body_deg_s", "[0.0, 0.0, 0.0]".into()),
+            ("gusts.rate_per_wingbeat", "0.0".into()),
+            ("run.wingbeats", wingbeats.to_string()),
+        ],
+    )
+}
+
 /// The circuit's parameter `name` (its file's value unless the scenario overrides it).
 pub(crate) fn circuit_param(table: &toml::Table, circuit: &str, name: &str) -> anyhow::Result<f64> {
     if let Some(v) = table
@@ -376,18 +393,7 @@ pub fn measure(
     wingbeats: u64,
     scratch: &Path,
 ) -> anyhow::Result<StageGains> {
-    let hover = with_sets(
-        table,
-        &[
-            ("sensors.kind", "\"halteres\"".into()),
-            ("perturbation.pitch_deg", "0.0".into()),
-            ("perturbation.roll_deg", "0.0".into()),
-            ("perturbation.yaw_deg", "0.0".into()),
-            ("perturbation.omega_body_deg_s", "[0.0, 0.0, 0.0]".into()),
-            ("gusts.rate_per_wingbeat", "0.0".into()),
-            ("run.wingbeats", wingbeats.to_string()),
-        ],
-    )?;
+    let hover = quiet_hover(table, wingbeats)?;
     std::fs::create_dir_all(scratch)?;
     let bench = Bench {
         hover,
@@ -496,6 +502,28 @@ impl OperatingPoint {
 /// The silenced flights' strain samples at +q and at -q, keyed by step.
 type StrainProfiles = [BTreeMap<u64, [f64; 2]>; 2];
 
+/// Half the difference of the `+` and `-` strain profiles (`profile[0]` minus `profile[1]`),
+/// step by step up to the step at which `command` was sampled (`sample_step`, command to step):
+/// the signal of the `+` input alone, as a central difference.
+pub(crate) fn half_difference_to_sample(
+    profile: &StrainProfiles,
+    sample_step: &BTreeMap<u64, u64>,
+    command: u64,
+) -> anyhow::Result<BTreeMap<u64, [f64; 2]>> {
+    let sample = sample_step
+        .get(&command)
+        .copied()
+        .ok_or_else(|| anyhow!("no sample step for command {command}"))?;
+    Ok(profile[0]
+        .iter()
+        .filter(|(j, _)| **j <= sample)
+        .filter_map(|(j, a)| {
+            let b = profile[1].get(j)?;
+            Some((*j, [0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1])]))
+        })
+        .collect())
+}
+
 impl Bench<'_> {
     /// The hover with circuit file `c`.
     fn with_circuit(&self, c: &str) -> anyhow::Result<toml::Table> {
@@ -573,20 +601,7 @@ impl Bench<'_> {
     ) -> anyhow::Result<f64> {
         let command = op.command;
         let s = (m1 * q).abs();
-        let sample = op
-            .reference
-            .sample_step
-            .get(&command)
-            .copied()
-            .ok_or_else(|| anyhow!("no sample step for command {command}"))?;
-        let shape: BTreeMap<u64, [f64; 2]> = profile[0]
-            .iter()
-            .filter(|(j, _)| **j <= sample)
-            .filter_map(|(j, a)| {
-                let b = profile[1].get(j)?;
-                Some((*j, [0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1])]))
-            })
-            .collect();
+        let shape = half_difference_to_sample(profile, &op.reference.sample_step, command)?;
         // shape is the signal of +q; its peak load change is m1 q nN = s sign(m1).
         let mut phase = [0.0; 2];
         for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {

@@ -52,7 +52,9 @@
 // arrays at once.
 #![allow(clippy::needless_range_loop)]
 
-use crate::b1_gains::{applied_steps, circuit_param, with_sets};
+use crate::b1_gains::{
+    applied_steps, circuit_param, half_difference_to_sample, quiet_hover, with_sets,
+};
 use anyhow::{anyhow, bail, Context};
 use circuit::FramedCircuit;
 use flight::twin::{Observer, Twin};
@@ -471,17 +473,8 @@ pub fn measure(
     scratch: &Path,
 ) -> anyhow::Result<LateralGains> {
     let hover = with_sets(
-        table,
-        &[
-            ("sensors.kind", "\"halteres\"".into()),
-            ("perturbation.pitch_deg", "0.0".into()),
-            ("perturbation.roll_deg", "0.0".into()),
-            ("perturbation.yaw_deg", "0.0".into()),
-            ("perturbation.omega_body_deg_s", "[0.0, 0.0, 0.0]".into()),
-            ("gusts.rate_per_wingbeat", "0.0".into()),
-            ("run.wingbeats", wingbeats.to_string()),
-            ("circuit.file", format!("{control:?}")),
-        ],
+        &quiet_hover(table, wingbeats)?,
+        &[("circuit.file", format!("{control:?}"))],
     )?;
     let mut fields = [0; 2];
     let mut tonic = [[0.0; 2]; 2];
@@ -739,20 +732,7 @@ impl Bench<'_> {
     ) -> anyhow::Result<f64> {
         let command = op.command[k];
         let s = (m1 * r).abs();
-        let sample = op
-            .reference
-            .sample_step
-            .get(&command)
-            .copied()
-            .ok_or_else(|| anyhow!("no sample step for command {command}"))?;
-        let shape: BTreeMap<u64, [f64; 2]> = profile[0]
-            .iter()
-            .filter(|(j, _)| **j <= sample)
-            .filter_map(|(j, a)| {
-                let b = profile[1].get(j)?;
-                Some((*j, [0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1])]))
-            })
-            .collect();
+        let shape = half_difference_to_sample(profile, &op.reference.sample_step, command)?;
         let t = &self.hover;
         let mut phase = [0.0; 2];
         for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
