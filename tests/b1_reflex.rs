@@ -18,6 +18,23 @@ fn fly(dir: &Path, sets: &[&str], extra: &[&str]) -> serde_json::Value {
     summary(dir)
 }
 
+/// `flyloop b1-chain --stage-gains --json` with `extra`: its JSON, printed for the test's log.
+fn stage_gains_json(extra: &[&str]) -> serde_json::Value {
+    let out = std::process::Command::new(flyloop_tests::bin_dir().join("flyloop"))
+        .args(["b1-chain", "--stage-gains", "--json"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let g: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{}", serde_json::to_string_pretty(&g).unwrap());
+    g
+}
+
 fn column(path: &Path, name: &str) -> Vec<String> {
     let (h, rows) = read_csv(path);
     let c = h
@@ -320,17 +337,7 @@ fn in_process_twin_performs_a_scripted_swap_bit_for_bit_like_the_processes() {
 /// stage gains is within 5 % of the end-to-end gain.
 #[test]
 fn stage_gains_multiply_to_the_end_to_end_loop_gain() {
-    let out = std::process::Command::new(flyloop_tests::bin_dir().join("flyloop"))
-        .args(["b1-chain", "--stage-gains", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let g: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    println!("{}", serde_json::to_string_pretty(&g).unwrap());
+    let g = stage_gains_json(&[]);
     let stages = g["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 4);
     for s in stages {
@@ -378,25 +385,7 @@ fn stage_gains_multiply_to_the_end_to_end_loop_gain() {
 #[test]
 fn lateral_stage_gains_sum_to_the_end_to_end_loop_gain() {
     for (axis, rate) in [("roll", "4"), ("yaw", "1")] {
-        let out = std::process::Command::new(flyloop_tests::bin_dir().join("flyloop"))
-            .args([
-                "b1-chain",
-                "--stage-gains",
-                "--json",
-                "--axis",
-                axis,
-                "--rate-rad-s",
-                rate,
-            ])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let g: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        println!("{}", serde_json::to_string_pretty(&g).unwrap());
+        let g = stage_gains_json(&["--axis", axis, "--rate-rad-s", rate]);
         let f = |v: &serde_json::Value| v.as_f64().unwrap();
         let (acts, ends) = (
             g["acts_from_step"].as_array().unwrap(),

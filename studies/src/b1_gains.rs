@@ -183,16 +183,7 @@ impl Observer for ProbeFlight<'_> {
     }
 
     fn hand_over(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
-        if let Some((m, t)) = self.switch {
-            if twin.measurements().items().iter().any(|x| x.index == m) {
-                // From measurement m on, the circuit of `t`, with the state so far.
-                let run_id = twin.circuit.run_id;
-                let mut next = FramedCircuit::from_table(t, self.base, run_id, 3)?;
-                next.stage.restore(&twin.circuit.stage.snapshot());
-                twin.circuit = next;
-            }
-        }
-        Ok(())
+        switch_circuit(twin, self.switch, self.base)
     }
 
     fn commands(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
@@ -345,6 +336,24 @@ pub(crate) fn with_sets(
         scenario::set_dotted(&mut t, k, v)?;
     }
     Ok(t)
+}
+
+/// From measurement `m` of `switch` on, the twin flies the circuit of its table, with the
+/// circuit's state so far (a probe's one changed input, or its silenced variant).
+pub(crate) fn switch_circuit(
+    twin: &mut Twin,
+    switch: Option<(u64, &toml::Table)>,
+    base: &Path,
+) -> anyhow::Result<()> {
+    if let Some((m, t)) = switch {
+        if twin.measurements().items().iter().any(|x| x.index == m) {
+            let run_id = twin.circuit.run_id;
+            let mut next = FramedCircuit::from_table(t, base, run_id, 3)?;
+            next.stage.restore(&twin.circuit.stage.snapshot());
+            twin.circuit = next;
+        }
+    }
+    Ok(())
 }
 
 /// The scenario on halteres from trimmed hover, `wingbeats` long: no start, no gusts (the base

@@ -53,10 +53,9 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::b1_gains::{
-    applied_steps, circuit_param, half_difference_to_sample, quiet_hover, with_sets,
+    applied_steps, circuit_param, half_difference_to_sample, quiet_hover, switch_circuit, with_sets,
 };
 use anyhow::{anyhow, bail, Context};
-use circuit::FramedCircuit;
 use flight::twin::{Observer, Twin};
 use protocol::modes::Mode;
 use serde::Serialize;
@@ -294,15 +293,7 @@ impl Observer for Flight<'_> {
     }
 
     fn hand_over(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
-        if let Some((m, t)) = self.ch.switch {
-            if twin.measurements().items().iter().any(|x| x.index == m) {
-                let run_id = twin.circuit.run_id;
-                let mut next = FramedCircuit::from_table(t, self.base, run_id, 3)?;
-                next.stage.restore(&twin.circuit.stage.snapshot());
-                twin.circuit = next;
-            }
-        }
-        Ok(())
+        switch_circuit(twin, self.ch.switch, self.base)
     }
 
     fn commands(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
