@@ -151,6 +151,9 @@ pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
     let trio = protocol::worker::parse_hex(&args.trio).map_err(|e| anyhow!("--trio {e}"))?;
     let ns = RunNamespace::new(trio);
     let ports = Ports::open(&ns, args.instance, true)?;
+    // One wake-up of the sim for all the batches answered before a sleep (design §3,
+    // "Wake-ups in a trio"); `serve` sends it before every wait, and below at the point's end.
+    ports.commands.defer_wakeups();
     let points = protocol::worker::PointInbox::open(&ports.node, &ns, args.instance)?;
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -175,6 +178,8 @@ pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
         p.progress_every = Some(PROGRESS_EVERY);
         p.serve(&ports, &ears)
             .map_err(|e| anyhow!("point {label}: {e:#}"))?;
+        // The last commands' wake-up.
+        ports.commands.wake_pending()?;
         let served = p.last_answered.map_or(0, |l| l + 1);
         protocol::worker::report(
             &ports.status_out,
@@ -431,6 +436,9 @@ impl Process {
                 last_heard = Instant::now();
                 continue;
             }
+            // The commands answered since the last sleep go out with one wake-up (deferred in
+            // a trio; nothing is pending otherwise).
+            ports.commands.wake_pending()?;
             let w = ears.wait_once(self.silent_after)?;
             let woke = w.notified;
             if w.terminate && self.fault != Fault::IgnoreSigterm {
@@ -690,6 +698,7 @@ impl Process {
             if t0.elapsed() > self.silent_after / 2 {
                 return Ok(false);
             }
+            ports.commands.wake_pending()?;
             // A failed wait only shortens the pause; the loop checks the time itself.
             let _ = ears.wait_once(Duration::from_millis(20));
         }

@@ -353,10 +353,20 @@ fn event(
 }
 
 /// The sending end of a topic: a publisher and its paired notifier.
+///
+/// A send wakes the receivers at once, unless the outbox defers its wake-ups
+/// ([`Outbox::defer_wakeups`], a trio's workers): then the samples are sent as they are
+/// written and one notification for all of them goes out at [`Outbox::wake_pending`], which
+/// the owner calls before it sleeps and when its part of a point is done (design §3, "Wake-ups
+/// in a trio").
 pub struct Outbox<T: Debug + ZeroCopySend + 'static> {
     publisher: Publisher<Ipc, T, ()>,
     notifier: Notifier<Ipc>,
     subscribers: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
+    /// Sends leave the notification to [`Outbox::wake_pending`].
+    deferred: std::cell::Cell<bool>,
+    /// A sample was sent whose notification has not gone out yet.
+    pending: std::cell::Cell<bool>,
 }
 
 impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
@@ -380,12 +390,41 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
             publisher,
             notifier,
             subscribers: factory,
+            deferred: std::cell::Cell::new(false),
+            pending: std::cell::Cell::new(false),
         })
     }
 
     /// Number of subscribers connected now.
     pub fn subscriber_count(&self) -> usize {
         self.subscribers.dynamic_config().number_of_subscribers()
+    }
+
+    /// From now on a send does not notify: the samples wait in the receivers' queues, unseen
+    /// by a sleeping receiver, until [`Outbox::wake_pending`] sends one notification for all of
+    /// them. The owner must call that before every sleep and when it stops sending, or the
+    /// receivers sleep on (their silence limit would end it).
+    pub fn defer_wakeups(&self) {
+        self.deferred.set(true);
+    }
+
+    /// Sends the notification of the samples sent since the last one, if any (nothing when
+    /// wake-ups are not deferred: every send has notified).
+    pub fn wake_pending(&self) -> Result<(), TransportError> {
+        if self.pending.replace(false) {
+            self.notifier.notify().map_err(iox("notify"))?;
+        }
+        Ok(())
+    }
+
+    /// After a sample was sent: notify now, or leave it to [`Outbox::wake_pending`].
+    fn wake(&self) -> Result<(), TransportError> {
+        if self.deferred.get() {
+            self.pending.set(true);
+            return Ok(());
+        }
+        self.notifier.notify().map_err(iox("notify"))?;
+        Ok(())
     }
 
     /// Writes a message in place in shared memory (zeroed first), sends it and wakes the
@@ -401,7 +440,7 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
             sample.assume_init()
         };
         sample.send().map_err(iox("send a sample"))?;
-        self.notifier.notify().map_err(iox("notify"))?;
+        self.wake()?;
         Ok(())
     }
 
@@ -445,7 +484,7 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
             return Ok(filled);
         }
         sample.send().map_err(iox("send a sample"))?;
-        self.notifier.notify().map_err(iox("notify"))?;
+        self.wake()?;
         Ok(filled)
     }
 }
@@ -735,6 +774,8 @@ where
             last_heard = std::time::Instant::now();
             continue;
         }
+        // Everything that has come is answered: wake the receivers before sleeping.
+        outbox.wake_pending()?;
         let w = wait_once(waitset, s.silent_after, &[inbox])?;
         let woke = w.notified;
         timed_out = !woke;
@@ -756,6 +797,8 @@ where
             });
         }
     }
+    // The last answers' notification, if deferred.
+    outbox.wake_pending()?;
     if missed > 0 {
         eprintln!(
             "{}: {missed} input(s) of the {} topic found only after a wait slept to its timeout (a wake-up that never came)",

@@ -200,3 +200,59 @@ fn a_mailbox_receives_without_a_listener() {
     a.remove_files();
     assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
 }
+
+/// Deferred wake-ups (a trio's workers, design §3 "Wake-ups in a trio"): sends into a deferring
+/// outbox reach the queue at once but wake nobody, so a wait sleeps to its timeout; one
+/// `wake_pending` then wakes it once for all of them, every sample is there in order, and a
+/// second `wake_pending` with nothing sent since sends nothing (the next wait sleeps again).
+#[test]
+fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
+    use iceoryx2::prelude::*;
+    use protocol::services::{wait_once, Ipc};
+    use std::time::{Duration, Instant};
+    let a = ns(6);
+    {
+        let node = a.node("sim").unwrap();
+        let node2 = a.node("sensors").unwrap();
+        let out = Outbox::<IntervalRecord>::open(&node, &a, Topic::Records).unwrap();
+        let inbox = Inbox::<IntervalRecord>::open(&node2, &a, Topic::Records).unwrap();
+        let ws = WaitSetBuilder::new().create::<Ipc>().unwrap();
+        let _guard = ws.attach_notification(inbox.listener()).unwrap();
+        let short = Duration::from_millis(30);
+        // A new inbox is drained first.
+        assert!(wait_once(&ws, short, &[&inbox]).unwrap().notified);
+        out.defer_wakeups();
+        for k in 0..3 {
+            out.send_reused(|r| r.header = Header::new(a.run_id, 1, k, 0, k))
+                .unwrap();
+        }
+        // Sent but not notified: the wait sleeps to its timeout.
+        let t = Instant::now();
+        let w = wait_once(&ws, short, &[&inbox]).unwrap();
+        assert!(!w.notified, "a deferred send woke the receiver: {w:?}");
+        assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
+        // One notification for the three.
+        out.wake_pending().unwrap();
+        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        assert!(w.notified, "{w:?}");
+        let mut seen = Vec::new();
+        inbox
+            .receive_each(
+                |r: &IntervalRecord| -> Result<(), protocol::services::TransportError> {
+                    seen.push(r.header.interval);
+                    Ok(())
+                },
+            )
+            .unwrap();
+        assert_eq!(seen, vec![0, 1, 2]);
+        // Drained after the take; nothing pending, so this sends no notification.
+        assert!(wait_once(&ws, short, &[&inbox]).unwrap().notified);
+        out.wake_pending().unwrap();
+        let t = Instant::now();
+        let w = wait_once(&ws, short, &[&inbox]).unwrap();
+        assert!(!w.notified, "{w:?}");
+        assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
+    }
+    a.remove_files();
+    assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
+}

@@ -79,6 +79,9 @@ pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
     let node = ns.node("sensors")?;
     let inbox = Inbox::<IntervalRecord>::open(&node, &ns, Topic::Records)?;
     let outbox = Outbox::<MeasurementBatch>::open(&node, &ns, Topic::Measurements)?;
+    // One wake-up of the circuit for all the batches answered before a sleep (design §3,
+    // "Wake-ups in a trio"); `relay_run` sends it.
+    outbox.defer_wakeups();
     let status = Outbox::<Status>::open(&node, &ns, Topic::Status)?;
     let points = PointInbox::open(&node, &ns, args.instance)?;
     let waitset = iceoryx2::prelude::WaitSetBuilder::new()

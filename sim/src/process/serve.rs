@@ -109,6 +109,9 @@ pub fn worker(args: &WorkerOptions) -> anyhow::Result<()> {
     let ns = RunNamespace::new(trio);
     let node = ns.node("sim")?;
     let ports = Ports::open(&node, &ns)?;
+    // One wake-up of the sensors for all the records integrated before a sleep (design §3,
+    // "Wake-ups in a trio"); `fly` sends it before every wait and at the point's end.
+    ports.records.defer_wakeups();
     let status = Outbox::<Status>::open(&node, &ns, Topic::Status)?;
     let points = PointInbox::open(&node, &ns, args.instance)?;
     let waitset = WaitSetBuilder::new()
@@ -234,6 +237,8 @@ fn fly(
                 .then_some(watch.policy);
             run_interval(ports, &mut stage, fallback)?;
         }
+        // The last records' wake-up, if deferred.
+        ports.records.wake_pending()?;
         // Log the last interval's exchanges that arrive in time; nothing waits on them.
         ports.take_measurements(&mut stage)?;
         Ok(())
@@ -417,6 +422,9 @@ impl Watch {
                 stage.fill_from_fallback(self.policy)?;
                 return Ok(());
             }
+            // The records integrated since the last sleep go out with one wake-up (deferred
+            // in a trio; nothing is pending otherwise).
+            ports.records.wake_pending()?;
             let w = ears.wait_once(self.silent_after).with_context(|| {
                 format!(
                     "waiting for the commands of interval {}",
