@@ -365,9 +365,16 @@ pub struct Outbox<T: Debug + ZeroCopySend + 'static> {
     subscribers: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
     /// Sends leave the notification to [`Outbox::wake_pending`].
     deferred: std::cell::Cell<bool>,
-    /// A sample was sent whose notification has not gone out yet.
-    pending: std::cell::Cell<bool>,
+    /// Samples sent whose notification has not gone out yet.
+    pending: std::cell::Cell<usize>,
 }
+
+/// Most samples a deferring outbox sends before it notifies anyway: a sender that never
+/// sleeps (a sim flying on its fallback after its circuit was lost) must not fill a queue its
+/// receiver is not woken to empty. A quarter of [`QUEUE_DEPTH`], above the longest burst a
+/// pipelined point sends (its delay in exchange intervals: 8 at 4 wingbeats and 2 exchanges
+/// per wingbeat).
+pub const MAX_DEFERRED: usize = QUEUE_DEPTH / 4;
 
 impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
     pub fn open(node: &Node<Ipc>, ns: &RunNamespace, topic: Topic) -> Result<Self, TransportError> {
@@ -391,7 +398,7 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
             notifier,
             subscribers: factory,
             deferred: std::cell::Cell::new(false),
-            pending: std::cell::Cell::new(false),
+            pending: std::cell::Cell::new(0),
         })
     }
 
@@ -402,8 +409,9 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
 
     /// From now on a send does not notify: the samples wait in the receivers' queues, unseen
     /// by a sleeping receiver, until [`Outbox::wake_pending`] sends one notification for all of
-    /// them. The owner must call that before every sleep and when it stops sending, or the
-    /// receivers sleep on (their silence limit would end it).
+    /// them (or [`MAX_DEFERRED`] of them are waiting). The owner must call that before every
+    /// sleep and when it stops sending, or the receivers sleep on (their silence limit would
+    /// end it).
     pub fn defer_wakeups(&self) {
         self.deferred.set(true);
     }
@@ -411,17 +419,21 @@ impl<T: Debug + ZeroCopySend + 'static> Outbox<T> {
     /// Sends the notification of the samples sent since the last one, if any (nothing when
     /// wake-ups are not deferred: every send has notified).
     pub fn wake_pending(&self) -> Result<(), TransportError> {
-        if self.pending.replace(false) {
+        if self.pending.replace(0) > 0 {
             self.notifier.notify().map_err(iox("notify"))?;
         }
         Ok(())
     }
 
-    /// After a sample was sent: notify now, or leave it to [`Outbox::wake_pending`].
+    /// After a sample was sent: notify now, or leave it to [`Outbox::wake_pending`] (unless
+    /// [`MAX_DEFERRED`] samples are waiting).
     fn wake(&self) -> Result<(), TransportError> {
         if self.deferred.get() {
-            self.pending.set(true);
-            return Ok(());
+            self.pending.set(self.pending.get() + 1);
+            if self.pending.get() < MAX_DEFERRED {
+                return Ok(());
+            }
+            self.pending.set(0);
         }
         self.notifier.notify().map_err(iox("notify"))?;
         Ok(())

@@ -252,6 +252,19 @@ fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
         let w = wait_once(&ws, short, &[&inbox]).unwrap();
         assert!(!w.notified, "{w:?}");
         assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
+        // A sender that never calls wake_pending still wakes the receiver once
+        // MAX_DEFERRED samples wait (a queue is never filled unseen).
+        let n = protocol::services::MAX_DEFERRED as u64;
+        for k in 0..n {
+            out.send_reused(|r| r.header = Header::new(a.run_id, 1, 3 + k, 0, 3 + k))
+                .unwrap();
+        }
+        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        assert!(w.notified, "{w:?}");
+        let got = inbox
+            .receive_each(|_| -> Result<(), protocol::services::TransportError> { Ok(()) })
+            .unwrap();
+        assert_eq!(got as u64, n);
     }
     a.remove_files();
     assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
