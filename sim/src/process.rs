@@ -1067,11 +1067,8 @@ impl SimStage {
             self.state.scheduled.pop_front();
         }
         rec.n_applied = n as u32;
-        // The CSV files' whole rows on disk at every exchange interval: a kill loses at most
-        // this interval. `summary-input.bin` is left to its buffer (on disk when 64 KiB have
-        // gathered, and at the end): one write per exchange was a system call per exchange
-        // for a file only the launcher reads, once the flight has ended (docs/design.md §8).
-        self.flush_series()?;
+        // Whole rows on disk at every exchange interval: a kill loses at most this interval.
+        self.flush()?;
         let t_end_ns = (end_step as f64 * self.flight.dt_s() * 1e9).round() as i64;
         rec.header = Header::new(
             self.run_id,
@@ -1114,15 +1111,6 @@ impl SimStage {
 
     /// Flushes the files without consuming the stage (after a peer failure: keep the data).
     pub fn flush(&mut self) -> anyhow::Result<()> {
-        self.flush_series()?;
-        if let Some(r) = self.files.record.as_mut() {
-            r.flush()?;
-        }
-        Ok(())
-    }
-
-    /// Puts the CSV files' rows on disk (`series` and `full`; nothing at `summary`).
-    fn flush_series(&mut self) -> anyhow::Result<()> {
         for w in [
             self.files.timeseries.as_mut(),
             self.files.exchanges.as_mut(),
@@ -1131,6 +1119,9 @@ impl SimStage {
         .flatten()
         {
             w.flush()?;
+        }
+        if let Some(r) = self.files.record.as_mut() {
+            r.flush()?;
         }
         Ok(())
     }

@@ -12,11 +12,9 @@
 //!   the applied delay (`f64`, wingbeats), whether a wall-clock latency follows (a byte) and
 //!   the latency (`f64`, s; 0 when none).
 //!
-//! It is written a whole record at a time into a 64 KiB buffer, which reaches the file when
-//! it is full (whole records only) and at the flight's end; unlike the CSV files it is not
-//! flushed at every exchange interval (only the launcher reads it, after the flight). A
-//! process killed while flying leaves whole records up to its last full buffer, and at most
-//! one cut-off last record, which the reader leaves out.
+//! Like the CSV files it is written a whole record at a time and flushed at every exchange
+//! interval; a process killed while writing leaves at most one cut-off last record, which the
+//! reader leaves out.
 
 use anyhow::{bail, Context};
 use std::fs::File;
