@@ -226,3 +226,40 @@ fn pid_3axis_recovers_from_a_60_degree_roll_on_the_halteres_through_the_processe
     assert!(s["rms_yaw_error_deg"].as_f64().unwrap() > 5.0, "{s}");
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// Through the three processes: `pd-time-delayed-3axis` on the halteres recovers on every axis
+/// from a 60-degree roll start (200 wingbeats). With the lateral gains it shipped with before
+/// the rule in `circuits/pd-time-delayed-3axis.toml` changed (K_PHI 0.08, K_P 0.0002 s, K_PSI
+/// 0.04, K_R 0.001 s: the second flight) it fell: the roll passed 115 degrees, the heading
+/// turned by 300, and no axis settled (`docs/guide/three-axis-recoveries.md`). Their haltere
+/// loop was linearly stable by a thin margin (0.9945 per 3-wingbeat period) that a large start
+/// leaves at once. The second flight checks that the former gains still fail, so the test
+/// shows the new gains, not a change elsewhere.
+#[test]
+fn pd_time_delayed_3axis_recovers_from_a_60_degree_roll_on_the_halteres_through_the_processes() {
+    let d = scratch("halteres-lateral-pd-roll60");
+    let common = [
+        "sensors.kind=halteres",
+        "circuit.file=pd-time-delayed-3axis",
+        "perturbation.pitch_deg=0",
+        "perturbation.roll_deg=60",
+        "run.wingbeats=200",
+    ];
+    fly(&d.join("new"), &common, false);
+    let s = summary(&d.join("new"));
+    assert_eq!(s["recovered_all_axes"], true, "{s}");
+    assert_eq!(s["stayed_upright"], true, "{s}");
+
+    let mut old = common.to_vec();
+    old.extend([
+        "circuit.params.K_PHI=0.08",
+        "circuit.params.K_P=0.0002",
+        "circuit.params.K_PSI=0.04",
+        "circuit.params.K_R=0.001",
+    ]);
+    fly(&d.join("old"), &old, false);
+    let s = summary(&d.join("old"));
+    assert_eq!(s["stayed_upright"], false, "{s}");
+    assert_eq!(s["recovered_all_axes"], false, "{s}");
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -53,7 +53,7 @@ fn the_axis_diagrams_validate_and_each_draws_its_axis() {
             );
             assert_eq!(
                 base["circuit"]["file"].as_str(),
-                Some("pd-time-delayed-3axis"),
+                Some("pd-time-delayed-3axis-linear"),
                 "{}",
                 f.display()
             );

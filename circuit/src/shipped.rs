@@ -23,6 +23,10 @@ pub const SHIPPED: &[(&str, &str)] = &[
         "pd-time-delayed-3axis",
         include_str!("../../circuits/pd-time-delayed-3axis.toml"),
     ),
+    (
+        "pd-time-delayed-3axis-linear",
+        include_str!("../../circuits/pd-time-delayed-3axis-linear.toml"),
+    ),
     ("b1-reflex", include_str!("../../circuits/b1-reflex.toml")),
     (
         "b1-reflex-silenced",

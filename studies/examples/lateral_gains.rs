@@ -1,10 +1,11 @@
-//! The lateral gain rule of `circuits/pd-time-delayed-3axis.toml`: over a grid of the roll and
+//! The lateral gain rule of `circuits/pd-time-delayed-3axis-linear.toml` (the rule of
+//! `pd-time-delayed-3axis` until its gains were chosen by flights): over a grid of the roll and
 //! yaw gains, the largest roll- or yaw-labelled multiplier of the closed loop at each of the
 //! given delays, and the points ranked by the largest of them.
 //!
 //! ```sh
 //! cargo run --release -p flyloop-studies --example lateral_gains -- \
-//!   --set circuit.file=pd-time-delayed-3axis --ts 1 --td 0.5,1 \
+//!   --set circuit.file=pd-time-delayed-3axis-linear --ts 1 --td 0.5,1 \
 //!   --k-phi 0.02,0.04,0.08 --k-p 0,0.0001,0.0003 --k-psi 0.04,0.08 --k-r 0.001,0.004 \
 //!   --jobs 2 --out runs/lateral-gains.csv
 //! ```
