@@ -38,13 +38,21 @@ const GUSTS: [&str; 6] = [
 ];
 
 /// Issue 27: started 10 or 30 degrees rolled, or 30 degrees yawed, from trimmed hover, the
-/// three-axis `b1-reflex` keeps the fly upright for 500 wingbeats (its tilt from upright stays
-/// small: measured RMS 3.9 to 4.1 degrees, largest 8 to 20), where the pitch-only reflex
-/// `b1-reflex-pitch` turns over in every one of these starts. Both axes' silencings turn over too:
-/// `b1-reflex-silenced` (MNb1 silent) and `b1-reflex-yaw-silenced` (MNy silent). What the
-/// reflex does not do is settle: it keeps a roll and yaw oscillation of about 6 degrees RMS
-/// and, sensing rates only, does not bring the heading back (the summary's `roll_recovered` and
-/// `yaw_recovered` are printed, not asserted; docs/guide/reflex.md).
+/// three-axis `b1-reflex` keeps the fly upright for 500 wingbeats, where the pitch-only reflex
+/// `b1-reflex-pitch` turns over in every one of these starts, and so do both axes' silencings:
+/// `b1-reflex-silenced` (MNb1 silent) and `b1-reflex-yaw-silenced` (MNy silent).
+///
+/// What the reflex recovers (the summary's per-axis sense: within 5 degrees from some wingbeat
+/// to the end), measured: from the 10-degree roll start every axis (`recovered_all_axes`, from
+/// wingbeat 471.75: roll from 363.8, heading from 471.75, pitch from 36.45); from the 30-degree
+/// roll start the roll (from 462.3) but not the heading (the fly turns by about 120 degrees and
+/// keeps it); from the 30-degree yaw start roll and pitch (from 470.9 and 324.0), the heading
+/// held where it started (changed by 1.8 degrees). A yaw start is a hover turned about the
+/// vertical, which no rate sense can tell from the unturned hover, so the heading cannot come
+/// back from it; it comes back after a yaw torque pulse (the next test). Before the leaky
+/// integrators and the gains searched with them (the set of 0913bf5), these assertions failed:
+/// from the 10-degree roll start `recovered_all_axes` was false (roll recovered at 490.4, the
+/// heading off by 30 degrees), and from the yaw start the heading changed by 63.6 degrees.
 #[test]
 fn b1_reflex_holds_roll_and_yaw_starts_and_its_silencings_do_not() {
     let d = scratch("b1-reflex-3axis-starts");
@@ -74,18 +82,58 @@ fn b1_reflex_holds_roll_and_yaw_starts_and_its_silencings_do_not() {
             all.extend_from_slice(sets);
             let s = fly(&d.join(format!("{start}-{circuit}")), &all);
             report(&format!("{start} {circuit}"), &s);
-            if circuit == "b1-reflex" {
-                assert_eq!(s["stayed_upright"], true, "{start}: {circuit} turned over");
-                assert!(s["rms_tilt_from_upright_deg"].as_f64().unwrap() < 8.0);
-                assert!(s["max_tilt_from_upright_deg"].as_f64().unwrap() < 30.0);
-            } else {
+            if circuit != "b1-reflex" {
                 assert_eq!(
                     s["stayed_upright"], false,
                     "{start}: {circuit} stayed upright"
                 );
+                continue;
+            }
+            assert_eq!(s["stayed_upright"], true, "{start}: {circuit} turned over");
+            assert!(s["rms_tilt_from_upright_deg"].as_f64().unwrap() < 8.0);
+            assert!(s["max_tilt_from_upright_deg"].as_f64().unwrap() < 30.0);
+            assert_eq!(s["roll_recovered"], true, "{start}: roll not recovered");
+            match start {
+                "roll10" => assert_eq!(
+                    s["recovered_all_axes"], true,
+                    "{start}: not recovered in every axis"
+                ),
+                "yaw30" => {
+                    assert_eq!(s["recovered"], true, "{start}: pitch not recovered");
+                    let h = s["heading_change_deg"].as_f64().unwrap();
+                    assert!(h.abs() < 5.0, "{start}: the heading moved {h} degrees");
+                }
+                _ => {}
             }
         }
     }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// The heading comes back (Ristroph et al. 2010's experiment, here on the halteres with the
+/// default schedule): a yaw torque pulse of 2e-9 N m for 1.75 wingbeats from wingbeat 5 turns
+/// the fly by 45.5 degrees (measured), and `b1-reflex`'s heading integrator brings it back to
+/// within 5 degrees of where it was, to the end (measured: from wingbeat 489.4, 4.8 degrees at
+/// the end: inside the band, but not by much). Before the integrators (the set of 0913bf5) the
+/// fly kept turning: 497 degrees at the end.
+#[test]
+fn b1_reflex_brings_the_heading_back_after_a_yaw_torque_pulse() {
+    let d = scratch("b1-reflex-3axis-yaw-pulse");
+    let s = fly(
+        &d,
+        &[
+            "run.wingbeats=500",
+            "circuit.file=b1-reflex",
+            "perturbation.pitch_deg=0",
+            "perturbation.pulse.start_wingbeats=5.0",
+            "perturbation.pulse.duration_wingbeats=1.75",
+            "perturbation.pulse.torque_body_nm=[0.0, 0.0, 2e-9]",
+        ],
+    );
+    report("yaw pulse b1-reflex", &s);
+    assert_eq!(s["stayed_upright"], true);
+    assert!(s["max_abs_yaw_error_deg"].as_f64().unwrap() > 20.0, "the pulse must turn the fly");
+    assert_eq!(s["yaw_recovered"], true, "the heading did not come back");
     std::fs::remove_dir_all(&d).ok();
 }
 
