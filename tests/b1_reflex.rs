@@ -378,7 +378,9 @@ fn stage_gains_multiply_to_the_end_to_end_loop_gain() {
 /// gain (`b1-reflex` minus the circuit silenced in both pathways). In the first pass there is
 /// no term between the pathways (each pathway's command acts only after the other's window
 /// pass has ended), so the sum must match the end-to-end gain: within 5 % at 4 rad/s of roll
-/// (measured 0.2 %) and at 1 rad/s of yaw (0.06 %). The pairs' spikes move in whole
+/// (measured 0.17 %) and at 1 rad/s of yaw (0.07 %). The circuit's leaky integrators (the
+/// heading and the roll integral) are in stage 3: their first update moves the command that
+/// answers the spike, their later updates the commands stage 4 is fed. The pairs' spikes move in whole
 /// integration steps, so their differences are whole half-steps (the chain is a staircase, and
 /// halving the input does not halve it: docs/guide/reflex.md); the other stages are linear to
 /// a part in a hundred; the loop opposes a roll rate.
