@@ -20,6 +20,21 @@ fn fly(dir: &Path, sets: &[&str], in_process: bool) {
     run_ok(&args);
 }
 
+/// Flies `common` through the three processes into `dir/new`, then with the former values
+/// `former` added into `dir/old`, and returns both summaries: the second flight checks that
+/// the former values still fail, so a test shows the retune, not a change elsewhere.
+fn new_and_former(
+    dir: &Path,
+    common: &[&str],
+    former: &[&str],
+) -> (serde_json::Value, serde_json::Value) {
+    fly(&dir.join("new"), common, false);
+    let mut old = common.to_vec();
+    old.extend_from_slice(former);
+    fly(&dir.join("old"), &old, false);
+    (summary(&dir.join("new")), summary(&dir.join("old")))
+}
+
 fn column(header: &[String], name: &str) -> usize {
     header
         .iter()
@@ -172,8 +187,12 @@ fn pid_3axis_recovers_from_a_combined_start_on_the_halteres_through_the_processe
         "perturbation.yaw_deg=20",
         "run.wingbeats=100",
     ];
-    fly(&d.join("new"), &common, false);
-    let s = summary(&d.join("new"));
+    let former = [
+        "circuit.params.K_I_ROLL=0.001",
+        "circuit.params.K_P_ROLL=0.1",
+        "circuit.params.K_P_YAW=0.05",
+    ];
+    let (s, old) = new_and_former(&d, &common, &former);
     assert_eq!(s["recovered_all_axes"], true, "{s}");
     assert_eq!(s["stayed_upright"], true, "{s}");
     let at = s["recovery_all_axes_wingbeats"].as_f64().unwrap();
@@ -181,15 +200,7 @@ fn pid_3axis_recovers_from_a_combined_start_on_the_halteres_through_the_processe
         at < 60.0,
         "every axis within 5 degrees only from wingbeat {at}"
     );
-
-    let mut old = common.to_vec();
-    old.extend([
-        "circuit.params.K_I_ROLL=0.001",
-        "circuit.params.K_P_ROLL=0.1",
-        "circuit.params.K_P_YAW=0.05",
-    ]);
-    fly(&d.join("old"), &old, false);
-    let s = summary(&d.join("old"));
+    let s = old;
     assert_eq!(s["yaw_recovered"], false, "{s}");
     assert_eq!(s["recovered_all_axes"], false, "{s}");
     std::fs::remove_dir_all(&d).ok();
@@ -212,16 +223,11 @@ fn pid_3axis_recovers_from_a_60_degree_roll_on_the_halteres_through_the_processe
         "perturbation.roll_deg=60",
         "run.wingbeats=200",
     ];
-    fly(&d.join("new"), &common, false);
-    let s = summary(&d.join("new"));
+    let (s, old) = new_and_former(&d, &common, &["circuit.params.U_MAX=0.75"]);
     assert_eq!(s["recovered_all_axes"], true, "{s}");
     assert_eq!(s["stayed_upright"], true, "{s}");
     assert!(s["rms_yaw_error_deg"].as_f64().unwrap() < 5.0, "{s}");
-
-    let mut old = common.to_vec();
-    old.push("circuit.params.U_MAX=0.75");
-    fly(&d.join("old"), &old, false);
-    let s = summary(&d.join("old"));
+    let s = old;
     assert_eq!(s["yaw_recovered"], false, "{s}");
     assert!(s["rms_yaw_error_deg"].as_f64().unwrap() > 5.0, "{s}");
     std::fs::remove_dir_all(&d).ok();
@@ -245,20 +251,16 @@ fn pd_time_delayed_3axis_recovers_from_a_60_degree_roll_on_the_halteres_through_
         "perturbation.roll_deg=60",
         "run.wingbeats=200",
     ];
-    fly(&d.join("new"), &common, false);
-    let s = summary(&d.join("new"));
-    assert_eq!(s["recovered_all_axes"], true, "{s}");
-    assert_eq!(s["stayed_upright"], true, "{s}");
-
-    let mut old = common.to_vec();
-    old.extend([
+    let former = [
         "circuit.params.K_PHI=0.08",
         "circuit.params.K_P=0.0002",
         "circuit.params.K_PSI=0.04",
         "circuit.params.K_R=0.001",
-    ]);
-    fly(&d.join("old"), &old, false);
-    let s = summary(&d.join("old"));
+    ];
+    let (s, old) = new_and_former(&d, &common, &former);
+    assert_eq!(s["recovered_all_axes"], true, "{s}");
+    assert_eq!(s["stayed_upright"], true, "{s}");
+    let s = old;
     assert_eq!(s["stayed_upright"], false, "{s}");
     assert_eq!(s["recovered_all_axes"], false, "{s}");
     std::fs::remove_dir_all(&d).ok();

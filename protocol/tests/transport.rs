@@ -9,6 +9,34 @@ fn ns(tag: u64) -> RunNamespace {
     RunNamespace::new((std::process::id() as u64) << 16 | tag)
 }
 
+/// One sim-to-sensors pair of run `tag` (an outbox, an inbox and a WaitSet attached to the
+/// inbox's listener) handed to `body`; the run's files are removed afterwards and must all go.
+fn with_pair(
+    tag: u64,
+    body: impl FnOnce(
+        &RunNamespace,
+        &Outbox<IntervalRecord>,
+        &Inbox<IntervalRecord>,
+        &iceoryx2::waitset::WaitSet<protocol::services::Ipc>,
+    ),
+) {
+    use iceoryx2::prelude::*;
+    let a = ns(tag);
+    {
+        let node = a.node("sim").unwrap();
+        let node2 = a.node("sensors").unwrap();
+        let out = Outbox::<IntervalRecord>::open(&node, &a, Topic::Records).unwrap();
+        let inbox = Inbox::<IntervalRecord>::open(&node2, &a, Topic::Records).unwrap();
+        let ws = WaitSetBuilder::new()
+            .create::<protocol::services::Ipc>()
+            .unwrap();
+        let _guard = ws.attach_notification(inbox.listener()).unwrap();
+        body(&a, &out, &inbox, &ws);
+    }
+    a.remove_files();
+    assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
+}
+
 #[test]
 fn a_record_crosses_and_runs_do_not_cross_talk() {
     let a = ns(1);
@@ -62,49 +90,39 @@ fn a_record_crosses_and_runs_do_not_cross_talk() {
 /// the call after that sleeps to its timeout when nothing was sent.
 #[test]
 fn wait_once_wakes_on_a_notification_and_drains_before_it_sleeps() {
-    use iceoryx2::prelude::*;
-    use protocol::services::{wait_once, Ipc};
+    use protocol::services::wait_once;
     use std::time::{Duration, Instant};
-    let a = ns(3);
-    {
-        let node = a.node("sim").unwrap();
-        let node2 = a.node("sensors").unwrap();
-        let out = Outbox::<IntervalRecord>::open(&node, &a, Topic::Records).unwrap();
-        let inbox = Inbox::<IntervalRecord>::open(&node2, &a, Topic::Records).unwrap();
-        let ws = WaitSetBuilder::new().create::<Ipc>().unwrap();
-        let _guard = ws.attach_notification(inbox.listener()).unwrap();
+    with_pair(3, |a, out, inbox, ws| {
         let short = Duration::from_millis(30);
         // A new inbox is drained first: the first call returns at once.
-        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified && !w.terminate, "{w:?}");
 
         let t = Instant::now();
-        let w = wait_once(&ws, short, &[&inbox]).unwrap();
+        let w = wait_once(ws, short, &[inbox]).unwrap();
         assert!(!w.notified && !w.terminate, "{w:?}");
         assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
 
         out.send_with(|r| r.header = Header::new(a.run_id, 1, 0, 0, 0))
             .unwrap();
-        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified, "{w:?}");
         // Woken: this call drains and returns without sleeping.
-        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified, "{w:?}");
         // The look takes the sample: drained once more before any sleep.
         let got = inbox
             .receive_each(|_| -> Result<(), protocol::services::TransportError> { Ok(()) })
             .unwrap();
         assert_eq!(got, 1);
-        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified, "{w:?}");
         // Drained and nothing new: the next wait sleeps until its timeout.
         let t = Instant::now();
-        let w = wait_once(&ws, short, &[&inbox]).unwrap();
+        let w = wait_once(ws, short, &[inbox]).unwrap();
         assert!(!w.notified, "{w:?}");
         assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
-    }
-    a.remove_files();
-    assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
+    });
 }
 
 /// `Attached::wait_once` drains only the listener that woke it: after a notification on one of
@@ -207,20 +225,12 @@ fn a_mailbox_receives_without_a_listener() {
 /// second `wake_pending` with nothing sent since sends nothing (the next wait sleeps again).
 #[test]
 fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
-    use iceoryx2::prelude::*;
-    use protocol::services::{wait_once, Ipc};
+    use protocol::services::wait_once;
     use std::time::{Duration, Instant};
-    let a = ns(6);
-    {
-        let node = a.node("sim").unwrap();
-        let node2 = a.node("sensors").unwrap();
-        let out = Outbox::<IntervalRecord>::open(&node, &a, Topic::Records).unwrap();
-        let inbox = Inbox::<IntervalRecord>::open(&node2, &a, Topic::Records).unwrap();
-        let ws = WaitSetBuilder::new().create::<Ipc>().unwrap();
-        let _guard = ws.attach_notification(inbox.listener()).unwrap();
+    with_pair(6, |a, out, inbox, ws| {
         let short = Duration::from_millis(30);
         // A new inbox is drained first.
-        assert!(wait_once(&ws, short, &[&inbox]).unwrap().notified);
+        assert!(wait_once(ws, short, &[inbox]).unwrap().notified);
         out.defer_wakeups();
         for k in 0..3 {
             out.send_reused(|r| r.header = Header::new(a.run_id, 1, k, 0, k))
@@ -228,12 +238,12 @@ fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
         }
         // Sent but not notified: the wait sleeps to its timeout.
         let t = Instant::now();
-        let w = wait_once(&ws, short, &[&inbox]).unwrap();
+        let w = wait_once(ws, short, &[inbox]).unwrap();
         assert!(!w.notified, "a deferred send woke the receiver: {w:?}");
         assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
         // One notification for the three.
         out.wake_pending().unwrap();
-        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified, "{w:?}");
         let mut seen = Vec::new();
         inbox
@@ -246,10 +256,10 @@ fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
             .unwrap();
         assert_eq!(seen, vec![0, 1, 2]);
         // Drained after the take; nothing pending, so this sends no notification.
-        assert!(wait_once(&ws, short, &[&inbox]).unwrap().notified);
+        assert!(wait_once(ws, short, &[inbox]).unwrap().notified);
         out.wake_pending().unwrap();
         let t = Instant::now();
-        let w = wait_once(&ws, short, &[&inbox]).unwrap();
+        let w = wait_once(ws, short, &[inbox]).unwrap();
         assert!(!w.notified, "{w:?}");
         assert!(t.elapsed() >= short, "returned after {:?}", t.elapsed());
         // A sender that never calls wake_pending still wakes the receiver once
@@ -259,13 +269,11 @@ fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
             out.send_reused(|r| r.header = Header::new(a.run_id, 1, 3 + k, 0, 3 + k))
                 .unwrap();
         }
-        let w = wait_once(&ws, Duration::from_secs(10), &[&inbox]).unwrap();
+        let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified, "{w:?}");
         let got = inbox
             .receive_each(|_| -> Result<(), protocol::services::TransportError> { Ok(()) })
             .unwrap();
         assert_eq!(got as u64, n);
-    }
-    a.remove_files();
-    assert!(a.leftover_files().is_empty(), "{:?}", a.leftover_files());
+    });
 }
