@@ -184,7 +184,7 @@ pub const SETTINGS: &[Setting] = &[
     opt("sensors.roll_leak_wingbeats", Ty::Float { min: 1.0, max: 1e6, open: false, zero: true }, "wingbeats", "kind halteres: leak of the integrated roll towards level; 0: off; none: 60"),
     opt("sensors.efference_switching", Ty::Bool, "", "kind halteres: calibrate the efference copy also on commands switched when the schedule's commands act, per phase of the window's end, on the asymmetry of the window's halves and of the cycle before; none: off (held commands, whole window)"),
     opt("sensors.sensilla_file", Ty::File, "", "kind halteres: campaniform sensilla parameter file (spiking afferents); none: the built-in halteres/sensilla-drosophila.toml"),
-    s("circuit.file", Ty::Text, "", "a shipped circuit (pd-time-delayed, pid-pitch, pid-3axis, b1-reflex, b1-reflex-silenced, b1-reflex-yaw-silenced, b1-reflex-pitch, b1-reflex-pitch-silenced, b1-reflex-unilateral) or a circuit file"),
+    s("circuit.file", Ty::Text, "", "a shipped circuit (pd-time-delayed, pd-time-delayed-3axis, pd-time-delayed-3axis-linear, pid-pitch, pid-3axis, b1-reflex, b1-reflex-silenced, b1-reflex-yaw-silenced, b1-reflex-pitch, b1-reflex-pitch-silenced, b1-reflex-unilateral) or a circuit file"),
     s("circuit.params", Ty::Params, "", "circuit.params.NAME = value replaces the circuit file's [params] NAME (a name the file does not have is refused)"),
     s("clock.mode", Ty::Enum(&["lockstep", "wall"]), "", "lockstep (deterministic) or wall (paced against the wall clock, real latencies)"),
     s("clock.slowdown", num(1.0, 1e6), "wall s per sim s", "in wall mode: wall seconds per simulated second"),

@@ -157,6 +157,22 @@ pub fn text() -> String {
 mod tests {
     use super::*;
 
+    /// `circuit.file`'s meaning lists the shipped circuits by name: every one of them (it used
+    /// to leave out `pd-time-delayed-3axis`, so `flyloop settings` did not tell a user the
+    /// three-axis PD could be named).
+    #[test]
+    fn circuit_file_names_every_shipped_circuit() {
+        let f = SETTINGS.iter().find(|s| s.path == "circuit.file").unwrap();
+        let listed: Vec<&str> = f.meaning.split(['(', ')', ',']).map(str::trim).collect();
+        for name in circuit::shipped::shipped_names() {
+            assert!(
+                listed.contains(&name),
+                "circuit.file's meaning does not name the shipped circuit {name}: {}",
+                f.meaning
+            );
+        }
+    }
+
     #[test]
     fn every_setting_is_listed_once_with_its_defaults() {
         let rows = rows();
