@@ -9,6 +9,16 @@ fn ns(tag: u64) -> RunNamespace {
     RunNamespace::new((std::process::id() as u64) << 16 | tag)
 }
 
+/// A receiver's callback that appends each record's interval to `seen`.
+fn intervals_into(
+    seen: &mut Vec<u64>,
+) -> impl FnMut(&IntervalRecord) -> Result<(), protocol::services::TransportError> + '_ {
+    move |r| {
+        seen.push(r.header.interval);
+        Ok(())
+    }
+}
+
 /// One sim-to-sensors pair of run `tag` (an outbox, an inbox and a WaitSet attached to the
 /// inbox's listener) handed to `body`; the run's files are removed afterwards and must all go.
 fn with_pair(
@@ -205,14 +215,7 @@ fn a_mailbox_receives_without_a_listener() {
                 .unwrap();
         }
         let mut seen = Vec::new();
-        mailbox
-            .receive_each(
-                |r: &IntervalRecord| -> Result<(), protocol::services::TransportError> {
-                    seen.push(r.header.interval);
-                    Ok(())
-                },
-            )
-            .unwrap();
+        mailbox.receive_each(intervals_into(&mut seen)).unwrap();
         assert_eq!(seen, vec![0, 1, 2]);
     }
     a.remove_files();
@@ -246,14 +249,7 @@ fn deferred_sends_wake_the_receiver_once_at_wake_pending() {
         let w = wait_once(ws, Duration::from_secs(10), &[inbox]).unwrap();
         assert!(w.notified, "{w:?}");
         let mut seen = Vec::new();
-        inbox
-            .receive_each(
-                |r: &IntervalRecord| -> Result<(), protocol::services::TransportError> {
-                    seen.push(r.header.interval);
-                    Ok(())
-                },
-            )
-            .unwrap();
+        inbox.receive_each(intervals_into(&mut seen)).unwrap();
         assert_eq!(seen, vec![0, 1, 2]);
         // Drained after the take; nothing pending, so this sends no notification.
         assert!(wait_once(ws, short, &[inbox]).unwrap().notified);
