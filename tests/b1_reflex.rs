@@ -20,17 +20,9 @@ fn fly(dir: &Path, sets: &[&str], extra: &[&str]) -> serde_json::Value {
 
 /// `flyloop b1-chain --stage-gains --json` with `extra`: its JSON, printed for the test's log.
 fn stage_gains_json(extra: &[&str]) -> serde_json::Value {
-    let out = std::process::Command::new(flyloop_tests::bin_dir().join("flyloop"))
-        .args(["b1-chain", "--stage-gains", "--json"])
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let g: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut args = vec!["b1-chain", "--stage-gains", "--json"];
+    args.extend_from_slice(extra);
+    let g: serde_json::Value = serde_json::from_str(&run_ok(&args)).unwrap();
     println!("{}", serde_json::to_string_pretty(&g).unwrap());
     g
 }

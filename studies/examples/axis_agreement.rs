@@ -21,10 +21,9 @@
 //! away from its boundary agree.
 
 use anyhow::{anyhow, bail, Context};
-use sim::analysis::closed_loop::{analyze_loop, NoOrbit};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use studies::closed_loop::{axis_moduli, grid, mode_axes, shooting, FlyLoop, LoopSetup};
+use studies::closed_loop::{axis_moduli_with, grid, LoopSetup};
 
 const AXES: [&str; 3] = ["pitch", "roll", "yaw"];
 
@@ -89,19 +88,12 @@ fn read_flights(spec: &str) -> anyhow::Result<Flights> {
 
 /// Each rotation's largest multiplier modulus at (ts, td): infinite when no orbit is found.
 fn moduli(setup: &LoopSetup, ts: f64, td: f64) -> anyhow::Result<[f64; 3]> {
-    let s = setup.with(&[
+    let sets = [
         ("schedule.sensing_interval_wingbeats", format!("{ts}")),
         ("schedule.delay_wingbeats", format!("{td}")),
-    ])?;
-    let (lp, base) = FlyLoop::new(&s, 64)?;
-    match analyze_loop(&lp, base, &shooting(1e-5)) {
-        Ok(a) => {
-            let m = axis_moduli(&a, &mode_axes(&a, &lp.coordinate_axes()));
-            Ok([m[0], m[1], m[2]])
-        }
-        Err(e) if e.downcast_ref::<NoOrbit>().is_some() => Ok([f64::INFINITY; 3]),
-        Err(e) => Err(e),
-    }
+    ];
+    let m = axis_moduli_with(setup, &sets, 64, 1e-5)?;
+    Ok([m[0], m[1], m[2]])
 }
 
 fn main() -> anyhow::Result<()> {

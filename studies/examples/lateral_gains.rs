@@ -19,8 +19,7 @@
 //! points are written one a row and the ten lowest scores printed.
 
 use anyhow::{anyhow, bail, Context};
-use sim::analysis::closed_loop::{analyze_loop, NoOrbit};
-use studies::closed_loop::{axis_moduli, mode_axes, shooting, FlyLoop, LoopSetup};
+use studies::closed_loop::{axis_moduli_with, LoopSetup};
 
 fn list(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
     s.split(',')
@@ -36,23 +35,16 @@ fn list(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
 
 /// The largest pitch, roll and yaw moduli at one point and delay: infinite with no orbit.
 fn moduli(setup: &LoopSetup, ts: f64, td: f64, g: [f64; 4]) -> anyhow::Result<[f64; 3]> {
-    let s = setup.with(&[
+    let sets = [
         ("schedule.sensing_interval_wingbeats", format!("{ts}")),
         ("schedule.delay_wingbeats", format!("{td}")),
         ("circuit.params.K_PHI", format!("{:?}", g[0])),
         ("circuit.params.K_P", format!("{:?}", g[1])),
         ("circuit.params.K_PSI", format!("{:?}", g[2])),
         ("circuit.params.K_R", format!("{:?}", g[3])),
-    ])?;
-    let (lp, base) = FlyLoop::new(&s, 64)?;
-    match analyze_loop(&lp, base, &shooting(1e-5)) {
-        Ok(a) => {
-            let m = axis_moduli(&a, &mode_axes(&a, &lp.coordinate_axes()));
-            Ok([m[0], m[1], m[2]])
-        }
-        Err(e) if e.downcast_ref::<NoOrbit>().is_some() => Ok([f64::INFINITY; 3]),
-        Err(e) => Err(e),
-    }
+    ];
+    let m = axis_moduli_with(setup, &sets, 64, 1e-5)?;
+    Ok([m[0], m[1], m[2]])
 }
 
 fn main() -> anyhow::Result<()> {

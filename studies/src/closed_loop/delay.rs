@@ -44,9 +44,27 @@ pub(super) fn axis_moduli_at(
     td: f64,
     args: &ClosedLoopOptions,
 ) -> anyhow::Result<[f64; 4]> {
-    let s = setup.with(&[("schedule.delay_wingbeats", format!("{td}"))])?;
-    match FlyLoop::new(&s, args.max_period_wingbeats).and_then(|(lp, base)| {
-        let a = analyze_loop(&lp, base, &shooting(args.fd_eps))?;
+    axis_moduli_with(
+        setup,
+        &[("schedule.delay_wingbeats", format!("{td}"))],
+        args.max_period_wingbeats,
+        args.fd_eps,
+    )
+}
+
+/// The largest modulus of each rotation's modes and of all modes (pitch, roll, yaw, all) of
+/// `setup` with the dotted settings `sets` applied (a schedule, gains): all infinite when no
+/// orbit is found (the loop is not steady there). `max_period_wingbeats` and `fd_eps` as in
+/// [`FlyLoop::new`] and [`shooting`].
+pub fn axis_moduli_with(
+    setup: &LoopSetup,
+    sets: &[(&str, String)],
+    max_period_wingbeats: u64,
+    fd_eps: f64,
+) -> anyhow::Result<[f64; 4]> {
+    let s = setup.with(sets)?;
+    match FlyLoop::new(&s, max_period_wingbeats).and_then(|(lp, base)| {
+        let a = analyze_loop(&lp, base, &shooting(fd_eps))?;
         Ok((lp, a))
     }) {
         Ok((lp, a)) => Ok(axis_moduli(&a, &mode_axes(&a, &lp.coordinate_axes()))),

@@ -57,7 +57,7 @@ mod report;
 mod sweep;
 
 use delay::*;
-pub use delay::{axis_critical_delays, AxisSearch};
+pub use delay::{axis_critical_delays, axis_moduli_with, AxisSearch};
 pub use gains::*;
 pub use periodic::*;
 use pool::*;
