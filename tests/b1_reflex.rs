@@ -367,10 +367,14 @@ fn stage_gains_multiply_to_the_end_to_end_loop_gain() {
 /// roll|yaw` measures, for `b1-reflex`, each pathway's stages (the MNb1 pair and the yaw pair,
 /// each ending on the stroke-offset difference, the amplitude and the wing-pitch asymmetry)
 /// from their own small inputs, and the sum of the pathways' products against the end-to-end
-/// gain (`b1-reflex` minus the circuit silenced in both pathways). In the first pass there is
-/// no term between the pathways (each pathway's command acts only after the other's window
-/// pass has ended), so the sum must match the end-to-end gain: within 5 % at 4 rad/s of roll
-/// (measured 0.17 %) and at 1 rad/s of yaw (0.07 %). The circuit's leaky integrators (the
+/// gain (`b1-reflex` minus the circuit silenced in both pathways and its two angle inputs, the
+/// heading and the roll reading, which are terms of their own: reading per rate, mode per
+/// reading, rate per mode). In the first pass there is no term between the pathways (each
+/// pathway's command acts only after the other's window pass has ended), so the sum must match
+/// the end-to-end gain: within 5 % at 4 rad/s of roll and at 1 rad/s of yaw (measured: see
+/// docs/guide/reflex.md, "About roll and yaw: a sum of products"). Before the angle inputs
+/// were measured as terms, the end-to-end flights left them acting in the silenced reference,
+/// and the `angle_inputs` assertions failed. The circuit's leaky integrators (the
 /// heading and the roll integral) are in stage 3: their first update moves the command that
 /// answers the spike, their later updates the commands stage 4 is fed. The pairs' spikes move in whole
 /// integration steps, so their differences are whole half-steps (the chain is a staircase, and
@@ -419,7 +423,35 @@ fn lateral_stage_gains_sum_to_the_end_to_end_loop_gain() {
                 }
             }
         }
+        // The two angle inputs of b1-reflex (heading and roll readings, no spiking stage) are
+        // terms of the sum: linear, and the sum is the pathways' and theirs.
+        let inputs = g["angle_inputs"].as_array().unwrap();
+        assert_eq!(inputs.len(), 2, "{axis}: the angle inputs are not measured");
+        let mut parts: f64 = g["pathways"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| f(&p["product"]))
+            .sum();
+        for a in inputs {
+            let a1 = &a["reading_per_rate"];
+            assert!(f(&a1["gain"]) != 0.0, "{axis}: {a1}");
+            assert!(
+                (f(&a1["gain_at_half"]) / f(&a1["gain"]) - 1.0).abs() < 0.01,
+                "{axis}: reading stage not linear: {a1}"
+            );
+            for m in a["modes"].as_array().unwrap() {
+                if let Some(s4) = m["rate_per_mode"].as_object() {
+                    assert!(
+                        (f(&s4["gain_at_half"]) / f(&s4["gain"]) - 1.0).abs() < 0.01,
+                        "{axis}: {s4:?}"
+                    );
+                }
+            }
+            parts += f(&a["product"]);
+        }
         let (sum, e) = (f(&g["sum"]), f(&g["end_to_end"]));
+        assert!((parts - sum).abs() < 1e-12, "{axis}: {parts} vs {sum}");
         assert!(e != 0.0 && sum != 0.0, "{axis}: nothing moved ({sum}, {e})");
         assert!(
             (sum / e - 1.0).abs() < 0.05,

@@ -42,17 +42,14 @@ const GUSTS: [&str; 6] = [
 /// `b1-reflex-pitch` turns over in every one of these starts, and so do both axes' silencings:
 /// `b1-reflex-silenced` (MNb1 silent) and `b1-reflex-yaw-silenced` (MNy silent).
 ///
-/// What the reflex recovers (the summary's per-axis sense: within 5 degrees from some wingbeat
-/// to the end), measured: from the 10-degree roll start every axis (`recovered_all_axes`, from
-/// wingbeat 471.75: roll from 363.8, heading from 471.75, pitch from 36.45); from the 30-degree
-/// roll start the roll (from 462.3) but not the heading (the fly turns by about 120 degrees and
-/// keeps it); from the 30-degree yaw start roll and pitch (from 470.9 and 324.0), the heading
-/// held where it started (changed by 1.8 degrees). A yaw start is a hover turned about the
-/// vertical, which no rate sense can tell from the unturned hover, so the heading cannot come
-/// back from it; it comes back after a yaw torque pulse (the next test). Before the leaky
-/// integrators and the gains searched with them (the set of 0913bf5), these assertions failed:
-/// from the 10-degree roll start `recovered_all_axes` was false (roll recovered at 490.4, the
-/// heading off by 30 degrees), and from the yaw start the heading changed by 63.6 degrees.
+/// What the reflex recovers (the summary's sense: every axis within 5 degrees from some
+/// wingbeat to the end, `recovery_all_axes_wingbeats`; for yaw the heading back to the one
+/// before the start), measured: from the 10-degree roll start from wingbeat 50.65, from the
+/// 30-degree roll start from 170.75, from the 30-degree yaw start from 41.85 (the heading comes
+/// back through the heading input: the test below). On the set before the angle inputs (df308b2)
+/// these assertions failed for the 30-degree roll start (the heading ended 118 degrees off) and
+/// the yaw start (the heading held at 28 degrees off); the 10-degree start recovered only from
+/// wingbeat 471.8.
 #[test]
 fn b1_reflex_holds_roll_and_yaw_starts_and_its_silencings_do_not() {
     let d = scratch("b1-reflex-3axis-starts");
@@ -91,36 +88,67 @@ fn b1_reflex_holds_roll_and_yaw_starts_and_its_silencings_do_not() {
             }
             assert_eq!(s["stayed_upright"], true, "{start}: {circuit} turned over");
             assert!(s["rms_tilt_from_upright_deg"].as_f64().unwrap() < 8.0);
-            // Largest tilt measured: 10.3, 44.2 (the 30-degree roll start overshoots) and 4.8.
+            // Largest tilt measured: 6.8, 20.1 and 5.0 degrees.
             assert!(s["max_tilt_from_upright_deg"].as_f64().unwrap() < 45.0);
-            assert_eq!(s["roll_recovered"], true, "{start}: roll not recovered");
-            match start {
-                "roll10" => assert_eq!(
-                    s["recovered_all_axes"], true,
-                    "{start}: not recovered in every axis"
-                ),
-                "yaw30" => {
-                    assert_eq!(s["recovered"], true, "{start}: pitch not recovered");
-                    let h = s["heading_change_deg"].as_f64().unwrap();
-                    assert!(h.abs() < 5.0, "{start}: the heading moved {h} degrees");
-                }
-                _ => {}
-            }
+            let all = s["recovery_all_axes_wingbeats"].as_f64();
+            assert!(
+                all.is_some_and(|w| w < 250.0),
+                "{start}: every axis recovered from wingbeat {all:?}"
+            );
         }
     }
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// Why `b1-reflex` has a heading input (the `yaw_rad` afferent, weight `K_VIS`; it stands for
+/// the fly's visual heading reference, and on `sensors.kind = "halteres"` it reads the haltere
+/// stage's integrated heading, started from the true attitude). A 30-degree yaw start is the
+/// hover turned about the vertical, which no rate sense can tell from the unturned hover: with
+/// the heading input's weight at 0 the haltere pathways alone hold the heading near where it
+/// started (measured: 28.4 degrees off at the end; the summary's `yaw_recovered` false), and
+/// with it the heading comes back and every axis recovers (`recovery_all_axes_wingbeats` not
+/// null). On the circuit before the heading input (df308b2) the second half failed: the
+/// heading was held at 28 degrees off.
+#[test]
+fn the_heading_input_brings_a_yaw_start_back_and_the_haltere_pathways_alone_do_not() {
+    let d = scratch("b1-reflex-3axis-heading");
+    let start = [
+        "run.wingbeats=500",
+        "circuit.file=b1-reflex",
+        "perturbation.pitch_deg=0",
+        "perturbation.yaw_deg=30",
+    ];
+    let mut blind = start.to_vec();
+    blind.push("circuit.params.K_VIS=0");
+    let s = fly(&d.join("no-heading-input"), &blind);
+    report("yaw30 b1-reflex, K_VIS = 0", &s);
+    assert_eq!(s["stayed_upright"], true);
+    assert_eq!(
+        s["yaw_recovered"], false,
+        "the heading came back without its input"
+    );
+    let off = s["final_yaw_error_deg"].as_f64().unwrap();
+    assert!(off.abs() > 5.0, "heading {off} degrees off at the end");
+    let s = fly(&d.join("heading-input"), &start);
+    report("yaw30 b1-reflex", &s);
+    assert_eq!(s["yaw_recovered"], true, "the heading did not come back");
+    assert!(
+        s["recovery_all_axes_wingbeats"].as_f64().is_some(),
+        "not every axis recovered"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
+
 /// A yaw perturbation the halteres can feel (Ristroph et al. 2010's experiment, on the
 /// halteres with the default schedule): a yaw torque pulse of 1.3e-9 N m for 1.75 wingbeats
-/// from wingbeat 5, which turns the fly by about 30 degrees. `b1-reflex` stops the turn and
-/// keeps the fly upright (measured: the heading at most 33.0 degrees from its start), but does
-/// not bring the heading back: it ends 32.4 degrees off (the heading integrator leaks with a
-/// time constant of about 27 wingbeats, so it forgets the turn; docs/guide/reflex.md). Before
-/// the integrators and the gains searched with them (the set of 0913bf5) the same pulse set the
-/// fly turning: the heading reached 159.9 degrees, so this test failed.
+/// from wingbeat 5, which turns the fly by about 30 degrees. `b1-reflex` stops the turn, keeps
+/// the fly upright (measured: the heading at most 38.9 degrees from its start) and brings the
+/// heading back (within 5 degrees from wingbeat 248.6; 2.4 degrees off at the end) through its
+/// heading input. Before the angle inputs (df308b2) the heading stayed where the pulse left it
+/// (32.4 degrees off), so the recovery assertion failed; before the integrators (0913bf5) the
+/// same pulse set the fly turning to 159.9 degrees.
 #[test]
-fn b1_reflex_stops_the_turn_of_a_yaw_torque_pulse() {
+fn b1_reflex_stops_the_turn_of_a_yaw_torque_pulse_and_brings_the_heading_back() {
     let d = scratch("b1-reflex-3axis-yaw-pulse");
     let s = fly(
         &d,
@@ -137,6 +165,7 @@ fn b1_reflex_stops_the_turn_of_a_yaw_torque_pulse() {
     assert_eq!(s["stayed_upright"], true);
     let h = s["max_abs_yaw_error_deg"].as_f64().unwrap();
     assert!(h > 20.0 && h < 45.0, "heading at most {h} degrees off");
+    assert_eq!(s["yaw_recovered"], true, "the heading did not come back");
     std::fs::remove_dir_all(&d).ok();
 }
 

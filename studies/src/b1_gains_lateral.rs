@@ -13,8 +13,15 @@
 //! - the yaw pair MNy (`YAW_FIELD`, `PHI_YAW_TONIC_*`): `K_YAW` sets the wing-pitch asymmetry,
 //!   `K_YAW_AMP` the amplitude asymmetry.
 //!
+//! - the angle inputs, where the circuit has them: the heading input (a parameter `K_VIS`, the
+//!   weight of its `yaw_rad` afferent: the fly's visual heading reference) and the roll input
+//!   (`K_DLR`, of its `roll_rad` afferent: the dorsal light response); on
+//!   `sensors.kind = "halteres"` the readings are the haltere stage's integrated attitude. No
+//!   spiking stage: each reading goes through a leaky neuron onto the amplitude and the
+//!   wing-pitch asymmetry.
+//!
 //! The loop is then a sum of products, one per pathway and wing mode:
-//! dΩ = Σ_pathways M1 M2 Σ_modes M3 M4 dΩ. The stages, for a body rate `r` about the axis:
+//! dΩ = Σ_pathways M1 M2 Σ_modes M3 M4 dΩ, plus each angle input's Σ_modes A1 A3 M4 dΩ. The stages, for a body rate `r` about the axis:
 //!
 //! 1. strain per body rate (per pathway): the initial rate `r` with the circuit silenced in
 //!    both pathways (the wings do not answer); output: half the left-minus-right difference of
@@ -36,8 +43,18 @@
 //!    the change of the body rate about the axis averaged over the wingbeat that ends where the
 //!    command after the last pathway's first command starts acting, rad/s.
 //!
+//! An angle input's stages: A1, the reading per body rate (its afferent at its first command
+//! whose reading is not zero, in the flights with everything silenced), rad per rad/s; A3, the
+//! mode per reading (the flights with both pathways and the other angle input silenced and
+//! this one acting, minus those with everything silenced, at that command; the body is the
+//! same in the two up to that command's sample, so the reading is too), rad per rad, with the
+//! later commands' changes, relative to the first, as the shape stage 4 is fed. The readings
+//! of the later commands integrate the body's turn, which the pathways' commands change once
+//! they act: that part is a cross term the sum leaves out (small: the angle an initial rate
+//! makes over a wingbeat or two).
+//!
 //! End to end: the same initial rate with `b1-reflex` minus with the circuit silenced in both
-//! pathways (what the whole reflex adds), read as in stage 4. The sum of the products is
+//! pathways and the angle inputs (what the whole reflex adds), read as in stage 4. The sum of the products is
 //! compared with it. A term the sum would leave out is one pathway's command turning the body
 //! before the other pathway's window pass (the reafference between the two pathways); the
 //! output prints the steps, and in the default fly the first pathway's command acts only
@@ -58,6 +75,7 @@ use crate::b1_gains::{
 use anyhow::{anyhow, bail, Context};
 use flight::twin::{Observer, Twin};
 use protocol::modes::Mode;
+use protocol::sensors_to_circuit::Afferent;
 use serde::Serialize;
 use sim::process::{SimSettings, SimStage};
 use std::collections::BTreeMap;
@@ -97,6 +115,27 @@ struct Pathway {
     /// The weights that drive the pair (zeroed to silence it).
     drive: [&'static str; 3],
 }
+
+/// An input of an attitude angle (no spiking stage), where the circuit has one.
+struct AngleInput {
+    name: &'static str,
+    /// The parameter that weighs the afferent (zeroed to silence it).
+    weight: &'static str,
+    afferent: Afferent,
+}
+
+const ANGLE_INPUTS: [AngleInput; 2] = [
+    AngleInput {
+        name: "heading input (yaw_rad)",
+        weight: "K_VIS",
+        afferent: Afferent::Yaw,
+    },
+    AngleInput {
+        name: "roll input (roll_rad)",
+        weight: "K_DLR",
+        afferent: Afferent::Roll,
+    },
+];
 
 const PATHWAYS: [Pathway; 2] = [
     Pathway {
@@ -157,6 +196,8 @@ struct LProbe {
     peaks: [BTreeMap<i64, [f64; 2]>; 2],
     /// Per command: the three wing modes.
     modes: BTreeMap<u64, [f64; 3]>,
+    /// Per measurement: the angle inputs' readings the circuit is given, rad.
+    angle: BTreeMap<u64, [f64; 2]>,
     /// Per pathway, per command: its pair's last spikes when the command was computed.
     spike: [BTreeMap<u64, Option<PairSpike>>; 2],
     applied_step: BTreeMap<u64, u64>,
@@ -293,6 +334,12 @@ impl Observer for Flight<'_> {
     }
 
     fn hand_over(&mut self, twin: &mut Twin) -> anyhow::Result<()> {
+        for m in twin.measurements().items() {
+            let a = ANGLE_INPUTS
+                .each_ref()
+                .map(|x| m.afferents[x.afferent.slot()]);
+            self.p.angle.insert(m.index, a);
+        }
         switch_circuit(twin, self.ch.switch, self.base)
     }
 
@@ -366,6 +413,13 @@ impl LProbe {
         Ok(0.5 * (l - r))
     }
 
+    fn angle_of(&self, k: usize, m: u64) -> anyhow::Result<f64> {
+        self.angle
+            .get(&m)
+            .map(|a| a[k])
+            .ok_or_else(|| anyhow!("no measurement {m}"))
+    }
+
     fn modes_of(&self, m: u64) -> anyhow::Result<[f64; 3]> {
         self.modes
             .get(&m)
@@ -412,13 +466,39 @@ pub struct PathwayGains {
     pub product_at_half: f64,
 }
 
+/// An angle input's ending on one wing mode: A3 and stage 4, and its term of the sum.
+#[derive(Debug, Clone, Serialize)]
+pub struct AngleTerm {
+    pub mode: String,
+    pub mode_per_reading: LStage,
+    /// None where the input does not reach the mode (its A3 is exactly zero).
+    pub rate_per_mode: Option<LStage>,
+    /// A1 A3 M4 of this mode (at the input, and at half of it).
+    pub product: f64,
+    pub product_at_half: f64,
+}
+
+/// An angle input's part of the loop.
+#[derive(Debug, Clone, Serialize)]
+pub struct AngleGains {
+    pub input: String,
+    /// The first command whose reading is not zero (the ones before it read none).
+    pub command: u64,
+    pub reading_per_rate: LStage,
+    pub modes: Vec<AngleTerm>,
+    pub product: f64,
+    pub product_at_half: f64,
+}
+
 /// The lateral chain's gains at one body rate.
 #[derive(Debug, Clone, Serialize)]
 pub struct LateralGains {
     pub axis: String,
     pub rate_rad_s: f64,
     pub pathways: Vec<PathwayGains>,
-    /// Every pathway's terms summed.
+    /// The angle inputs' terms, of those the circuit has.
+    pub angle_inputs: Vec<AngleGains>,
+    /// Every pathway's terms summed, and the angle inputs'.
     pub sum: f64,
     pub sum_at_half: f64,
     pub end_to_end: f64,
@@ -436,6 +516,8 @@ pub struct LateralGains {
 
 struct Bench<'a> {
     hover: toml::Table,
+    /// Which angle inputs the circuit has.
+    angle: [bool; 2],
     fields: [usize; 2],
     scratch: &'a Path,
     axis: Axis,
@@ -475,9 +557,13 @@ pub fn measure(
             tonic[k][side] = circuit_param(&hover, control, pw.tonic[side])?;
         }
     }
+    let angle = ANGLE_INPUTS
+        .each_ref()
+        .map(|a| circuit_param(&hover, control, a.weight).is_ok());
     std::fs::create_dir_all(scratch)?;
     let bench = Bench {
         hover,
+        angle,
         fields,
         scratch,
         axis,
@@ -589,8 +675,50 @@ pub fn measure(
             product_at_half,
         });
     }
-    let sum: f64 = pathways.iter().map(|p| p.product).sum();
-    let sum_at_half: f64 = pathways.iter().map(|p| p.product_at_half).sum();
+    let mut angle_inputs = Vec::new();
+    for (f, h) in full.angle.iter().zip(&half.angle) {
+        {
+            let mut modes = Vec::new();
+            for i in 0..3 {
+                let m4 = match (f.m4[i], h.m4[i]) {
+                    (Some(a), Some(b)) => Some(stage(
+                        &format!("{} rate per {}", axis.name(), MODES[i]),
+                        "rad/s per rad",
+                        "rad",
+                        a,
+                        b,
+                    )),
+                    _ => None,
+                };
+                let term = |p: &AngleRaw| p.a1.1 * p.a3[i].1 * p.m4[i].map_or(0.0, |x| x.1);
+                modes.push(AngleTerm {
+                    mode: MODES[i].to_string(),
+                    mode_per_reading: stage(MODES[i], "rad per rad", "rad", f.a3[i], h.a3[i]),
+                    rate_per_mode: m4,
+                    product: term(f),
+                    product_at_half: term(h),
+                });
+            }
+            angle_inputs.push(AngleGains {
+                input: ANGLE_INPUTS[f.input].name.to_string(),
+                command: f.command,
+                reading_per_rate: stage(
+                    "reading per body rate",
+                    "rad per rad/s",
+                    "rad/s",
+                    f.a1,
+                    h.a1,
+                ),
+                product: modes.iter().map(|m| m.product).sum(),
+                product_at_half: modes.iter().map(|m| m.product_at_half).sum(),
+                modes,
+            });
+        }
+    }
+    let sum: f64 = pathways.iter().map(|p| p.product).sum::<f64>()
+        + angle_inputs.iter().map(|a| a.product).sum::<f64>();
+    let sum_at_half: f64 = pathways.iter().map(|p| p.product_at_half).sum::<f64>()
+        + angle_inputs.iter().map(|a| a.product_at_half).sum::<f64>();
     Ok(LateralGains {
         axis: axis.name().to_string(),
         rate_rad_s: r,
@@ -601,6 +729,7 @@ pub fn measure(
         mismatch: (sum / full.e2e - 1.0).abs(),
         mismatch_at_half: (sum_at_half / half.e2e - 1.0).abs(),
         pathways,
+        angle_inputs,
         read_at_step: op.read_at_step,
         acts_from_step: op.acts_from_step.to_vec(),
         window_ends_at_step: op.window_ends_at_step.to_vec(),
@@ -615,8 +744,18 @@ struct PathwayRaw {
     m4: [Option<(f64, f64)>; 3],
 }
 
+/// An angle input's stages at one input as (input amplitude, gain).
+struct AngleRaw {
+    input: usize,
+    command: u64,
+    a1: (f64, f64),
+    a3: [(f64, f64); 3],
+    m4: [Option<(f64, f64)>; 3],
+}
+
 struct Raw {
     pathways: Vec<PathwayRaw>,
+    angle: Vec<AngleRaw>,
     e2e: f64,
 }
 
@@ -625,12 +764,17 @@ impl Bench<'_> {
         probe(t, self.fields, ch, &self.scratch.join(name))
     }
 
-    /// The hover with the pathways `silenced` (by index) silenced.
-    fn silenced(&self, silenced: &[usize]) -> anyhow::Result<toml::Table> {
+    /// The hover with the pathways `silenced` (by index) silenced, and the angle inputs the
+    /// circuit has but `keep`.
+    fn silenced(&self, silenced: &[usize], keep: Option<usize>) -> anyhow::Result<toml::Table> {
+        let angles = (0..2)
+            .filter(|k| self.angle[*k] && Some(*k) != keep)
+            .map(|k| ANGLE_INPUTS[k].weight);
         let sets: Vec<(&str, String)> = silenced
             .iter()
-            .flat_map(|k| PATHWAYS[*k].drive.iter())
-            .map(|w| (*w, "0.0".to_string()))
+            .flat_map(|k| PATHWAYS[*k].drive.iter().copied())
+            .chain(angles)
+            .map(|w| (w, "0.0".to_string()))
             .collect();
         let keys: Vec<String> = sets
             .iter()
@@ -657,18 +801,20 @@ impl Bench<'_> {
     }
 
     fn gains_at(&self, op: &Op, r: f64, tag: &str) -> anyhow::Result<Raw> {
-        let off_table = self.silenced(&[0, 1])?;
+        let off_table = self.silenced(&[0, 1], None)?;
         // End to end, and stage 1 from the same silenced flights.
         let mut e2e = [0.0; 2];
         let mut strain = [[0.0; 2]; 2];
         let mut profile: [BTreeMap<u64, [f64; 2]>; 2] = Default::default();
+        let mut off_runs = Vec::new();
+        let mut angle_runs: [Vec<LProbe>; 2] = Default::default();
         for (i, sgn) in [1.0, -1.0].into_iter().enumerate() {
             let on = self.run(
                 &self.with_rate(&self.hover, sgn * r)?,
                 &Changes::default(),
                 &format!("{tag}-on"),
             )?;
-            let off = self.run(
+            let mut off = self.run(
                 &self.with_rate(&off_table, sgn * r)?,
                 &Changes::default(),
                 &format!("{tag}-off"),
@@ -678,9 +824,21 @@ impl Bench<'_> {
             for k in 0..2 {
                 strain[k][i] = off.half_diff_peak(k, op.window_pass[k])?;
             }
-            profile[i] = off.strain;
+            profile[i] = std::mem::take(&mut off.strain);
+            for k in (0..2).filter(|k| self.angle[*k]) {
+                angle_runs[k].push(self.run(
+                    &self.with_rate(&self.silenced(&[0, 1], Some(k))?, sgn * r)?,
+                    &Changes::default(),
+                    &format!("{tag}-angle"),
+                )?);
+            }
+            off_runs.push(off);
         }
         let e2e = (e2e[0] - e2e[1]) / (2.0 * r);
+        let mut angle = Vec::new();
+        for k in (0..2).filter(|k| self.angle[*k]) {
+            angle.push(self.angle_gains(op, k, r, &off_runs, &angle_runs[k], tag)?);
+        }
         let mut pathways = Vec::new();
         for k in 0..2 {
             let m1 = (strain[k][0] - strain[k][1]) / (2.0 * r) * 1e9; // nN per rad/s
@@ -708,7 +866,76 @@ impl Bench<'_> {
                 m4,
             });
         }
-        Ok(Raw { pathways, e2e })
+        Ok(Raw {
+            pathways,
+            angle,
+            e2e,
+        })
+    }
+
+    /// Angle input k's stages, from the flights at `+r` and `-r` with everything silenced
+    /// (`off`) and with that input alone acting (`on`).
+    fn angle_gains(
+        &self,
+        op: &Op,
+        k: usize,
+        r: f64,
+        off: &[LProbe],
+        on: &[LProbe],
+        tag: &str,
+    ) -> anyhow::Result<AngleRaw> {
+        let dh =
+            |m: u64| -> anyhow::Result<f64> { Ok(off[0].angle_of(k, m)? - off[1].angle_of(k, m)?) };
+        let mut command = None;
+        for m in 0..=op.last {
+            if dh(m)? != 0.0 {
+                command = Some(m);
+                break;
+            }
+        }
+        let mut a3 = [(0.0, 0.0); 3];
+        let mut m4 = [None; 3];
+        let Some(c) = command else {
+            // No reading before the body rate is read: the input adds nothing.
+            return Ok(AngleRaw {
+                input: k,
+                command: op.last + 1,
+                a1: (r, 0.0),
+                a3,
+                m4,
+            });
+        };
+        let a1 = dh(c)? / (2.0 * r);
+        let h = (a1 * r).abs();
+        let delta = |m: u64| -> anyhow::Result<[f64; 3]> {
+            let (a, b, x, y) = (
+                on[0].modes_of(m)?,
+                off[0].modes_of(m)?,
+                on[1].modes_of(m)?,
+                off[1].modes_of(m)?,
+            );
+            Ok([0, 1, 2].map(|i| (a[i] - b[i]) - (x[i] - y[i])))
+        };
+        let d0 = delta(c)?;
+        for i in 0..3 {
+            let g = d0[i] / dh(c)?;
+            a3[i] = (h, g);
+            if g != 0.0 {
+                let mut shape = BTreeMap::new();
+                for m in c..=op.last {
+                    shape.insert(m, delta(m)?[i] / d0[i]);
+                }
+                let o = (g * h).abs();
+                m4[i] = Some((o, self.rate_per_mode(op, 0, i, o, &shape, tag)?));
+            }
+        }
+        Ok(AngleRaw {
+            input: k,
+            command: c,
+            a1: (r, a1),
+            a3,
+            m4,
+        })
     }
 
     /// Stage 2 of pathway k.
@@ -870,6 +1097,28 @@ pub fn print(g: &LateralGains, json: bool, out: &mut dyn Write) -> anyhow::Resul
                 p.pathway, m.mode, m.product, m.product_at_half
             )?;
         }
+    }
+    for h in &g.angle_inputs {
+        let pw = h.input.as_str();
+        row(out, pw, &h.reading_per_rate)?;
+        for m in &h.modes {
+            row(out, pw, &m.mode_per_reading)?;
+            if let Some(s) = &m.rate_per_mode {
+                row(out, pw, s)?;
+            }
+        }
+        for m in &h.modes {
+            writeln!(
+                out,
+                "term {pw} -> {}: {:.6} (at half input {:.6})",
+                m.mode, m.product, m.product_at_half
+            )?;
+        }
+        writeln!(
+            out,
+            "{pw} (its first command with a reading: {}): {:.6} (at half input {:.6})",
+            h.command, h.product, h.product_at_half
+        )?;
     }
     for (k, p) in g.pathways.iter().enumerate() {
         writeln!(
