@@ -53,7 +53,7 @@ fn the_axis_diagrams_validate_and_each_draws_its_axis() {
             );
             assert_eq!(
                 base["circuit"]["file"].as_str(),
-                Some("pd-time-delayed-3axis-linear"),
+                Some("pd-time-delayed-3axis"),
                 "{}",
                 f.display()
             );
@@ -89,15 +89,15 @@ fn linear_roll_window(ts: f64) -> (f64, f64) {
     )
 }
 
-/// At Ts = 1 the linear roll loop of the shipped gains is stable from Td = 0 to 0.97 wingbeat.
+/// At Ts = 1 the linear roll loop of the shipped gains is stable from Td = 0 to 0.906 wingbeat
+/// (`docs/closed-loop-critical-delay-3axis.csv`, the flight-rule gains of
+/// `pd-time-delayed-3axis`; the linear rule's gains of the -linear variant were stable to 0.97).
 /// Flown from the roll diagram's start through the in-process sweep (120 wingbeats, the
 /// diagram's length), a delay inside that range recovers its roll and one a quarter wingbeat
-/// beyond its upper edge does not. (With the former gains roll was stable only in a window,
-/// 0.25 to 0.72, and 40 wingbeats sufficed; the present gains' roll loop decays more slowly,
-/// 0.98 per wingbeat in the middle of the range, and from 10 degrees a 40-wingbeat flight is
-/// still 3.8 degrees RMS. Below a window's lower edge the linearly unstable mode was a flip of
-/// the sampled roll rate that saturates within a degree of roll, which the 5-degree recovery
-/// cannot see; the test does not claim such an edge.)
+/// beyond its upper edge does not. (An earlier set of gains was stable only in a window, 0.25 to
+/// 0.72; below a window's lower edge the linearly unstable mode was a flip of the sampled roll
+/// rate that saturates within a degree of roll, which the 5-degree recovery cannot see; the test
+/// does not claim such an edge.)
 #[test]
 fn the_roll_diagram_boundary_lies_where_the_linear_roll_curve_says() {
     let (from, upper) = linear_roll_window(1.0);

@@ -2,7 +2,7 @@
 //!
 //! ```sh
 //! cargo run --release -p flyloop-studies --example axis_agreement -- \
-//!   --set circuit.file=pd-time-delayed-3axis-linear --ts 0.5,1,1.5,2 --td 0:4:0.125 --jobs 2 \
+//!   --set circuit.file=pd-time-delayed-3axis --ts 0.5,1,1.5,2 --td 0:4:0.125 --jobs 2 \
 //!   --flights roll=runs/sweeps/sensing-phase-diagram-roll/results.csv:roll_recovered \
 //!   --flights yaw=runs/sweeps/sensing-phase-diagram-yaw/results.csv:yaw_recovered \
 //!   --out docs/sensing-phase-diagram-axes-agreement.csv
