@@ -677,43 +677,41 @@ pub fn measure(
     }
     let mut angle_inputs = Vec::new();
     for (f, h) in full.angle.iter().zip(&half.angle) {
-        {
-            let mut modes = Vec::new();
-            for i in 0..3 {
-                let m4 = match (f.m4[i], h.m4[i]) {
-                    (Some(a), Some(b)) => Some(stage(
-                        &format!("{} rate per {}", axis.name(), MODES[i]),
-                        "rad/s per rad",
-                        "rad",
-                        a,
-                        b,
-                    )),
-                    _ => None,
-                };
-                let term = |p: &AngleRaw| p.a1.1 * p.a3[i].1 * p.m4[i].map_or(0.0, |x| x.1);
-                modes.push(AngleTerm {
-                    mode: MODES[i].to_string(),
-                    mode_per_reading: stage(MODES[i], "rad per rad", "rad", f.a3[i], h.a3[i]),
-                    rate_per_mode: m4,
-                    product: term(f),
-                    product_at_half: term(h),
-                });
-            }
-            angle_inputs.push(AngleGains {
-                input: ANGLE_INPUTS[f.input].name.to_string(),
-                command: f.command,
-                reading_per_rate: stage(
-                    "reading per body rate",
-                    "rad per rad/s",
-                    "rad/s",
-                    f.a1,
-                    h.a1,
-                ),
-                product: modes.iter().map(|m| m.product).sum(),
-                product_at_half: modes.iter().map(|m| m.product_at_half).sum(),
-                modes,
+        let mut modes = Vec::new();
+        for i in 0..3 {
+            let m4 = match (f.m4[i], h.m4[i]) {
+                (Some(a), Some(b)) => Some(stage(
+                    &format!("{} rate per {}", axis.name(), MODES[i]),
+                    "rad/s per rad",
+                    "rad",
+                    a,
+                    b,
+                )),
+                _ => None,
+            };
+            let term = |p: &AngleRaw| p.a1.1 * p.a3[i].1 * p.m4[i].map_or(0.0, |x| x.1);
+            modes.push(AngleTerm {
+                mode: MODES[i].to_string(),
+                mode_per_reading: stage(MODES[i], "rad per rad", "rad", f.a3[i], h.a3[i]),
+                rate_per_mode: m4,
+                product: term(f),
+                product_at_half: term(h),
             });
         }
+        angle_inputs.push(AngleGains {
+            input: ANGLE_INPUTS[f.input].name.to_string(),
+            command: f.command,
+            reading_per_rate: stage(
+                "reading per body rate",
+                "rad per rad/s",
+                "rad/s",
+                f.a1,
+                h.a1,
+            ),
+            product: modes.iter().map(|m| m.product).sum(),
+            product_at_half: modes.iter().map(|m| m.product_at_half).sum(),
+            modes,
+        });
     }
     let sum: f64 = pathways.iter().map(|p| p.product).sum::<f64>()
         + angle_inputs.iter().map(|a| a.product).sum::<f64>();
