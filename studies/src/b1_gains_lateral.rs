@@ -624,22 +624,24 @@ pub fn measure(
         gain: f.1,
         gain_at_half: h.1,
     };
+    // The body's rate per unit of a wing mode (stage 4), measured at the full and the half input.
+    let rate_per_mode = |i: usize, f: Option<(f64, f64)>, h: Option<(f64, f64)>| match (f, h) {
+        (Some(a), Some(b)) => Some(stage(
+            &format!("{} rate per {}", axis.name(), MODES[i]),
+            "rad/s per rad",
+            "rad",
+            a,
+            b,
+        )),
+        _ => None,
+    };
     let mut pathways = Vec::new();
     for k in 0..2 {
         let (f, h) = (&full.pathways[k], &half.pathways[k]);
         let mut modes = Vec::new();
         for i in 0..3 {
             let m3 = stage(MODES[i], "rad per cycle", "cycles", f.m3[i], h.m3[i]);
-            let m4 = match (f.m4[i], h.m4[i]) {
-                (Some(a), Some(b)) => Some(stage(
-                    &format!("{} rate per {}", axis.name(), MODES[i]),
-                    "rad/s per rad",
-                    "rad",
-                    a,
-                    b,
-                )),
-                _ => None,
-            };
+            let m4 = rate_per_mode(i, f.m4[i], h.m4[i]);
             let term = |p: &PathwayRaw| p.m1.1 * p.m2.1 * p.m3[i].1 * p.m4[i].map_or(0.0, |x| x.1);
             modes.push(ModeTerm {
                 mode: MODES[i].to_string(),
@@ -679,16 +681,7 @@ pub fn measure(
     for (f, h) in full.angle.iter().zip(&half.angle) {
         let mut modes = Vec::new();
         for i in 0..3 {
-            let m4 = match (f.m4[i], h.m4[i]) {
-                (Some(a), Some(b)) => Some(stage(
-                    &format!("{} rate per {}", axis.name(), MODES[i]),
-                    "rad/s per rad",
-                    "rad",
-                    a,
-                    b,
-                )),
-                _ => None,
-            };
+            let m4 = rate_per_mode(i, f.m4[i], h.m4[i]);
             let term = |p: &AngleRaw| p.a1.1 * p.a3[i].1 * p.m4[i].map_or(0.0, |x| x.1);
             modes.push(AngleTerm {
                 mode: MODES[i].to_string(),
