@@ -896,7 +896,8 @@ impl Bench<'_> {
                 m4,
             });
         };
-        let a1 = dh(c)? / (2.0 * r);
+        let dh0 = dh(c)?;
+        let a1 = dh0 / (2.0 * r);
         let h = (a1 * r).abs();
         let delta = |m: u64| -> anyhow::Result<[f64; 3]> {
             let (a, b, x, y) = (
@@ -907,15 +908,17 @@ impl Bench<'_> {
             );
             Ok([0, 1, 2].map(|i| (a[i] - b[i]) - (x[i] - y[i])))
         };
-        let d0 = delta(c)?;
+        // Each command's change of the three modes, from the reading's first command on.
+        let deltas = (c..=op.last)
+            .map(|m| Ok((m, delta(m)?)))
+            .collect::<anyhow::Result<BTreeMap<u64, [f64; 3]>>>()?;
+        let d0 = deltas[&c];
         for i in 0..3 {
-            let g = d0[i] / dh(c)?;
+            let g = d0[i] / dh0;
             a3[i] = (h, g);
             if g != 0.0 {
-                let mut shape = BTreeMap::new();
-                for m in c..=op.last {
-                    shape.insert(m, delta(m)?[i] / d0[i]);
-                }
+                let shape: BTreeMap<u64, f64> =
+                    deltas.iter().map(|(m, d)| (*m, d[i] / d0[i])).collect();
                 let o = (g * h).abs();
                 m4[i] = Some((o, self.rate_per_mode(op, 0, i, o, &shape, tag)?));
             }
