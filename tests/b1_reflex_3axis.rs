@@ -89,7 +89,7 @@ fn b1_reflex_holds_roll_and_yaw_starts_and_its_silencings_do_not() {
             assert_eq!(s["stayed_upright"], true, "{start}: {circuit} turned over");
             assert!(s["rms_tilt_from_upright_deg"].as_f64().unwrap() < 8.0);
             // Largest tilt measured: 6.8, 20.1 and 5.0 degrees.
-            assert!(s["max_tilt_from_upright_deg"].as_f64().unwrap() < 45.0);
+            assert!(s["max_tilt_from_upright_deg"].as_f64().unwrap() < 30.0);
             let all = s["recovery_all_axes_wingbeats"].as_f64();
             assert!(
                 all.is_some_and(|w| w < 250.0),
